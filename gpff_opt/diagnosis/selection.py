@@ -305,6 +305,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
         return run, res, rw, sse
 
     run, res, rw, sse = evaluate(state)
+    n_res = max(1, int(np.count_nonzero(fm)) * len(axes))     # residual samples in the SSE
     lam = {i: 1e-3 for i in axes}
     it = 0
     converged = False
@@ -324,6 +325,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
         improved_any = False
         for attempt in range(8):
             trial = state.copy()
+            pred = 0.0          # decrease of the SSE the linearised model predicts for the step
             for i, (ks, J) in steps.items():
                 s = np.sqrt(np.sum(J * J, axis=0))
                 s = np.where(s > 0, s, 1.0)
@@ -335,8 +337,18 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
                 off = 0
                 for k in ks:
                     n = trial.comps[k].p.size
-                    trial.comps[k].p = trial.comps[k].cand.clip(trial.comps[k].p + dp[off:off + n])
+                    new_p = trial.comps[k].cand.clip(trial.comps[k].p + dp[off:off + n])
+                    dp[off:off + n] = new_p - trial.comps[k].p          # the step actually taken
+                    trial.comps[k].p = new_p
                     off += n
+                Jd = J @ dp
+                pred += float(2.0 * rw[i] @ Jd - Jd @ Jd) / noise[i].sigma_w2
+            tot_old = sum(sse.values())
+            if attempt == 0 and all(v <= 1e-1 for v in lam.values()) and it > 1 \
+                    and pred < 1e-3 + 1e-5 * max(0.0, tot_old - n_res):
+                # the (nearly undamped) step predicts no decrease worth a simulation: converged
+                converged = True
+                break
             if not trial.valid():
                 for i in lam:
                     lam[i] *= 10.0
@@ -347,7 +359,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
                 for i in lam:
                     lam[i] *= 10.0
                 continue
-            tot_old, tot_new = sum(sse.values()), sum(sse_t.values())
+            tot_new = sum(sse_t.values())
             if tot_new <= tot_old:
                 rel = (tot_old - tot_new) / max(tot_old, 1e-300)
                 small_lam = all(v <= 1e-1 for v in lam.values())
@@ -355,13 +367,17 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
                 for i in lam:
                     lam[i] = max(lam[i] / 10.0, 1e-9)
                 improved_any = True
-                # SSE is in units of the noise variance: a decrease far below one is no information
-                if small_lam and (rel < tol or tot_old - tot_new < 1e-3):
+                # SSE is in units of the noise variance: a decrease far below one is no information;
+                # nor is one below 1e-5 of the misfit above the noise floor, whatever the damping (a
+                # misspecified model, SSE ≫ n: damped steps crawling along a valley of weakly
+                # determined parameters at 1e-6 of an SSE of 1e12 change nothing that is reported)
+                if (small_lam and (rel < tol or tot_old - tot_new < 1e-3)) \
+                        or tot_old - tot_new < 1e-5 * max(0.0, tot_old - n_res):
                     converged = True
                 break
             for i in lam:
                 lam[i] *= 10.0
-        if not improved_any or converged:
+        if converged or not improved_any:
             converged = converged or not improved_any
             break
     return state, run, FitInfo(it, sse, converged)
@@ -657,8 +673,12 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
 def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Sequence[AxisNoise],
                    library: Sequence[Candidate], axis: int, alpha: float = 0.01, max_effects: int = 4,
                    min_share: float = 0.02, progress=None, rejected: list | None = None,
-                   lookahead: bool = True) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
+                   lookahead: bool = True, start_iter: int = 3
+                   ) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
     """Forward selection of effect groups on one axis (module docstring).
+
+    An accepted candidate with several starts (other local maxima of its scan) is fitted
+    ``start_iter`` Gauss–Newton iterations from each; only the best is iterated to convergence.
 
     Returns the new state and run, the steps taken and the list of candidates found to lie in
     the span of the model (aliased with it, e.g. amplifier gain with the recalibration).
@@ -760,8 +780,9 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             if not trial_state.valid():
                 continue
             try:
+                # several starts: a few iterations each, then only the best one is carried on
                 fits.append(gauss_newton(trial_state, data, noise, axes=[axis],
-                                         max_iter=8 if len(best.starts) > 1 else 20))
+                                         max_iter=start_iter if len(best.starts) > 1 else 20))
             except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
                 continue        # this start does not simulate: try the next one
         if not fits:
