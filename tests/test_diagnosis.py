@@ -106,6 +106,50 @@ def test_out_of_library_drag_is_unexplained_not_misnamed():
     assert u["axis"] == 0 and u["ratio_to_noise"] > 2 and u["where"]["phases"]
 
 
+def _single_shot(effects, seed, lead_in):
+    """Every condition measured once (no repeats), with ``lead_in`` seconds at rest first."""
+    nominal = sy.test_machine(1)
+    truth = sy.build_truth(nominal, effects, [0.02], [-0.1])
+    P = sy.jittered_positions(4, 1, np.random.default_rng(seed))
+    conds = sy.design(nominal, P, speeds=(0.2, 0.4), a_max=15.0, distance=0.012, n_samples=1400, lead_in=lead_in)
+    return nominal, sy.measure(truth.model, conds, noise_std=2e-8, repeats=1, seed=seed)
+
+
+def test_without_repeats_the_floor_comes_from_the_initial_dwells():
+    # the reference: the repeat-noise floor of the same machine measured twice per condition
+    nominal, recs = _single_shot([], 31, lead_in=0.04)
+    truth = sy.build_truth(nominal, [], [0.02], [-0.1])
+    P = sy.jittered_positions(4, 1, np.random.default_rng(31))
+    conds = sy.design(nominal, P, speeds=(0.2, 0.4), a_max=15.0, distance=0.012, n_samples=1400, lead_in=0.04)
+    rep = diagnose(nominal, sy.measure(truth.model, conds, noise_std=2e-8, repeats=2, seed=32))
+    d = diagnose(nominal, recs)
+    assert rep.noise[0].source == "repeats" and d.noise[0].source == "dwell"
+    assert d.noise[0].sigma == pytest.approx(rep.noise[0].sigma, rel=0.15)
+    assert d.verdict == "no_effect_found" and d.effects == [] and d.unexplained == []
+    assert "initial dwell" in d.verdict_text and any("repeat every condition" in x for x in d.experiments)
+    # an effect is still found and measured, with the gap tested against the dwell floor
+    nominal, recs = _single_shot([_eff("force_constant_ripple", amplitude=0.03, pitch=0.027, phase=0.7)], 11,
+                                 lead_in=0.04)
+    d = diagnose(nominal, recs)
+    assert [e["name"] for e in d.effects] == ["force_constant_ripple"] and d.verdict == "explained"
+    assert abs(d.effects[0]["parameters"]["pitch"] - 0.027) / 0.027 < 0.01
+    assert d.nominal_test[0].p_value is not None and d.nominal_test[0].p_value < 1e-6
+    assert d.ladder.shrink >= 0.9
+    # an out-of-library effect is not misnamed without repeats either
+    nominal, recs = _single_shot([_eff("quadratic_drag", coefficient=30.0)], 7, lead_in=0.04)
+    d = diagnose(nominal, recs)
+    assert d.verdict == "unexplained" and d.effects == []
+
+
+def test_without_repeats_or_dwell_no_remainder_is_called_significant():
+    nominal, recs = _single_shot([_eff("force_constant_ripple", amplitude=0.03, pitch=0.027, phase=0.7)], 11,
+                                 lead_in=0.0)
+    d = diagnose(nominal, recs)
+    assert d.noise[0].source == "residual"
+    assert d.nominal_test[0].p_value is None and d.unexplained == []
+    assert "model residual" in d.verdict_text and "no remainder can be called significant" in d.verdict_text
+
+
 def test_cross_axis_coupling_on_two_axes():
     nominal = sy.test_machine(2)
     truth = sy.build_truth(nominal, [_eff("cross_axis_coupling", axis=0, source_axis=1, coefficient=0.06)],

@@ -393,15 +393,19 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         verdict = "explained"
     else:
         verdict = "no_effect_found"
-    if not have_repeats:
-        note = " (no repeated trials: the noise floor was estimated from the model residual, so no remainder " \
-               "can be called significant; repeat every condition at least twice)"
+    if not have_repeats and all(nz.source == "dwell" for nz in noise):
+        note = " (no repeated trials: the noise floor was estimated from the initial dwell of every trial, at " \
+               "rest, and misses any noise that only comes with motion; repeat every condition at least twice)"
+    elif not have_repeats:
+        note = " (no repeated trials and initial dwells too short: the noise floor was estimated from the model " \
+               "residual, so no remainder can be called significant; repeat every condition at least twice)"
     else:
         note = ""
     if verdict == "no_effect_found":
         text = ("no unmodelled effect was found: " + ("the gap is explained by the recalibrated mass and damping"
                                                        if any(r["significant"] for r in recal_out) and any_gap
-                                                       else "the measured trials agree with the model within the repeat-noise floor")
+                                                       else "the measured trials agree with the model within the "
+                                                       + ("repeat-noise floor" if have_repeats else "noise floor"))
                 + note)
     elif verdict == "explained":
         names_ = [f"{e['label']} on axis {e['axis']}" for e in effects_out] + \

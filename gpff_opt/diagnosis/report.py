@@ -25,7 +25,7 @@ key                         meaning
 ``unexplained_fraction``    withheld gap left at the top of the ladder / nominal gap
 ``unexplained``             per axis with a remainder above the noise floor: share, where
 ``gap_map``                 ``{"nominal", "final"}``: by axis, position, phase, speed, frequency
-``noise_floor``             per axis: σ (m), degrees of freedom, source (repeats)
+``noise_floor``             per axis: σ (m), degrees of freedom, source (repeats, dwell or residual)
 ``selection``               every forward-selection step with the candidates' scores
 ``theta``                   learned θ(ρ) vs the model's θ (when the trials carry θ)
 ``experiments``             experiments that would sharpen the diagnosis

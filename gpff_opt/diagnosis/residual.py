@@ -22,6 +22,14 @@ the error (−S·n for sensor noise n, plus any non-reproducible disturbance).  
   positive semi-definite), used for the covariance of least-squares estimates and the
   effective number of samples of a quadratic form.
 
+Without repeats the floor comes from the *initial dwell* of every trial (every axis at rest
+before the first motion): there the model and the machine are both at rest, so the residual
+is the noise as it appears in the error, and W, filtered from the trial start, sees the same
+start-up as everywhere else (``source = "dwell"``; the floor then misses any noise that
+only comes with motion, so repeats remain the better experiment).  Only when the initial
+dwells are too short does a model residual stand in (``source = "residual"``), and then no
+test against the floor is made.
+
 Gap test (model-free)
 ---------------------
 For condition c with k repeats and mean whitened residual m_c, T = Σ_c k·‖m_c‖² has
@@ -236,8 +244,9 @@ class AxisNoise:
     ----------
     axis : int
     source : str
-        ``"repeats"`` (deviations of repeated trials) or ``"residual"`` (no repeats: the
-        residual of a model stands in, and no test against the noise floor is possible).
+        ``"repeats"`` (deviations of repeated trials), ``"dwell"`` (no repeats: the residual
+        in the initial dwell of every trial) or ``"residual"`` (no repeats, dwells too short:
+        the residual of a model stands in, and no test against the noise floor is possible).
     sigma : float
         Standard deviation of the noise in the error (m).
     dof : int
@@ -295,10 +304,25 @@ def _deviations(data: TrialData, blocks: Sequence[np.ndarray], axis: int) -> lis
     return out
 
 
+def _initial_dwell(data: TrialData, blocks: Sequence[np.ndarray], axis: int, min_len: int) -> list[np.ndarray]:
+    """The residual of every trial from its start up to its first motion on any axis (module docstring)."""
+    out = []
+    for b, blk in zip(data.batches, blocks):
+        if b.phases is None:
+            continue
+        rest = np.all(b.phases == 0, axis=2)                  # (N, n_b): every axis at rest
+        for j in range(b.n_b):
+            k = int(np.argmin(rest[:, j])) if not np.all(rest[:, j]) else b.N
+            if k >= min_len:
+                out.append(blk[:k, j, axis])
+    return out
+
+
 def estimate_noise(data: TrialData, model: MachineModel | None = None,
                    fallback_residual: Sequence[np.ndarray] | None = None, ar_order: int = 8,
-                   max_lag: int = 32) -> list[AxisNoise]:
-    """Noise floor per axis from repeated trials (or from ``fallback_residual`` without repeats).
+                   max_lag: int = 32, min_dwell_samples: int | None = None) -> list[AxisNoise]:
+    """Noise floor per axis from repeated trials (or, without repeats, from the initial dwell of
+    ``fallback_residual``, or the whole of it when the dwells are too short; module docstring).
 
     Parameters
     ----------
@@ -311,6 +335,9 @@ def estimate_noise(data: TrialData, model: MachineModel | None = None,
         Order p of the AR filter after W.
     max_lag : int
         L, lags of the whitened-noise autocovariance kept.
+    min_dwell_samples : int, optional
+        Initial-dwell samples needed (in total, per axis) for a floor without repeats; default
+        20·(p + L).  Dwells shorter than 2·L samples are not used.
     """
     model = data.model if model is None else model
     cl = model.closed_loop()
@@ -328,8 +355,12 @@ def estimate_noise(data: TrialData, model: MachineModel | None = None,
             if fallback_residual is None:
                 raise InputError("noise floor: no repeated trials and no residual to estimate the noise from; "
                                  "measure every condition at least twice")
-            series = [blk[:, j, i] for blk in fallback_residual for j in range(blk.shape[1])]
-            source = "residual"
+            need = 20 * (ar_order + max_lag) if min_dwell_samples is None else int(min_dwell_samples)
+            series = _initial_dwell(data, fallback_residual, i, 2 * max_lag)
+            source = "dwell"
+            if sum(s.shape[0] for s in series) < need:
+                series = [blk[:, j, i] for blk in fallback_residual for j in range(blk.shape[1])]
+                source = "residual"
             dof = int(sum(s.shape[0] for s in series))
         c_raw, _ = _acov(series, 0)
         sigma2 = float(c_raw[0])
@@ -409,7 +440,7 @@ def gap_test(data: TrialData, resid: Sequence[np.ndarray], noise: AxisNoise, tri
     s2 = noise.sigma_w2
     n1e = max(1, n1 - n_params)
     ratio = (T / n1e) / s2 if s2 > 0 else float("inf")
-    if noise.source == "repeats" and n2 > 0:
+    if noise.source in ("repeats", "dwell") and n2 > 0:
         p = float(stats.f.sf(ratio, max(1.0, n1e * noise.rho), max(1.0, n2 * noise.rho)))
     else:
         p = None

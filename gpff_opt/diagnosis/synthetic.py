@@ -61,9 +61,10 @@ class Condition:
     moving: tuple
 
 
-def _move(distance: float, v: float, a: float, Ts: float, N: int) -> np.ndarray:
+def _move(distance: float, v: float, a: float, Ts: float, N: int, lead_in: float = 0.0) -> np.ndarray:
     t = back_and_forth(distance, v, a, 2000.0 * a / 10.0, 5e5 * a / 10.0, Ts, dwell=0.03)
     r = np.asarray(t.r[:, 0])
+    r = np.concatenate([np.full(int(round(lead_in / Ts)), r[0]), r])
     if r.shape[0] > N:
         raise ValueError(f"move of {r.shape[0]} samples does not fit in N = {N}")
     return np.concatenate([r, np.full(N - r.shape[0], r[-1])]) - r[0]
@@ -71,7 +72,8 @@ def _move(distance: float, v: float, a: float, Ts: float, N: int) -> np.ndarray:
 
 def design(model: MachineModel, positions: np.ndarray, speeds: Sequence[float] = (0.15, 0.3),
            a_max: float = 10.0, distance: float = 0.02, n_samples: int = N_SAMPLES,
-           moves: Sequence[tuple] | None = None, feedforward: str = "nominal") -> list[Condition]:
+           moves: Sequence[tuple] | None = None, feedforward: str = "nominal", lead_in: float = 0.0
+           ) -> list[Condition]:
     """Conditions: every start position × speed × move pattern.
 
     Parameters
@@ -82,6 +84,9 @@ def design(model: MachineModel, positions: np.ndarray, speeds: Sequence[float] =
     moves : sequence of tuples of axis indices moving together; default all axes together,
         plus each axis alone for two or more axes.
     feedforward : ``"nominal"`` (f = m/k·δ²r + d/k·δr of the nominal model) or ``"none"``.
+    lead_in : float
+        Time at rest before the first motion (s).  Without repeated trials the noise floor
+        comes from these initial dwells (:func:`~gpff_opt.diagnosis.residual.estimate_noise`).
     """
     n = model.n_axes
     positions = np.atleast_2d(np.asarray(positions, float))
@@ -94,7 +99,7 @@ def design(model: MachineModel, positions: np.ndarray, speeds: Sequence[float] =
                 r = np.zeros((n_samples, n))
                 for i in mv:
                     sign = 1.0 if (p[i] - POSITION_RANGE[0]) < 0.5 * (POSITION_RANGE[1] - POSITION_RANGE[0]) else -1.0
-                    r[:, i] = sign * _move(distance, v, a_max, model.Ts, n_samples)
+                    r[:, i] = sign * _move(distance, v, a_max, model.Ts, n_samples, lead_in)
                 f = np.zeros_like(r)
                 if feedforward == "nominal":
                     for i, ax in enumerate(model.axes):
