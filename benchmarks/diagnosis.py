@@ -191,7 +191,7 @@ def run_case(case: dict) -> dict:
         "aliased": d.aliased, "top": top, "exact": sorted(found) == true_names,
         "top1": (top in true_names) if true_names else None,
         "verdict": d.verdict, "verdict_text": d.verdict_text, "unexplained_fraction": d.unexplained_fraction,
-        "shrink": d.ladder.shrink, "shrink_after_recalibration": d.ladder.shrink_after_recalibration(),
+        "shrink": d.ladder.shrink, "shrink_after_recalibration": d.ladder.shrink_after_recalibration,
         "found_effects": [{k: e[k] for k in ("name", "axis", "parameters", "ci", "explained_fraction")}
                           for e in d.effects],
         "rejected": [{k: r.get(k) for k in ("name", "axis", "reason")} for r in d.rejected],

@@ -23,13 +23,14 @@ Everything is returned in one :class:`Diagnosis`; :mod:`gpff_opt.diagnosis.repor
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, InputTypeError
 from .data import TrialData, as_trial_data
 from .effects import Candidate, Recalibration, _experiment, default_library, library_context
 from .ladder import Ladder, withheld_ladder, withheld_residuals
@@ -98,7 +99,7 @@ def _physical(c: Component) -> dict:
 def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = None, alpha: float = 0.01,
              n_folds: int = 3, max_effects: int = 4, ladder: bool = True, theta_names: Sequence[str] | None = None,
              min_share: float = 0.02, min_withheld_share: float = 0.02, min_unexplained_share: float = 0.01,
-             progress: Callable[[str], None] | None = None) -> Diagnosis:
+             progress: Callable[[str], None] | bool | None = None) -> Diagnosis:
     """Diagnose the gap between a nominal model and measured trials.
 
     Parameters
@@ -131,8 +132,8 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
     theta_names : sequence of str, optional
         Names of the θ stored with the trials (basis names such as ``"acceleration[0]"``);
         default the rigid-body names when θ has two entries per axis.
-    progress : callable, optional
-        Called with one-line progress messages.
+    progress : callable or bool, optional
+        Called with one-line progress messages; ``True`` prints them to stderr.
 
     Returns
     -------
@@ -141,7 +142,16 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
     if not (0.0 < float(alpha) < 0.5):
         raise InputError(f"alpha: expected a significance level in (0, 0.5), got {alpha!r}")
     t0 = time.perf_counter()
-    say = progress or (lambda s: None)
+    if progress is True:
+        def say(msg: str) -> None:
+            print(f"[diagnose] {msg}", file=sys.stderr, flush=True)
+    elif progress is None or progress is False:
+        def say(msg: str) -> None:
+            return None
+    elif callable(progress):
+        say = progress
+    else:
+        raise InputTypeError(f"progress: expected a callable, True/False or None, got {type(progress).__name__}")
     nominal = load_model(model)
     data = as_trial_data(trials, nominal, n_folds=n_folds)
     import warnings

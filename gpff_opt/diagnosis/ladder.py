@@ -61,9 +61,12 @@ class Ladder:
 
     @property
     def shrink(self) -> float | None:
+        """1 − √(G_top/G_nominal): how far the withheld gap shrinks from the nominal model to the top rung."""
         return self.rungs[-1].shrink if self.rungs else None
 
+    @property
     def shrink_after_recalibration(self) -> float | None:
+        """1 − √(G_top/G_recalibrated): the shrink due to the effects alone."""
         if len(self.rungs) < 2:
             return None
         g1 = sum(self.rungs[1].gap_energy)
@@ -72,7 +75,7 @@ class Ladder:
 
     def to_dict(self) -> dict:
         return {"rungs": [r.to_dict() for r in self.rungs], "n_folds": self.n_folds, "shrink": self.shrink,
-                "shrink_after_recalibration": self.shrink_after_recalibration(),
+                "shrink_after_recalibration": self.shrink_after_recalibration,
                 "definition": "withheld gap G = Σε² − nσ² over trials whose positions were left out of the fit; "
                               "shrink = 1 − √(G_rung/G_nominal)"}
 

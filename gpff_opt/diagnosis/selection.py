@@ -210,6 +210,14 @@ def _whiten_flat(resid, noise: AxisNoise, axis: int, data: TrialData | None = No
     return np.concatenate(parts)
 
 
+def _whitened_sse(data: TrialData, run: ModelRun, noise: AxisNoise) -> float:
+    """Whitened, weighted SSE of one axis' residual (units of σ_w², as in :func:`gauss_newton`)."""
+    r = _whiten_flat(residuals(data, run), noise, noise.axis, data)
+    with np.errstate(over="ignore", invalid="ignore"):
+        v = float(r @ r) / noise.sigma_w2
+    return v if math.isfinite(v) else math.inf
+
+
 def _flat_resid(data: TrialData, resid, filt: Filters, axis: int) -> np.ndarray:
     return _whiten_flat(resid, filt.noise[axis], axis, data)
 
@@ -644,7 +652,10 @@ def _axis_design(state: ModelState, data: TrialData, run: ModelRun, noise: Seque
 
 def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, run: ModelRun,
                 noise: Sequence[AxisNoise], axis: int, s2: float, n_seeds: int = 3):
-    """The seed (among the leading candidates) whose best pair has the lowest withheld score."""
+    """The seed (among the leading candidates) whose best pair has the lowest withheld score.
+
+    Returns (seed, its score, {id(seed): score} of every seed tried), or None.
+    """
     filt, sigs, eps, X, Q, names = _axis_design(state, data, run, noise, axis)
     seeds = []
     for r in sorted(ok, key=lambda r: r.cv)[:n_seeds] + sorted(ok, key=lambda r: -r.dsse)[:n_seeds]:
@@ -652,6 +663,7 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
             seeds.append(r)
     seeds = seeds[:n_seeds + 1]
     best, best_score = None, math.inf
+    scores = {}
     for sd in seeds:
         Zs = _flat_columns(data, sigs, filt, axis, lambda sb, sd=sd: sd.cand.screen(sb, sd.eta))
         X2 = np.concatenate([X, Zs], axis=1)
@@ -665,9 +677,10 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
                         refine=False)
             if not r2.spanned and r2.p_value * 10 < 1.0:
                 score = min(score, r2.cv)
+        scores[id(sd)] = score
         if score < best_score:
             best, best_score = sd, score
-    return None if best is None else (best, best_score)
+    return None if best is None else (best, best_score, scores)
 
 
 def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Sequence[AxisNoise],
@@ -748,8 +761,13 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         # reaches together with a partner
         if lookahead and len(sig) >= 2 and (best is None or best.dsse < 0.95 * excess_w):
             la = _look_ahead(sig, eligible, state, data, run, noise, axis, s2)
-            if la is not None and la[1] < (best.cv if best is not None else cv0):
-                best = la[0]
+            if la is not None:
+                # the best single candidate keeps its place unless another seed's pair is clearly
+                # better than its own best pair (not a tie between the two orders of one pair)
+                own = la[2].get(id(best), best.cv) if best is not None else cv0
+                thr_la = stats.chi2.ppf(1.0 - alpha, 1) + 1e-3 * abs(own)
+                if la[0] is not best and la[1] < own - thr_la:
+                    best = la[0]
         if best is None:
             steps.append(SelectionStep(axis, step, None, table, cv0, False,
                                        "no candidate is significant against the repeat-noise floor, improves the "
@@ -787,6 +805,12 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 continue        # this start does not simulate: try the next one
         if not fits:
             done.add(best.cand.key)
+            rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis,
+                             "reason": "the model with it does not simulate from any start (diverges or is unstable)"})
+            steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False,
+                                       "no start of the nonlinear fit simulates"))
+            if progress:
+                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: no start of the fit simulates")
             continue
         cand_state, cand_run, info = min(fits, key=lambda t: sum(t[2].sse.values()))
         if len(fits) > 1 and not info.converged:
@@ -794,6 +818,18 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 cand_state, cand_run, info = gauss_newton(cand_state, data, noise, axes=[axis])
             except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
                 pass
+        sse_now = _whitened_sse(data, run, noise[axis])
+        if not sum(info.sse.values()) < sse_now:
+            # the linearised screen promised a decrease the exact model does not deliver
+            done.add(best.cand.key)
+            rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis,
+                             "reason": "the nonlinear fit does not improve on the current model"})
+            steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False,
+                                       "the nonlinear fit does not improve on the current model"))
+            if progress:
+                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: the nonlinear fit does not "
+                         "improve on the current model")
+            continue
         fitted_comp = next(c for c in cand_state.comps if c.cand is best.cand)
         ok_phys, why = best.cand.plausible(fitted_comp.p)
         if not ok_phys:
