@@ -207,18 +207,20 @@ def test_delta_method_ci_of_the_ripple_amplitude():
 
 
 # ------------------------------------------------------------------------------ statistics
-def test_hac_gram_matches_dense_toeplitz():
+@pytest.mark.parametrize("lengths", [(40, 40, 40), (40, 25, 3, 52, 25)])
+def test_hac_gram_matches_dense_toeplitz(lengths):
     rng = np.random.default_rng(3)
-    trials = np.repeat([0, 1, 2], 40)
-    X = rng.standard_normal((120, 3))
-    acov = np.array([1.0, 0.3, -0.1, 0.05])
-    C = np.zeros((120, 120))
-    for i in range(120):
-        for j in range(120):
+    trials = np.repeat(np.arange(len(lengths)), lengths)       # unequal trials, one shorter than L
+    n = trials.size
+    X = rng.standard_normal((n, 3))
+    acov = np.array([1.0, 0.3, -0.1, 0.05, 0.02])
+    C = np.zeros((n, n))
+    for i in range(n):
+        for j in range(n):
             lag = abs(i - j)
             if trials[i] == trials[j] and lag < acov.size:
                 C[i, j] = acov[lag]
-    np.testing.assert_allclose(hac_gram(X, trials, acov), X.T @ C @ X, rtol=1e-12)
+    np.testing.assert_allclose(hac_gram(X, trials, acov), X.T @ C @ X, rtol=1e-12, atol=1e-12)
 
 
 def test_noise_floor_from_repeats_matches_the_sensitivity(nominal):

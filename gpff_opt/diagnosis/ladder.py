@@ -84,16 +84,17 @@ def withheld_residuals(base: ModelState, comps: Sequence[Component], data: Trial
                        max_iter: int = 3) -> list[np.ndarray]:
     """Residual blocks where every trial comes from the model ``comps`` fitted without its fold."""
     blocks = [np.zeros_like(b.e) for b in data.batches]
+    if not comps:       # nothing is fitted: the nominal model is the same for every fold
+        return [r.copy() for r in residuals(data, ModelState(base.base).simulate(data))]
     for k in range(data.n_folds):
         test = data.fold == k
         train = ~test
         if not np.any(test) or not np.any(train):
             continue
         st = ModelState(base.base, comps)
-        if comps:
-            # from the full-data estimates; a refit to ~1e-6 of the SSE is plenty for a gap energy
-            st, _, _ = gauss_newton(st, data, noise, trial_mask=train, max_iter=max_iter, tol=1e-6)
-        res = residuals(data, st.simulate(data))
+        # from the full-data estimates; a refit to ~1e-6 of the SSE is plenty for a gap energy
+        st, _, _ = gauss_newton(st, data, noise, trial_mask=train, max_iter=max_iter, tol=1e-6)
+        res = residuals(data, st.simulate(data, test))         # only the withheld trials are needed
         for bi, b in enumerate(data.batches):
             sel = test[b.idx]
             blocks[bi][:, sel, :] = res[bi][:, sel, :]

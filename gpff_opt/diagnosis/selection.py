@@ -224,16 +224,30 @@ def _flat_resid(data: TrialData, resid, filt: Filters, axis: int) -> np.ndarray:
 
 # ------------------------------------------------------------------------------ covariances
 def hac_gram(X: np.ndarray, flat_trial: np.ndarray, acov: np.ndarray) -> np.ndarray:
-    """Xᵀ C X for the block-Toeplitz noise covariance C (autocovariance ``acov`` within each trial)."""
+    """Xᵀ C X for the block-Toeplitz noise covariance C (autocovariance ``acov`` within each trial).
+
+    With Z = the causal FIR filter Σ_{l≥1} c_l·X[i−l] run within every trial (contiguous runs of
+    ``flat_trial``; trials of one length are filtered together), Xᵀ C X = c₀XᵀX + XᵀZ + ZᵀX:
+    O(n·k·L) for the filter plus one Gram product, instead of one product per lag.
+    """
+    X = np.asarray(X, float)
+    n, k = X.shape
     G = acov[0] * (X.T @ X)
-    n = X.shape[0]
-    for l in range(1, acov.size):
-        if l >= n or acov[l] == 0.0:
-            continue
-        same = (flat_trial[:-l] == flat_trial[l:]).astype(float)[:, None]
-        M = (X[:-l] * same).T @ X[l:]
-        G += acov[l] * (M + M.T)
-    return G
+    L = min(acov.size - 1, n - 1)
+    if L < 1 or not np.any(acov[1:L + 1]):
+        return G
+    b = np.concatenate([[0.0], acov[1:L + 1]])
+    ft = np.asarray(flat_trial)
+    starts = np.flatnonzero(np.r_[True, ft[1:] != ft[:-1]])
+    lengths = np.diff(np.r_[starts, n])
+    Z = np.empty_like(X)
+    for length in np.unique(lengths):
+        st = starts[lengths == length]
+        rows = (st[:, None] + np.arange(length)[None, :]).reshape(-1)
+        Xs = np.ascontiguousarray(X[rows].reshape(st.size, length, k).transpose(0, 2, 1))
+        Z[rows] = signal.lfilter(b, [1.0], Xs, axis=-1).transpose(0, 2, 1).reshape(-1, k)
+    M = X.T @ Z
+    return G + M + M.T
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

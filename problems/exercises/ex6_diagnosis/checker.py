@@ -90,10 +90,10 @@ def _param_error(name, truth_params, params, trials):
             return None
         pt, ps = pt - pt.mean(), ps - ps.mean()
         return float(np.sqrt(np.mean((ps - pt) ** 2)) / np.sqrt(np.mean(pt ** 2)))
-    v = params.get(key)
+    v, t = mc.key_value(name, params), mc.key_value(name, truth_params)
     if v is None:
         return None
-    return abs(float(v) / truth_params[key] - 1.0)
+    return abs(v / t - 1.0)
 
 
 def _base(ctx, student):
@@ -158,7 +158,8 @@ def step_identify(student, ctx):
     name_ok = res["effect"] == te.name
     err = _param_error(te.name, te.parameters, dict(res["parameters"] or {}), trials) if name_ok else None
     par_ok = err is not None and err <= tol
-    par = (res["parameters"] or {}).get(key, "the profile m(x)/m − 1") if name_ok else None
+    par = (mc.key_value(te.name, dict(res["parameters"] or {})) if te.name != "position_dependent_mass"
+           else "the profile m(x)/m − 1") if name_ok else None
     model = res["model"]
     s = None
     if hasattr(model, "trial"):

@@ -21,13 +21,15 @@ import numpy as np
 from gpff_opt.diagnosis import synthetic as syn
 from gpff_opt.io import save_trials
 
-__all__ = ["EFFECTS", "seed_for", "hidden_machine", "write_data", "DATA_FILE", "MODEL_FILE"]
+__all__ = ["EFFECTS", "key_value", "seed_for", "hidden_machine", "write_data", "DATA_FILE", "MODEL_FILE"]
 
 #: effect name → (key parameter, relative tolerance of the answer, unit, what it is). The tolerances
 #: reflect how well these experiments determine each parameter: a resonance far above the feedback
-#: bandwidth is seen only through its low-frequency tail (its frequency is then uncertain by ~20 %),
-#: and for a position-dependent mass the whole profile m(x)/m − 1 over the measured positions is
-#: compared (its constant part is the mass itself, recalibrated separately).
+#: bandwidth is seen only through its low-frequency tail, F ≈ M·a − (m2/ω²)·d²a/dt² (the snap term
+#: of a two-mass system, m2/ω² = m2²/k2), so m2/(2πf)² is graded, not m2 and f apart (each alone is
+#: uncertain by tens of per cent, as the diagnosis's confidence intervals say); for a
+#: position-dependent mass the whole profile m(x)/m − 1 over the measured positions is compared
+#: (its constant part is the mass itself, recalibrated separately).
 EFFECTS = {
     "force_constant_ripple": ("pitch", 0.05, "m", "magnet-pitch ripple of the motor's force constant"),
     "cogging": ("pitch", 0.05, "m", "detent force, periodic in position"),
@@ -35,8 +37,19 @@ EFFECTS = {
     "time_delay": ("delay_samples", 0.20, "samples", "delay between the controller and the actuator force"),
     "cable_slab": ("k_slope", 0.20, "N/m²", "position-dependent spring force of a cable slab"),
     "position_dependent_mass": ("profile", 0.25, "-", "moving mass that changes with position"),
-    "flexible_mode": ("freq_hz", 0.25, "Hz", "a resonance: a second body on a spring"),
+    "flexible_mode": ("m2_over_omega2", 0.10, "kg·s²", "a resonance: a second body on a spring (graded: m2/(2πf)²)"),
 }
+
+def key_value(name: str, params: dict) -> float | None:
+    """The graded key parameter of effect ``name`` from its physical parameters (None if missing)."""
+    key = EFFECTS[name][0]
+    try:
+        if key == "m2_over_omega2":
+            return float(params["m2"]) / (2.0 * np.pi * float(params["freq_hz"])) ** 2
+        return None if params.get(key) is None else float(params[key])
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
+        return None
+
 
 DATA_FILE = "measured6.npz"
 MODEL_FILE = "nominal6.json"
