@@ -105,6 +105,10 @@ def _fmt(v: Any, unit: str = "") -> str:
 def diagnosis_markdown(d: Any, figures: list | None = None, model_file: str | None = None) -> str:
     """A readable ``report.md``."""
     L = ["# Sim-to-real gap diagnosis", "", f"**Verdict: {d.verdict}** — {d.verdict_text}", ""]
+    src = {"repeats": "deviations of repeated trials", "dwell": "the initial dwell (at rest) of every trial",
+           "residual": "a model residual (no repeats, dwells too short: no test against it)"}
+    L += ["Noise floor from " + "; ".join(f"axis {nz.axis}: {src.get(nz.source, nz.source)}" for nz in d.noise)
+          + ".", ""]
     L += ["## Where the gap lies (nominal model)", "",
           "| axis | residual RMS | noise floor | gap RMS | ratio to noise | largest share (phase) |",
           "|---|---|---|---|---|---|"]
@@ -205,7 +209,9 @@ def _figures(d: Any, out: Path) -> list[str]:
         f1 = d.gap_map_final["axes"][i]["by_frequency"]
         ax[0, i].loglog(f0["freq"][1:], f0["residual_psd"][1:], label="nominal residual")
         ax[0, i].loglog(f1["freq"][1:], f1["residual_psd"][1:], label="remainder (with effects)")
-        ax[0, i].loglog(f0["freq"][1:], f0["noise_psd"][1:], "k:", label="repeat-noise floor")
+        ax[0, i].loglog(f0["freq"][1:], f0["noise_psd"][1:], "k:",
+                        label={"repeats": "repeat-noise floor", "dwell": "noise floor (initial dwells)"}.get(
+                            d.noise[i].source, "noise floor (model residual)"))
         ax[0, i].set_xlabel("frequency [Hz]")
         ax[0, i].set_ylabel(f"axis {i}: PSD [m²/Hz]")
         ax[0, i].legend(fontsize=7)
