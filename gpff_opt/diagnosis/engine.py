@@ -210,6 +210,9 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
 
     # -- check every effect on withheld positions, leaving it out of the full model: an effect
     #    that does not shrink the withheld gap of its axis is rejected (order-independent)
+    # withheld residuals by component set: every fold refits the set on its training positions, so
+    # they depend on the set, not on the full-data estimates it starts from; kept across the
+    # rounds below (a removal refits the others, but their withheld fits are the same)
     cache: dict = {}
 
     def withheld_gap(comps):
@@ -246,7 +249,6 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         component_covariances(st, data, noise, run)
         res = residuals(data, run)
         final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
-        cache.clear()
     # -- where the remainder stays above the noise floor, a named effect must at least be a stable
     #    physical effect: the same parameters at every speed (a Chow test); else not attributed
     g_nominal = withheld_gap([]) if do_ladder else None
@@ -278,7 +280,6 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         component_covariances(st, data, noise, run)
         res = residuals(data, run)
         final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
-        cache.clear()
     # -- the ladder: nominal → recalibrated → + each effect, the most important first
     recal = [c for c in st.comps if c.status == "recalibration"]
     effects_order = sorted([c for c in st.comps if c.status != "recalibration"],

@@ -345,64 +345,111 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
             converged = True
             break
         improved_any = False
-        for attempt in range(8):
-            trial = state.copy()
-            pred = 0.0          # decrease of the SSE the linearised model predicts for the step
-            for i, (ks, J) in steps.items():
-                s = np.sqrt(np.sum(J * J, axis=0))
-                s = np.where(s > 0, s, 1.0)
-                Js = J / s
-                # Levenberg–Marquardt step: least squares of [J; √λ·I] Δ = [r; 0] (columns scaled)
-                A_aug = np.vstack([Js, math.sqrt(lam[i]) * np.eye(Js.shape[1])])
-                b_aug = np.concatenate([rw[i], np.zeros(Js.shape[1])])
-                dp = np.linalg.lstsq(A_aug, b_aug, rcond=None)[0] / s
-                off = 0
-                for k in ks:
-                    n = trial.comps[k].p.size
-                    new_p = trial.comps[k].cand.clip(trial.comps[k].p + dp[off:off + n])
-                    dp[off:off + n] = new_p - trial.comps[k].p          # the step actually taken
-                    trial.comps[k].p = new_p
-                    off += n
-                Jd = J @ dp
-                pred += float(2.0 * rw[i] @ Jd - Jd @ Jd) / noise[i].sigma_w2
-            tot_old = sum(sse.values())
-            if attempt == 0 and all(v <= 1e-1 for v in lam.values()) and it > 1 \
-                    and pred < 1e-3 + 1e-5 * max(0.0, tot_old - n_res):
-                # the (nearly undamped) step predicts no decrease worth a simulation: converged
-                converged = True
-                break
-            if not trial.valid():
-                for i in lam:
-                    lam[i] *= 10.0
-                continue
-            try:
-                run_t, res_t, rw_t, sse_t = evaluate(trial)
-            except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
-                for i in lam:
-                    lam[i] *= 10.0
-                continue
-            tot_new = sum(sse_t.values())
-            if tot_new <= tot_old:
-                rel = (tot_old - tot_new) / max(tot_old, 1e-300)
-                small_lam = all(v <= 1e-1 for v in lam.values())
-                state, run, res, rw, sse = trial, run_t, res_t, rw_t, sse_t
-                for i in lam:
-                    lam[i] = max(lam[i] / 10.0, 1e-9)
-                improved_any = True
-                # SSE is in units of the noise variance: a decrease far below one is no information;
-                # nor is one below 1e-5 of the misfit above the noise floor, whatever the damping (a
-                # misspecified model, SSE ≫ n: damped steps crawling along a valley of weakly
-                # determined parameters at 1e-6 of an SSE of 1e12 change nothing that is reported)
-                if (small_lam and (rel < tol or tot_old - tot_new < 1e-3)) \
-                        or tot_old - tot_new < 1e-5 * max(0.0, tot_old - n_res):
+        pred0 = 0.0
+        for jacobian in ("linearised", "finite-difference"):
+            if jacobian == "finite-difference":
+                # the linearised Jacobian (rigid-body loop) can point the wrong way where the
+                # model's own dynamics matter (a resonance near the bandwidth): when its step
+                # promised ≥ 1 % of the SSE and no damping made it deliver, the exact Jacobian
+                # by forward differences of the simulation (n_params simulations)
+                if not pred0 > 1e-2 * sum(sse.values()):
+                    break
+                steps = _fd_jacobians(state, steps, rw, evaluate)
+                if steps is None:
+                    break
+                lam = {i: 1e-3 for i in axes}
+            for attempt in range(8):
+                trial = state.copy()
+                pred = 0.0          # decrease of the SSE the linearised model predicts for the step
+                for i, (ks, J) in steps.items():
+                    s = np.sqrt(np.sum(J * J, axis=0))
+                    s = np.where(s > 0, s, 1.0)
+                    Js = J / s
+                    # Levenberg–Marquardt step: least squares of [J; √λ·I] Δ = [r; 0] (columns scaled)
+                    A_aug = np.vstack([Js, math.sqrt(lam[i]) * np.eye(Js.shape[1])])
+                    b_aug = np.concatenate([rw[i], np.zeros(Js.shape[1])])
+                    dp = np.linalg.lstsq(A_aug, b_aug, rcond=None)[0] / s
+                    off = 0
+                    for k in ks:
+                        n = trial.comps[k].p.size
+                        new_p = trial.comps[k].cand.clip(trial.comps[k].p + dp[off:off + n])
+                        dp[off:off + n] = new_p - trial.comps[k].p          # the step actually taken
+                        trial.comps[k].p = new_p
+                        off += n
+                    Jd = J @ dp
+                    pred += float(2.0 * rw[i] @ Jd - Jd @ Jd) / noise[i].sigma_w2
+                tot_old = sum(sse.values())
+                if attempt == 0 and jacobian == "linearised":
+                    pred0 = pred
+                if attempt == 0 and all(v <= 1e-1 for v in lam.values()) and it > 1 \
+                        and 0.0 <= pred < 1e-3 + 1e-5 * max(0.0, tot_old - n_res):
+                    # the (nearly undamped) step predicts no decrease worth a simulation: converged
+                    # (a negative prediction is a step cut by the parameter bounds: tried as usual)
                     converged = True
+                    break
+                if not trial.valid():
+                    for i in lam:
+                        lam[i] *= 10.0
+                    continue
+                try:
+                    run_t, res_t, rw_t, sse_t = evaluate(trial)
+                except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
+                    for i in lam:
+                        lam[i] *= 10.0
+                    continue
+                tot_new = sum(sse_t.values())
+                if tot_new <= tot_old:
+                    rel = (tot_old - tot_new) / max(tot_old, 1e-300)
+                    small_lam = all(v <= 1e-1 for v in lam.values())
+                    state, run, rw, sse = trial, run_t, rw_t, sse_t
+                    for i in lam:
+                        lam[i] = max(lam[i] / 10.0, 1e-9)
+                    improved_any = True
+                    # SSE is in units of the noise variance: a decrease far below one is no information;
+                    # nor is one below 1e-5 of the misfit above the noise floor, whatever the damping (a
+                    # misspecified model, SSE ≫ n: damped steps crawling along a valley of weakly
+                    # determined parameters at 1e-6 of an SSE of 1e12 change nothing that is reported)
+                    if (small_lam and (rel < tol or tot_old - tot_new < 1e-3)) \
+                            or tot_old - tot_new < 1e-5 * max(0.0, tot_old - n_res):
+                        converged = True
+                    break
+                for i in lam:
+                    lam[i] *= 10.0
+            if improved_any or converged:
                 break
-            for i in lam:
-                lam[i] *= 10.0
         if converged or not improved_any:
             converged = converged or not improved_any
             break
     return state, run, FitInfo(it, sse, converged)
+
+
+
+def _fd_jacobians(state: ModelState, steps: dict, rw: dict, evaluate) -> dict | None:
+    """Forward-difference Jacobians J = −∂ε_w/∂p of the free parameters per axis (None if a
+    perturbed model does not simulate)."""
+    out = {}
+    for i, (ks, J) in steps.items():
+        cols = []
+        for k in ks:
+            p0 = state.comps[k].p
+            for j in range(p0.size):
+                h = 1e-6 * max(abs(float(p0[j])), 1e-3)
+                pert = state.copy()
+                pp = p0.copy()
+                pp[j] += h
+                pert.comps[k].p = pp
+                if not pert.valid():
+                    pp[j] -= 2.0 * h
+                    h = -h
+                    if not pert.valid():
+                        return None
+                try:
+                    _, _, rw_p, _ = evaluate(pert)
+                except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
+                    return None
+                cols.append((rw[i] - rw_p[i]) / h)
+        out[i] = (ks, np.column_stack(cols))
+    return out
 
 
 def component_covariances(state: ModelState, data: TrialData, noise: Sequence[AxisNoise], run: ModelRun,
@@ -827,12 +874,13 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: no start of the fit simulates")
             continue
         cand_state, cand_run, info = min(fits, key=lambda t: sum(t[2].sse.values()))
-        if len(fits) > 1 and not info.converged:
+        sse_now = _whitened_sse(data, run, noise[axis])
+        if len(fits) > 1 and (not info.converged or not sum(info.sse.values()) < sse_now):
             try:
-                cand_state, cand_run, info = gauss_newton(cand_state, data, noise, axes=[axis])
+                # 10 iterations: every component is refitted jointly once the selection ends
+                cand_state, cand_run, info = gauss_newton(cand_state, data, noise, axes=[axis], max_iter=10)
             except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
                 pass
-        sse_now = _whitened_sse(data, run, noise[axis])
         if not sum(info.sse.values()) < sse_now:
             # the linearised screen promised a decrease the exact model does not deliver
             done.add(best.cand.key)
