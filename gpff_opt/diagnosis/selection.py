@@ -7,6 +7,10 @@ problem ε ≈ J Δp with J = A·S·G0·∂w/∂p (A the prewhitening filter, S�
 model's linear loop, ∂w/∂p from the candidates' regressors of the model's own motion).  So the
 estimates converge to those of the exact model, and the regressors never use the measured,
 noise-correlated closed-loop signals (no closed-loop bias of least squares on the input).
+Where that rigid-body Jacobian misleads (a resonance near the bandwidth: the step promised a
+decrease no damping delivers) the step is retried with the forward-difference Jacobian of the
+simulation.  The fit stops when the undamped step predicts a decrease below 10⁻³ σ² (plus 10⁻⁵
+of the misfit above the noise floor, for a misspecified model) — without simulating it.
 
 Screening (:func:`screen`) scores a candidate on the current residual with the linearised
 model: its nonlinear parameters are scanned on a grid and refined (a pitch in two stages,
