@@ -333,6 +333,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
     run, res, rw, sse = evaluate(state)
     n_res = max(1, int(np.count_nonzero(fm)) * len(axes))     # residual samples in the SSE
     lam = {i: 1e-3 for i in axes}
+    crawl = 0           # accepted steps in a row whose decrease is below the misfit threshold
     it = 0
     converged = False
     for it in range(1, max_iter + 1):
@@ -354,9 +355,10 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
             if jacobian == "finite-difference":
                 # the linearised Jacobian (rigid-body loop) can point the wrong way where the
                 # model's own dynamics matter (a resonance near the bandwidth): when its step
-                # promised ≥ 1 % of the SSE and no damping made it deliver, the exact Jacobian
+                # promised more than 10 σ² + 1 % of the misfit above the noise floor and no
+                # damping made it deliver, the exact Jacobian
                 # by forward differences of the simulation (n_params simulations)
-                if not pred0 > 1e-2 * sum(sse.values()):
+                if not pred0 > 10.0 + 1e-2 * max(0.0, sum(sse.values()) - n_res):
                     break
                 steps = _fd_jacobians(state, steps, rw, evaluate)
                 if steps is None:
@@ -410,11 +412,12 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
                         lam[i] = max(lam[i] / 10.0, 1e-9)
                     improved_any = True
                     # SSE is in units of the noise variance: a decrease far below one is no information;
-                    # nor is one below 1e-5 of the misfit above the noise floor, whatever the damping (a
-                    # misspecified model, SSE ≫ n: damped steps crawling along a valley of weakly
-                    # determined parameters at 1e-6 of an SSE of 1e12 change nothing that is reported)
-                    if (small_lam and (rel < tol or tot_old - tot_new < 1e-3)) \
-                            or tot_old - tot_new < 1e-5 * max(0.0, tot_old - n_res):
+                    # nor is one below 1e-5 of the misfit above the noise floor (a misspecified model,
+                    # SSE ≫ n) once the steps are undamped, or in three damped steps in a row (a crawl
+                    # along a valley of weakly determined parameters at 1e-6 of an SSE of 1e12)
+                    dec, thr_mis = tot_old - tot_new, 1e-5 * max(0.0, tot_old - n_res)
+                    crawl = crawl + 1 if dec < thr_mis else 0
+                    if (small_lam and (rel < tol or dec < 1e-3 or dec < thr_mis)) or crawl >= 3:
                         converged = True
                     break
                 for i in lam:
@@ -879,7 +882,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             continue
         cand_state, cand_run, info = min(fits, key=lambda t: sum(t[2].sse.values()))
         sse_now = _whitened_sse(data, run, noise[axis])
-        if len(fits) > 1 and (not info.converged or not sum(info.sse.values()) < sse_now):
+        if len(best.starts) > 1 and (not info.converged or not sum(info.sse.values()) < sse_now):
             try:
                 # 10 iterations: every component is refitted jointly once the selection ends
                 cand_state, cand_run, info = gauss_newton(cand_state, data, noise, axes=[axis], max_iter=10)
