@@ -357,3 +357,41 @@ def test_theta_analysis_finds_the_departing_parameter_and_its_period(nominal):
     assert acc["model"] == pytest.approx(2.0) and vel["model"] == pytest.approx(10.0)
     assert acc["departs"] and not vel["departs"]
     assert abs(acc["dominant_period"] - pitch) / pitch < 0.1
+
+
+def test_welch_psd_uses_every_series_on_one_grid():
+    from scipy import signal
+
+    from gpff_opt.diagnosis.residual import welch_psd
+
+    rng = np.random.default_rng(5)
+    Ts = 1e-3
+    a, b = 2.0 * rng.standard_normal(200), 2.0 * rng.standard_normal(1000)   # a shorter than 256
+    f, p = welch_psd([a, b], Ts)
+    fa, pa = signal.welch(a, fs=1 / Ts, nperseg=200, detrend=False)
+    fb, pb = signal.welch(b, fs=1 / Ts, nperseg=200, detrend=False)
+    np.testing.assert_allclose(f, fa)
+    np.testing.assert_allclose(p, (200 * pa + 1000 * pb) / 1200, rtol=1e-12)
+    # white noise of variance 4: one-sided PSD 2·4·Ts
+    assert np.median(p[1:-1]) == pytest.approx(8 * Ts, rel=0.2)
+
+
+def test_initial_dwell_ends_where_the_reference_or_the_feedforward_starts():
+    from gpff_opt.diagnosis.residual import _initial_dwell
+    from gpff_opt.plant.trial import TrialRecord
+
+    nominal = sy.test_machine(1)
+    cond = sy.design(nominal, np.array([[0.05]]), speeds=(0.2,), a_max=15.0, distance=0.012, n_samples=1400,
+                     lead_in=0.04)[0]
+    k_move = int(np.flatnonzero(np.abs(np.diff(cond.r[:, 0])) > 0)[0])
+    f_lead = np.roll(cond.f, -50, axis=0)             # a feedforward that leads the reference by 50 samples
+    f_lead[-50:] = 0.0
+    recs = [TrialRecord(r=cond.r, f=f, e=np.zeros_like(cond.r), position=cond.position, Ts=nominal.Ts)
+            for f in (cond.f, f_lead)]
+    data = TrialData(recs, nominal)
+    blocks = [np.arange(b.N, dtype=float)[:, None, None] * np.ones((1, b.n_b, 1)) for b in data.batches]
+    seg = _initial_dwell(data, blocks, 0, 16)
+    lengths = sorted(s.shape[0] for s in seg)
+    k_f = int(np.flatnonzero(np.abs(f_lead[:, 0]) > 0)[0])
+    assert lengths[1] <= k_move + 1 and lengths[1] >= 0.9 * 0.04 / nominal.Ts
+    assert lengths[0] == k_f <= lengths[1] - 40

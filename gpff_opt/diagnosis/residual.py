@@ -222,15 +222,17 @@ def _acov(series: Sequence[np.ndarray], max_lag: int) -> tuple[np.ndarray, int]:
 
 
 def welch_psd(series: Sequence[np.ndarray], Ts: float, nperseg: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """Average one-sided PSD (units²/Hz) of several series (Welch, Hann window)."""
+    """Average one-sided PSD (units²/Hz) of several series (Welch, Hann window; one segment length,
+    at most ``nperseg`` and at most the shortest series, so every series counts on one grid)."""
+    series = [np.asarray(s, float) for s in series if np.asarray(s).shape[0] > 0]
+    if not series:
+        return np.zeros(0), np.zeros(0)
+    nps = min(nperseg, min(s.shape[0] for s in series))
     acc, w, f = None, 0, None
     for s in series:
-        nps = min(nperseg, s.shape[0])
         f_s, p = signal.welch(s, fs=1.0 / Ts, nperseg=nps, detrend=False)
         if acc is None:
             acc, f = np.zeros_like(p), f_s
-        if p.shape != acc.shape:
-            continue
         acc += p * s.shape[0]
         w += s.shape[0]
     return f, acc / max(w, 1)
@@ -310,7 +312,10 @@ def _initial_dwell(data: TrialData, blocks: Sequence[np.ndarray], axis: int, min
     for b, blk in zip(data.batches, blocks):
         if b.phases is None:
             continue
-        rest = np.all(b.phases == 0, axis=2)                  # (N, n_b): every axis at rest
+        # every axis at rest: reference in its dwell phase and the feedforward not yet changing
+        # (a feedforward that leads the reference moves the machine before r does)
+        f_tol = 1e-9 * max(float(np.max(np.abs(b.f))), 1e-300)
+        rest = np.all(b.phases == 0, axis=2) & np.all(np.abs(b.f - b.f[:1]) <= f_tol, axis=2)
         for j in range(b.n_b):
             k = int(np.argmin(rest[:, j])) if not np.all(rest[:, j]) else b.N
             if k >= min_len:
