@@ -874,11 +874,11 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         if not fits:
             done.add(best.cand.key)
             rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis,
-                             "reason": "the model with it does not simulate from any start (diverges or is unstable)"})
+                             "reason": "no start of the nonlinear fit is a valid model that simulates (invalid, unstable or divergent)"})
             steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False,
-                                       "no start of the nonlinear fit simulates"))
+                                       "no start of the nonlinear fit is a valid model that simulates"))
             if progress:
-                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: no start of the fit simulates")
+                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: no start of the fit is a valid model that simulates")
             continue
         cand_state, cand_run, info = min(fits, key=lambda t: sum(t[2].sse.values()))
         sse_now = _whitened_sse(data, run, noise[axis])
