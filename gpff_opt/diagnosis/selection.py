@@ -827,7 +827,9 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         # effects may be mixed and the best single one can be a wrong compromise (or none
         # generalises alone); score the leading candidates by the best withheld score each
         # reaches together with a partner
-        if lookahead and len(sig) >= 2 and (best is None or best.dsse < 0.95 * excess_w):
+        # (only while there is room for the partner: n_acc + 2 ≤ max_effects)
+        if lookahead and n_acc + 2 <= max_effects and len(sig) >= 2 \
+                and (best is None or best.dsse < 0.95 * excess_w):
             la = _look_ahead(sig, eligible, state, data, run, noise, axis, s2)
             if la is not None:
                 # the best single candidate keeps its place unless another seed's pair is clearly
