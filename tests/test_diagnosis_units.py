@@ -395,3 +395,21 @@ def test_initial_dwell_ends_where_the_reference_or_the_feedforward_starts():
     k_f = int(np.flatnonzero(np.abs(f_lead[:, 0]) > 0)[0])
     assert lengths[1] <= k_move + 1 and lengths[1] >= 0.9 * 0.04 / nominal.Ts
     assert lengths[0] == k_f <= lengths[1] - 40
+
+
+@pytest.mark.parametrize("mask", [[], [0], [1], [1, 1, 0, 1], [0, 1, 1, 1, 0, 0, 1, 0, 1, 1]])
+def test_true_runs_matches_a_plain_scan(mask):
+    from gpff_opt.diagnosis.residual import true_runs
+
+    m = np.array(mask, bool)
+    want, k = [], 0
+    while k < m.size:                      # the plain scan the helper replaces
+        if m[k]:
+            j = k
+            while j + 1 < m.size and m[j + 1]:
+                j += 1
+            want.append((k, j))
+            k = j + 1
+        else:
+            k += 1
+    assert true_runs(m) == want

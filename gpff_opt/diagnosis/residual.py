@@ -221,6 +221,12 @@ def _acov(series: Sequence[np.ndarray], max_lag: int) -> tuple[np.ndarray, int]:
     return c / max(n, 1), n
 
 
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(first, last) index of every run of consecutive True values in a 1-D boolean ``mask``."""
+    d = np.diff(np.concatenate([[0], np.asarray(mask, bool).astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1).tolist(), (np.flatnonzero(d == -1) - 1).tolist()))
+
+
 def welch_psd(series: Sequence[np.ndarray], Ts: float, nperseg: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """Average one-sided PSD (units²/Hz) of several series (Welch, Hann window; one segment length,
     at most ``nperseg`` and at most the shortest series, so every series counts on one grid)."""
@@ -523,18 +529,9 @@ def gap_map(data: TrialData, resid: Sequence[np.ndarray], noise: Sequence[AxisNo
         pn = np.interp(f, nz.freq, nz.psd) if nz.freq.size else np.zeros_like(f)
         ratio = p / np.maximum(pn, 1e-300)
         above = ratio > 2.0
-        bands = []
-        k = 0
-        while k < f.size:
-            if above[k]:
-                j = k
-                while j + 1 < f.size and above[j + 1]:
-                    j += 1
-                exc = float(np.sum(np.maximum(p[k:j + 1] - pn[k:j + 1], 0.0)))
-                bands.append({"f_low": float(f[k]), "f_high": float(f[j]), "excess_psd_sum": exc})
-                k = j + 1
-            else:
-                k += 1
+        bands = [{"f_low": float(f[k]), "f_high": float(f[j]),
+                  "excess_psd_sum": float(np.sum(np.maximum(p[k:j + 1] - pn[k:j + 1], 0.0)))}
+                 for k, j in true_runs(above)]
         tot_exc = sum(b["excess_psd_sum"] for b in bands)
         for b in bands:
             b["share"] = b["excess_psd_sum"] / tot_exc if tot_exc > 0 else 0.0

@@ -214,12 +214,20 @@ def _whiten_flat(resid, noise: AxisNoise, axis: int, data: TrialData | None = No
     return np.concatenate(parts)
 
 
-def _whitened_sse(data: TrialData, run: ModelRun, noise: AxisNoise) -> float:
-    """Whitened, weighted SSE of one axis' residual (units of σ_w², as in :func:`gauss_newton`)."""
-    r = _whiten_flat(residuals(data, run), noise, noise.axis, data)
+def _whitened_axis(data: TrialData, resid, noise: AxisNoise, fm: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Whitened, weighted residual of one axis (flat, rows ``fm``) and its SSE in units of σ_w²
+    (inf when it overflows)."""
+    r = _whiten_flat(resid, noise, noise.axis, data)
+    if fm is not None:
+        r = r[fm]
     with np.errstate(over="ignore", invalid="ignore"):
         v = float(r @ r) / noise.sigma_w2
-    return v if math.isfinite(v) else math.inf
+    return r, (v if math.isfinite(v) else math.inf)
+
+
+def _whitened_sse(data: TrialData, run: ModelRun, noise: AxisNoise) -> float:
+    """Whitened, weighted SSE of one axis' residual on all trials (as in :func:`gauss_newton`)."""
+    return _whitened_axis(data, residuals(data, run), noise)[1]
 
 
 def _flat_resid(data: TrialData, resid, filt: Filters, axis: int) -> np.ndarray:
@@ -323,14 +331,10 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
         sse = {}
         rw = {}
         for i in axes:
-            r = _whiten_flat(res, noise[i], i, data)[fm]
-            rw[i] = r
-            with np.errstate(over="ignore", invalid="ignore"):
-                v = float(r @ r) / noise[i].sigma_w2
-            sse[i] = v if math.isfinite(v) else math.inf
-        return run, res, rw, sse
+            rw[i], sse[i] = _whitened_axis(data, res, noise[i], fm)
+        return run, rw, sse
 
-    run, res, rw, sse = evaluate(state)
+    run, rw, sse = evaluate(state)
     n_res = max(1, int(np.count_nonzero(fm)) * len(axes))     # residual samples in the SSE
     lam = {i: 1e-3 for i in axes}
     crawl = 0           # accepted steps in a row whose decrease is below the misfit threshold
@@ -398,7 +402,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
                         lam[i] *= 10.0
                     continue
                 try:
-                    run_t, res_t, rw_t, sse_t = evaluate(trial)
+                    run_t, rw_t, sse_t = evaluate(trial)
                 except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
                     for i in lam:
                         lam[i] *= 10.0
@@ -451,7 +455,7 @@ def _fd_jacobians(state: ModelState, steps: dict, rw: dict, evaluate) -> dict | 
                     if not pert.valid():
                         return None
                 try:
-                    _, _, rw_p, _ = evaluate(pert)
+                    _, rw_p, _ = evaluate(pert)
                 except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
                     return None
                 cols.append((rw[i] - rw_p[i]) / h)
@@ -586,17 +590,9 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
         wald = float(beta @ linalg.pinv(Cz) @ beta)
     pval = float(stats.chi2.sf(wald, k + len(cand.nl_keys)))
     # withheld score: fit on the other folds, squared error on the withheld fold
-    fold = data.fold[data.flat_trial[fm]]
-    cv = 0.0
-    for f in range(data.n_folds):
-        tr, te = fold != f, fold == f
-        if not np.any(te) or not np.any(tr):
-            continue
-        b, _ = _lstsq(XZ[tr], eps[tr])
-        rr = eps[te] - XZ[te] @ b
-        cv += float(rr @ rr)
+    cv = cv_baseline(data, eps, XZ, s2, fm)
     contribution = Zp @ _lstsq(Zp, eps_p)[0]
-    out = ScreenResult(cand, eta, beta, d / s2, wald, k, pval, cv / s2, False, contribution)
+    out = ScreenResult(cand, eta, beta, d / s2, wald, k, pval, cv, False, contribution)
     extra = []
     for e2 in starts[1:]:
         Z2 = columns(e2)
@@ -668,6 +664,8 @@ def _periodic_scan(cand, data: TrialData, columns, dsse_of, Q, eps_p, fm) -> lis
 
 
 def cv_baseline(data: TrialData, eps: np.ndarray, X: np.ndarray, s2: float, fm: np.ndarray | None = None) -> float:
+    """Withheld SSE (units of ``s2``) of regressing ``eps`` on ``X``: fit on the other folds,
+    squared error on each withheld fold (no columns: the residual itself)."""
     fm = np.ones(data.n_flat, bool) if fm is None else fm
     fold = data.fold[data.flat_trial[fm]]
     cv = 0.0
@@ -873,14 +871,18 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                                          max_iter=start_iter if len(best.starts) > 1 else 20))
             except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
                 continue        # this start does not simulate: try the next one
-        if not fits:
+        def reject(reason: str, step_reason: str, said: str, **extra) -> None:
+            """The chosen candidate is not accepted: recorded (rejected, steps, progress) and done."""
             done.add(best.cand.key)
-            rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis,
-                             "reason": "no start of the nonlinear fit is a valid model that simulates (invalid, unstable or divergent)"})
-            steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False,
-                                       "no start of the nonlinear fit is a valid model that simulates"))
+            rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis, "reason": reason, **extra})
+            steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False, step_reason))
             if progress:
-                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: no start of the fit is a valid model that simulates")
+                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: {said}")
+
+        if not fits:
+            reject("no start of the nonlinear fit is a valid model that simulates (invalid, unstable or divergent)",
+                   "no start of the nonlinear fit is a valid model that simulates",
+                   "no start of the fit is a valid model that simulates")
             continue
         cand_state, cand_run, info = min(fits, key=lambda t: sum(t[2].sse.values()))
         sse_now = _whitened_sse(data, run, noise[axis])
@@ -892,25 +894,14 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 pass
         if not sum(info.sse.values()) < sse_now:
             # the linearised screen promised a decrease the exact model does not deliver
-            done.add(best.cand.key)
-            rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis,
-                             "reason": "the nonlinear fit does not improve on the current model"})
-            steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False,
-                                       "the nonlinear fit does not improve on the current model"))
-            if progress:
-                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: the nonlinear fit does not "
-                         "improve on the current model")
+            why = "the nonlinear fit does not improve on the current model"
+            reject(why, why, why)
             continue
         fitted_comp = next(c for c in cand_state.comps if c.cand is best.cand)
         ok_phys, why = best.cand.plausible(fitted_comp.p)
         if not ok_phys:
-            done.add(best.cand.key)
-            rejected.append({"name": best.cand.name, "key": best.cand.key, "axis": axis, "reason": why,
-                             "parameters": best.cand.physical(fitted_comp.p, None)[0]})
-            steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, False,
-                                       f"not physical after the nonlinear fit: {why}"))
-            if progress:
-                progress(f"axis {axis}: step {step}: {best.cand.key} not accepted: {why}")
+            reject(why, f"not physical after the nonlinear fit: {why}", why,
+                   parameters=best.cand.physical(fitted_comp.p, None)[0])
             continue
         state, run = cand_state, cand_run
         done.add(best.cand.key)

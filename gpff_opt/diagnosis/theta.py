@@ -19,6 +19,7 @@ from scipy import signal
 
 from .data import TrialData
 from .model import MachineModel
+from .residual import true_runs
 
 __all__ = ["theta_analysis"]
 
@@ -82,17 +83,7 @@ def theta_analysis(data: TrialData, nominal: MachineModel, fitted: MachineModel,
             dep = np.abs(mean - th_nom[j]) > 2.0 * np.maximum(std, 1e-300)
             entry["departs"] = bool(np.any(dep))
             entry["max_relative_departure"] = float(np.max(np.abs(mean - th_nom[j])) / max(abs(th_nom[j]), 1e-300))
-            ranges = []
-            k = 0
-            while k < grid.size:
-                if dep[k]:
-                    m = k
-                    while m + 1 < grid.size and dep[m + 1]:
-                        m += 1
-                    ranges.append([float(grid[k]), float(grid[m])])
-                    k = m + 1
-                else:
-                    k += 1
+            ranges = [[float(grid[k]), float(grid[m])] for k, m in true_runs(dep)]
             entry["departure_ranges"] = ranges
         # spatial period of the variation (the paper's magnet-pitch reading of Fig. 7)
         yy = mean - np.mean(mean)
