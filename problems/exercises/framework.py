@@ -53,7 +53,7 @@ import numpy as np
 __all__ = [
     "Outcome", "Step", "StepResult", "CheckReport", "Context", "StudentOutputError", "run_steps",
     "student_source", "load_student", "make_template", "percent_cells", "make_notebook",
-    "notebook_code", "execute_notebook", "call", "as_array", "rel_diff", "fmt",
+    "notebook_code", "execute_notebook", "call", "as_array", "rel_diff", "fmt", "random_mass_damper",
 ]
 
 BEGIN = "### BEGIN SOLUTION"
@@ -266,6 +266,34 @@ def fmt(x: Any, digits: int = 4) -> str:
     if a.ndim == 0:
         return f"{float(a):.{digits}g}"
     return "[" + ", ".join(f"{v:.{digits}g}" for v in a.reshape(-1)) + "]"
+
+
+# ---------------------------------------------------------------------------------- checker inputs
+def random_mass_damper(rng: np.random.Generator) -> tuple:
+    """A mass–damper a checker draws from ``rng`` (exercises 2 and 3): true and nominal loops.
+
+    Mass 1.5–3 kg and damping 5–15 N·s/m; the nominal model is off by a factor 0.8–1.25 in mass
+    and 0.6–1.4 in damping; PID + low-pass at 100 Hz, Ts = 0.1 ms; a back-and-forth move of
+    3–6 mm; basis velocity + acceleration.
+
+    Returns
+    -------
+    ref, true, nominal, basis, psi, m, d
+        The reference, the true and nominal :class:`~gpff_opt.plant.ClosedLoop`, the basis, its
+        values on ``ref`` and the true mass (kg) and damping (N·s/m).
+    """
+    from gpff_opt.plant import ClosedLoop, mass_damper, pid_lowpass
+    from gpff_opt.reference import acceleration, back_and_forth, velocity
+
+    Ts = 1e-4
+    m, d = float(rng.uniform(1.5, 3.0)), float(rng.uniform(5.0, 15.0))
+    ref = back_and_forth(float(rng.uniform(3e-3, 6e-3)), v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=Ts,
+                         dwell=0.01)
+    C = pid_lowpass(100.0, 2.0, Ts)
+    true = ClosedLoop(mass_damper(m, d, Ts), C)
+    nominal = ClosedLoop(mass_damper(m * float(rng.uniform(0.8, 1.25)), d * float(rng.uniform(0.6, 1.4)), Ts), C)
+    basis = velocity(0) + acceleration(0)
+    return ref, true, nominal, basis, basis.evaluate(ref), m, d
 
 
 # ---------------------------------------------------------------------------------- loading

@@ -10,11 +10,10 @@ import math
 
 import numpy as np
 
-from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
-from gpff_opt.reference import acceleration, back_and_forth, velocity
+from gpff_opt.plant import LinearTrial
 from gpff_opt.tuning import ILCBFProblem, QuadraticProgram, Status, available_solvers, filter_basis
 
-from ..framework import Outcome, Step, as_array, call, fmt, rel_diff
+from ..framework import Outcome, Step, as_array, call, fmt, random_mass_damper, rel_diff
 
 DEFAULT_SEED = 3003
 
@@ -54,15 +53,7 @@ def _force_limited_oracle(Phi, Psi, e, th, f_max):
 
 
 def _setup(rng):
-    Ts = 1e-4
-    m, d = float(rng.uniform(1.5, 3.0)), float(rng.uniform(5.0, 15.0))
-    ref = back_and_forth(float(rng.uniform(3e-3, 6e-3)), v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=Ts,
-                         dwell=0.01)
-    C = pid_lowpass(100.0, 2.0, Ts)
-    true = ClosedLoop(mass_damper(m, d, Ts), C)
-    nominal = ClosedLoop(mass_damper(m * float(rng.uniform(0.8, 1.25)), d * float(rng.uniform(0.6, 1.4)), Ts), C)
-    basis = velocity(0) + acceleration(0)
-    psi = basis.evaluate(ref)
+    ref, true, nominal, basis, psi, _, _ = random_mass_damper(rng)
     Phi = filter_basis(nominal, psi)[:, 0, :]
     e0 = LinearTrial(true, ref.r)(np.zeros((psi.n_samples, 1))).e[:, 0]
     return ref, true, nominal, basis, psi, Phi, e0

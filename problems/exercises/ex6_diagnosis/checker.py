@@ -78,7 +78,6 @@ def _mass_profile(params, x, center=None, half=None):
 def _param_error(name, truth_params, params, trials):
     """Relative error of the key parameter (for a position-dependent mass: of the profile's
     variation over the measured start positions, its mean removed)."""
-    key = mc.EFFECTS[name][0]
     if name == "position_dependent_mass":
         pos = np.array([r.position[0] for r in trials])
         x = np.linspace(pos.min(), pos.max(), 101)
