@@ -7,11 +7,12 @@ step is built once per structure (nominal axes + which candidates, in order) wit
 parameter vector θ as a symbolic input, mapped over time (``mapaccum``) and over the trials of
 a batch (``map``), and then called with numbers.
 
-The step is the one of :mod:`gpff_opt.plant.simulator` (same equations, same evaluation of
-every effect term at the previous sample, the same exact solution of the algebraic loop), so
-a model built with :meth:`~gpff_opt.diagnosis.selection.ModelState.build` and simulated by
-:class:`TrialSimulator` gives the same trials to rounding (checked in the tests).  The
-sensor noise input is dropped (model runs are noise-free).
+The step is the one of :mod:`gpff_opt.plant.simulator`
+(:func:`~gpff_opt.plant.simulator.symbolic_step`: the same code, every effect term evaluated at
+the previous sample, the same exact solution of the algebraic loop), so a model built with
+:meth:`~gpff_opt.diagnosis.selection.ModelState.build` and simulated by :class:`TrialSimulator`
+gives the same trials to rounding (checked in the tests).  The sensor noise input is dropped
+(model runs are noise-free).
 """
 
 from __future__ import annotations
@@ -20,7 +21,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..plant.effects import CASADI_OPS, Effect, EffectTerms, StepContext
+from ..plant.effects import Effect, EffectTerms, StepContext
+from ..plant.simulator import symbolic_step
 
 __all__ = ["SymEffect", "CompiledSim"]
 
@@ -80,66 +82,10 @@ class CompiledSim:
         n_eff = [[int(e.n_states) for e in s.effects] for s in specs]
         nx = 4 * n + sum(n_xc) + sum(sum(k) for k in n_eff)
         self.nx, self.n_xc, self.n_eff = nx, n_xc, n_eff
-        X = ca.SX.sym("X", nx)
-        p = ca.SX.sym("p", 2 * n)
-        X0 = ca.SX.sym("x0", n)
-        y = [X[i] for i in range(n)]
-        v = [X[n + i] for i in range(n)]
-        a = [X[2 * n + i] for i in range(n)]
-        u_prev = [X[3 * n + i] for i in range(n)]
-        o = 4 * n
-        xc = []
-        for k in n_xc:
-            xc.append(X[o:o + k])
-            o += k
-        est = []
-        for ns in n_eff:
-            row = []
-            for k in ns:
-                row.append([X[o + j] for j in range(k)])
-                o += k
-            est.append(row)
-        x_abs = [X0[i] + y[i] for i in range(n)]
-        x0 = [X0[i] for i in range(n)]
-        r = [p[i] for i in range(n)]
-        f = [p[n + i] for i in range(n)]
-        y_new, v_new, a_new, u_new, xc_new = [], [], [], [], []
-        for i, s in enumerate(specs):
-            terms = EffectTerms()
-            for eff, st in zip(s.effects, est[i]):
-                ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=st, Ts=Ts, ops=CASADI_OPS)
-                terms = terms + eff.terms(ctx)
-            m = (s.mass - s.m2) * (1.0 + terms.mass)
-            d = ca.fmax(s.damping, 0.0) + terms.damping
-            kf = s.gain * (1.0 + terms.gain)
-            den = m / Ts + d
-            av = kf / den
-            bv = (m * v[i] / Ts - terms.force) / den
-            alpha, beta = Ts * av, y[i] + Ts * bv
-            A, B, C, D = ctrls[i]
-            dc = float(D[0, 0])
-            fb = ca.mtimes(ca.DM(C), xc[i]) if n_xc[i] else 0.0
-            u_i = (f[i] + fb + dc * (r[i] - beta)) / (1.0 + dc * alpha)
-            v_i = av * u_i + bv
-            y_i = y[i] + Ts * v_i
-            e_c = r[i] - y_i
-            if n_xc[i]:
-                xc_new.append(ca.mtimes(ca.DM(A), xc[i]) + ca.DM(B) * e_c)
-            y_new.append(y_i)
-            v_new.append(v_i)
-            a_new.append((v_i - v[i]) / Ts)
-            u_new.append(u_i)
-        st_new = []
-        x_abs_new = [X0[i] + y_new[i] for i in range(n)]
-        for i, s in enumerate(specs):
-            for eff, st, k in zip(s.effects, est[i], n_eff[i]):
-                if k == 0:
-                    continue
-                prev = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=st, Ts=Ts, ops=CASADI_OPS)
-                new = StepContext(axis=i, x=x_abs_new, v=v_new, a=a_new, u=u_new, x0=x0, state=st, Ts=Ts,
-                                  ops=CASADI_OPS)
-                st_new.extend(list(eff.next_state(prev, new)))
-        Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new)
+        # the step of TrialSimulator (no noise input), with the masses of the specs: the moving
+        # mass without a flexible mode's second body, the damping clipped at zero
+        axes = [(s.mass - s.m2, ca.fmax(s.damping, 0.0), s.gain, s.effects) for s in specs]
+        X, p, X0, Xn, y_new, u_new = symbolic_step(axes, ctrls, Ts, n_eff, with_noise=False)
         # second output: only what the diagnosis reads (converting all states to numpy is slow)
         self._step = ca.Function("diag_step", [X, p, X0, th], [Xn, ca.vertcat(*y_new, *u_new)])
         self._maps: dict = {}

@@ -45,7 +45,7 @@ from .effects import CASADI_OPS, Effect, EffectTerms, StepContext
 from .lti import DiscreteTF, mass_damper
 from .trial import TrialRecord
 
-__all__ = ["AxisPlant", "TrialSimulator"]
+__all__ = ["AxisPlant", "TrialSimulator", "symbolic_step"]
 
 
 @dataclass(frozen=True)
@@ -129,74 +129,8 @@ class _Machine:
             return self._step
         import casadi as ca
 
-        n, Ts = self.n_axes, self.Ts
-        X = ca.SX.sym("X", self.nx)
-        p = ca.SX.sym("p", 3 * n)
-        X0 = ca.SX.sym("x0", n)
-        y = [X[i] for i in range(n)]
-        v = [X[n + i] for i in range(n)]
-        a = [X[2 * n + i] for i in range(n)]
-        u_prev = [X[3 * n + i] for i in range(n)]
-        off = 4 * n
-        xc = []
-        for k in self.n_xc:
-            xc.append(X[off:off + k])
-            off += k
-        est: list[list[Any]] = []
-        for ns in self.n_eff:
-            row = []
-            for k in ns:
-                row.append([X[off + j] for j in range(k)])
-                off += k
-            est.append(row)
-        x_abs = [X0[i] + y[i] for i in range(n)]
-        x0 = [X0[i] for i in range(n)]
-        r, f, noise = ([p[i] for i in range(n)], [p[n + i] for i in range(n)],
-                       [p[2 * n + i] for i in range(n)])
-
-        y_new, v_new, a_new, u_new, xc_new = [], [], [], [], []
-        for i, ax in enumerate(self.axes):
-            terms = EffectTerms()
-            for eff, s in zip(ax.effects, est[i]):
-                ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts,
-                                  ops=CASADI_OPS)
-                terms = terms + eff.terms(ctx)
-            m = ax.mass * (1.0 + terms.mass)
-            d = ax.damping + terms.damping
-            kf = ax.gain * (1.0 + terms.gain)
-            den = m / Ts + d
-            av = kf / den                                   # v(k) = av·u(k) + bv
-            bv = (m * v[i] / Ts - terms.force) / den
-            alpha, beta = Ts * av, y[i] + Ts * bv           # y(k) = beta + alpha·u(k)
-            A, B, C, D = self.ss[i]
-            dc = float(D[0, 0])
-            fb_free = ca.mtimes(ca.DM(C), xc[i]) if self.n_xc[i] else 0.0
-            u_i = (f[i] + fb_free + dc * (r[i] - noise[i] - beta)) / (1.0 + dc * alpha)
-            v_i = av * u_i + bv
-            y_i = y[i] + Ts * v_i
-            e_c = r[i] - noise[i] - y_i                     # measured error, controller input
-            if self.n_xc[i]:
-                xc_new.append(ca.mtimes(ca.DM(A), xc[i]) + ca.DM(B) * e_c)
-            y_new.append(y_i)
-            v_new.append(v_i)
-            a_new.append((v_i - v[i]) / Ts)
-            u_new.append(u_i)
-
-        st_new = []
-        x_abs_new = [X0[i] + y_new[i] for i in range(n)]
-        for i, ax in enumerate(self.axes):
-            for eff, s, k in zip(ax.effects, est[i], self.n_eff[i]):
-                if k == 0:
-                    continue
-                prev = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts,
-                                   ops=CASADI_OPS)
-                new = StepContext(axis=i, x=x_abs_new, v=v_new, a=a_new, u=u_new, x0=x0, state=s,
-                                  Ts=Ts, ops=CASADI_OPS)
-                nxt = list(eff.next_state(prev, new))
-                if len(nxt) != k:
-                    raise ShapeError(f"{type(eff).__name__}.next_state: expected {k} states, got {len(nxt)}")
-                st_new.extend(nxt)
-        Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new)
+        axes = [(ax.mass, ax.damping, ax.gain, ax.effects) for ax in self.axes]
+        X, p, X0, Xn, _, _ = symbolic_step(axes, self.ss, self.Ts, self.n_eff, with_noise=True)
         self._step = ca.Function("gpff_step", [X, p, X0], [Xn], ["X", "p", "x0"], ["X_next"])
         return self._step
 
@@ -359,3 +293,106 @@ class TrialSimulator:
         return rec
 
     run = __call__
+
+
+def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_states: Sequence[Sequence[int]],
+                  with_noise: bool = True) -> tuple:
+    """The symbolic (CasADi SX) closed-loop step of every axis: one sample of the plant with its
+    effects, solved exactly with the controller's direct feedthrough (module docstring).
+
+    Parameters
+    ----------
+    axes : sequence of (mass, damping, gain, effects)
+        Per axis; mass (kg), damping (N·s/m) and gain (N per unit input) may be symbolic.
+    ss : sequence of (A, B, C, D)
+        State-space realisation of every controller.
+    Ts : float
+        Sample time (s).
+    n_states : sequence of sequence of int
+        Number of states of every effect of every axis.
+    with_noise : bool
+        Whether p carries the measurement noise (p = [r; f; noise], else [r; f]).
+
+    Returns
+    -------
+    X, p, X0, X_next, y, u
+        The state, input and start-position symbols, the next state, and the new output and
+        plant input of every axis (lists of SX).
+
+    Raises
+    ------
+    ShapeError
+        If an effect's ``next_state`` returns another number of states than it declares.
+    """
+    import casadi as ca
+
+    n = len(axes)
+    n_xc = [A.shape[0] for A, _, _, _ in ss]
+    nx = 4 * n + sum(n_xc) + sum(sum(k) for k in n_states)
+    X = ca.SX.sym("X", nx)
+    p = ca.SX.sym("p", (3 if with_noise else 2) * n)
+    X0 = ca.SX.sym("x0", n)
+    y = [X[i] for i in range(n)]
+    v = [X[n + i] for i in range(n)]
+    a = [X[2 * n + i] for i in range(n)]
+    u_prev = [X[3 * n + i] for i in range(n)]
+    off = 4 * n
+    xc = []
+    for k in n_xc:
+        xc.append(X[off:off + k])
+        off += k
+    est: list[list[Any]] = []
+    for ns in n_states:
+        row = []
+        for k in ns:
+            row.append([X[off + j] for j in range(k)])
+            off += k
+        est.append(row)
+    x_abs = [X0[i] + y[i] for i in range(n)]
+    x0 = [X0[i] for i in range(n)]
+    r, f = [p[i] for i in range(n)], [p[n + i] for i in range(n)]
+    # the controller sees r − noise − y; without noise, r − y (no zero term in the expression)
+    r_meas = [p[i] - p[2 * n + i] for i in range(n)] if with_noise else r
+
+    y_new, v_new, a_new, u_new, xc_new = [], [], [], [], []
+    for i, (mass, damping, gain, effects) in enumerate(axes):
+        terms = EffectTerms()
+        for eff, s in zip(effects, est[i]):
+            ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts, ops=CASADI_OPS)
+            terms = terms + eff.terms(ctx)
+        m = mass * (1.0 + terms.mass)
+        d = damping + terms.damping
+        kf = gain * (1.0 + terms.gain)
+        den = m / Ts + d
+        av = kf / den                                   # v(k) = av·u(k) + bv
+        bv = (m * v[i] / Ts - terms.force) / den
+        alpha, beta = Ts * av, y[i] + Ts * bv           # y(k) = beta + alpha·u(k)
+        A, B, C, D = ss[i]
+        dc = float(D[0, 0])
+        fb_free = ca.mtimes(ca.DM(C), xc[i]) if n_xc[i] else 0.0
+        u_i = (f[i] + fb_free + dc * (r_meas[i] - beta)) / (1.0 + dc * alpha)
+        v_i = av * u_i + bv
+        y_i = y[i] + Ts * v_i
+        e_c = r_meas[i] - y_i                           # measured error, controller input
+        if n_xc[i]:
+            xc_new.append(ca.mtimes(ca.DM(A), xc[i]) + ca.DM(B) * e_c)
+        y_new.append(y_i)
+        v_new.append(v_i)
+        a_new.append((v_i - v[i]) / Ts)
+        u_new.append(u_i)
+
+    st_new = []
+    x_abs_new = [X0[i] + y_new[i] for i in range(n)]
+    for i, (_, _, _, effects) in enumerate(axes):
+        for eff, s, k in zip(effects, est[i], n_states[i]):
+            if k == 0:
+                continue
+            prev = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts, ops=CASADI_OPS)
+            new = StepContext(axis=i, x=x_abs_new, v=v_new, a=a_new, u=u_new, x0=x0, state=s, Ts=Ts,
+                              ops=CASADI_OPS)
+            nxt = list(eff.next_state(prev, new))
+            if len(nxt) != k:
+                raise ShapeError(f"{type(eff).__name__}.next_state: expected {k} states, got {len(nxt)}")
+            st_new.extend(nxt)
+    Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new)
+    return X, p, X0, Xn, y_new, u_new
