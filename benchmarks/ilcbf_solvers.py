@@ -42,6 +42,7 @@ from gpff_opt.reference.basis import acceleration, velocity  # noqa: E402
 from gpff_opt.reference.trajectory import back_and_forth  # noqa: E402
 from gpff_opt.tuning import ILCBFProblem, Status, available_solvers, get_solver  # noqa: E402
 from gpff_opt.tuning.ilcbf import filter_basis  # noqa: E402
+from problems.oracles import qp2d_over_polygon  # noqa: E402
 
 TS = 1e-4
 M_TRUE, D_TRUE, M_NOM, D_NOM = 2.0, 10.0, 2.4, 7.0
@@ -80,34 +81,11 @@ def reference_unconstrained(phi, e, theta_j):
 
 
 def reference_force_limited(phi, psi, e, theta_j, fmax):
-    from scipy.spatial import ConvexHull
-
+    """The exact force-limited update: ½θᵀPθ + qᵀθ over the polygon |Ψθ| ≤ f_max (qhull)."""
     A = phi.reshape(-1, phi.shape[2])
     c = e.reshape(-1) + A @ theta_j
-    P = 2 * A.T @ A
-    q = -2 * A.T @ c
-    pts = np.vstack([psi.values, -psi.values]) / fmax
-    hull = ConvexHull(pts)
-    G = pts[hull.vertices]  # the non-redundant rows: G θ ≤ 1
-    x_unc = np.linalg.solve(P, -q)
-    if np.all(G @ x_unc <= 1):
-        return x_unc
-    # the feasible polygon's vertices: intersections of consecutive hull facets' lines
-    best, best_val = None, np.inf
-    from scipy.spatial import HalfspaceIntersection
-
-    hs = HalfspaceIntersection(np.column_stack([G, -np.ones(len(G))]), np.zeros(2))
-    V = hs.intersections
-    vh = ConvexHull(V)
-    for i, j in vh.simplices:
-        a, b = V[i], V[j]
-        d = b - a
-        t = float(np.clip(-(d @ (P @ a + q)) / (d @ P @ d), 0, 1))
-        x = a + t * d
-        val = 0.5 * x @ P @ x + q @ x
-        if val < best_val:
-            best, best_val = x, val
-    return best
+    pts = np.vstack([psi.values, -psi.values])
+    return qp2d_over_polygon(2 * A.T @ A, -2 * A.T @ c, pts, np.full(pts.shape[0], float(fmax)))
 
 
 def rel_dev(theta, ref) -> float:

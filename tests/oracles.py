@@ -88,28 +88,3 @@ def closed_loop_polys(m, d, kp, kd, Ts):
     return aG, np.array([1.0]), den
 
 
-def qp2d_over_polygon(P, q, G, h):
-    """Exact minimiser of ½xᵀPx + qᵀx over the 2-D polygon {x : G x ≤ h} containing 0.
-
-    The polygon's vertices come from scipy's half-space intersection (qhull); the minimiser is
-    the unconstrained one if feasible, else the best point on an edge (a clipped 1-D quadratic).
-    """
-    from scipy.spatial import ConvexHull, HalfspaceIntersection
-
-    x_unc = np.linalg.solve(P, -q)
-    if np.all(G @ x_unc <= h):
-        return x_unc
-    hs = HalfspaceIntersection(np.column_stack([G, -h]), np.zeros(2))
-    V = hs.intersections
-    hull = ConvexHull(V)
-    best, best_val = None, np.inf
-    for i, j in hull.simplices:
-        a, b = V[i], V[j]
-        d = b - a
-        den = d @ P @ d
-        t = 0.0 if den <= 0 else float(np.clip(-(d @ (P @ a + q)) / den, 0.0, 1.0))
-        x = a + t * d
-        val = 0.5 * x @ P @ x + q @ x
-        if val < best_val:
-            best, best_val = x, val
-    return best

@@ -25,7 +25,9 @@ from gpff_opt.tuning import (
 )
 from gpff_opt.tuning.registry import _REGISTRY
 
-from oracles import closed_loop_polys, eq12_update, lifted, qp2d_over_polygon, qp_by_enumeration
+from oracles import closed_loop_polys, eq12_update, lifted, qp_by_enumeration
+
+from problems.oracles import qp2d_over_polygon
 
 TS = 1e-3
 M_TRUE, D_TRUE = 2.0, 5.0

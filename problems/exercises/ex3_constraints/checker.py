@@ -13,34 +13,10 @@ import numpy as np
 from gpff_opt.plant import LinearTrial
 from gpff_opt.tuning import ILCBFProblem, QuadraticProgram, Status, available_solvers, filter_basis
 
+from ...oracles import qp2d_over_polygon
 from ..framework import Outcome, Step, as_array, call, fmt, random_mass_damper, rel_diff
 
 DEFAULT_SEED = 3003
-
-
-def _qp2d_polygon(P, q, G, h):
-    """Exact minimiser of ½xᵀPx + qᵀx over {x : G x ≤ h} (2-D, 0 strictly inside)."""
-    from scipy.spatial import ConvexHull, HalfspaceIntersection
-
-    x_unc = np.linalg.solve(P, -q)
-    if np.all(G @ x_unc <= h):
-        return x_unc
-    rows = G / h[:, None]                       # G x ≤ h  ⇔  (G/h) x ≤ 1; only the hull of the rows matters
-    keep = ConvexHull(rows).vertices
-    Gk, hk = rows[keep], np.ones(keep.size)
-    V = HalfspaceIntersection(np.column_stack([Gk, -hk]), np.zeros(2)).intersections
-    hull = ConvexHull(V)
-    best, best_val = None, np.inf
-    for i, j in hull.simplices:
-        a, b = V[i], V[j]
-        d = b - a
-        den = d @ P @ d
-        t = 0.0 if den <= 0 else float(np.clip(-(d @ (P @ a + q)) / den, 0.0, 1.0))
-        x = a + t * d
-        val = 0.5 * x @ P @ x + q @ x
-        if val < best_val:
-            best, best_val = x, val
-    return best
 
 
 def _force_limited_oracle(Phi, Psi, e, th, f_max):
@@ -48,7 +24,7 @@ def _force_limited_oracle(Phi, Psi, e, th, f_max):
     s = np.linalg.norm(Phi, axis=0)
     Ph, Ps = Phi / s, Psi / s
     t = e + Phi @ th
-    x = _qp2d_polygon(Ph.T @ Ph, -(Ph.T @ t), np.vstack([Ps, -Ps]), np.full(2 * Psi.shape[0], f_max))
+    x = qp2d_over_polygon(Ph.T @ Ph, -(Ph.T @ t), np.vstack([Ps, -Ps]), np.full(2 * Psi.shape[0], f_max))
     return x / s
 
 
