@@ -2,6 +2,84 @@
 
 Data flow (the paper's Fig. 3): reference → plant/trial → tuning at a fixed position (ILCBF)
 → GP over position → feedforward anywhere; the sim-to-real diagnosis sits beside it.
+
+The names a control engineer needs are importable from the top level::
+
+    from gpff_opt import (back_and_forth, velocity, acceleration, pid_lowpass, mass_damper,
+                          ClosedLoop, LinearTrial, ILCBFProblem, ILCBF, learn,
+                          GaussianProcess, PositionDependentFeedforward, diagnose)
+
+They are loaded on first use (``import gpff_opt`` itself imports no numerical library), so the
+command line starts fast and importing one name does not pull in CasADi or cvxpy.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 __version__ = "0.1.0"
+
+#: public name → the module that defines it (the one obvious place for each concept)
+_EXPORTS: dict[str, str] = {
+    # reference: setpoints and basis functions Ψ(r)
+    **{name: "gpff_opt.reference" for name in (
+        "Trajectory", "back_and_forth", "fourth_order_setpoint", "Basis", "BasisMatrix", "as_basis",
+        "velocity", "acceleration", "jerk", "snap", "coulomb", "rigid_body_basis", "finite_difference")},
+    # plant: models, controllers, closed loop, trials
+    **{name: "gpff_opt.plant" for name in (
+        "DiscreteTF", "mass", "mass_damper", "pid_lowpass", "ClosedLoop", "LinearTrial", "AxisPlant",
+        "TrialSimulator", "CallableTrial", "Trial", "TrialRecord")},
+    # tuning at a fixed position: ILCBF, criterion (9)
+    **{name: "gpff_opt.tuning" for name in (
+        "ILCBFProblem", "ILCBF", "ILCBFWeights", "learn", "LearningHistory", "TuningResult", "Status",
+        "get_solver", "register_solver", "available_solvers")},
+    # GP over position
+    **{name: "gpff_opt.gp" for name in (
+        "GaussianProcess", "GPFitResult", "ConstantKernel", "SquaredExponential", "Matern32", "Matern52",
+        "Periodic", "LocallyPeriodic", "get_fitter", "register_fitter", "available_fitters")},
+    # feedforward anywhere
+    **{name: "gpff_opt.feedforward" for name in ("PositionDependentFeedforward", "LookupTable")},
+    **{name: "gpff_opt.framework" for name in ("learn_at_positions", "fit_position_dependent", "TrainingData")},
+    # files
+    **{name: "gpff_opt.io" for name in ("save_trials", "load_trials", "TrialSet")},
+    # diagnosis beside it
+    **{name: "gpff_opt.diagnosis" for name in ("diagnose", "write_diagnosis", "Diagnosis", "MachineModel",
+                                               "load_model", "save_model")},
+    # errors
+    **{name: "gpff_opt.errors" for name in (
+        "GpffError", "InputError", "ShapeError", "NonFiniteError", "InputTypeError",
+        "UnstableClosedLoopError", "InfeasibleError", "SolverError", "SolverUnavailableError", "FitError")},
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'gpff_opt' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later look-ups skip __getattr__
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_EXPORTS))
+
+
+if TYPE_CHECKING:  # what type checkers and IDEs see; nothing is imported at run time
+    from .diagnosis import Diagnosis, MachineModel, diagnose, load_model, save_model, write_diagnosis
+    from .errors import (FitError, GpffError, InfeasibleError, InputError, InputTypeError, NonFiniteError,
+                         ShapeError, SolverError, SolverUnavailableError, UnstableClosedLoopError)
+    from .feedforward import LookupTable, PositionDependentFeedforward
+    from .framework import TrainingData, fit_position_dependent, learn_at_positions
+    from .gp import (ConstantKernel, GaussianProcess, GPFitResult, LocallyPeriodic, Matern32, Matern52,
+                     Periodic, SquaredExponential, available_fitters, get_fitter, register_fitter)
+    from .io import TrialSet, load_trials, save_trials
+    from .plant import (AxisPlant, CallableTrial, ClosedLoop, DiscreteTF, LinearTrial, Trial, TrialRecord,
+                        TrialSimulator, mass, mass_damper, pid_lowpass)
+    from .reference import (Basis, BasisMatrix, Trajectory, acceleration, as_basis, back_and_forth, coulomb,
+                            finite_difference, fourth_order_setpoint, jerk, rigid_body_basis, snap, velocity)
+    from .tuning import (ILCBF, ILCBFProblem, ILCBFWeights, LearningHistory, Status, TuningResult,
+                         available_solvers, get_solver, learn, register_solver)
