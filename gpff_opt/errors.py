@@ -21,6 +21,9 @@ __all__ = [
     "SolverError",
     "SolverUnavailableError",
     "FitError",
+    "FileFormatError",
+    "ChecksumError",
+    "OutputError",
 ]
 
 
@@ -62,3 +65,17 @@ class SolverUnavailableError(GpffError, RuntimeError):
 
 class FitError(GpffError, RuntimeError):
     """A hyperparameter fit failed (for example on every start of a multi-start)."""
+
+
+class FileFormatError(InputError):
+    """A file is not what it claims to be: corrupted, truncated, of an unknown format or
+    version, too large, or malformed (messages start with the file and the member/field)."""
+
+
+class ChecksumError(FileFormatError):
+    """A file's stored SHA-256 digest does not match its content: it was changed after writing."""
+
+
+class OutputError(GpffError, OSError):
+    """A file or folder could not be written (missing or read-only folder, an existing file in
+    the way, disk full); the message names the option or argument and the path."""

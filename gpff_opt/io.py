@@ -107,11 +107,12 @@ MATLAB, per-trial layout (trials of different lengths)::
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
-import uuid
-import zipfile
+import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -119,13 +120,20 @@ from typing import Any, Iterator, Sequence
 import numpy as np
 
 from ._validation import check_int, check_positive
-from .errors import GpffError, InputError, InputTypeError, NonFiniteError, ShapeError
+from .errors import ChecksumError, FileFormatError, GpffError, InputError, InputTypeError, NonFiniteError, ShapeError
+from .fileformat import (DIGEST_KEY, arrays_digest, atomic_write, check_mat5, check_size, parse_json, read_bytes,
+                         read_npz, verify_digest)
 from .plant.trial import TrialRecord
 
-__all__ = ["FORMAT_TAG", "SUFFIXES", "TrialSet", "save_trials", "load_trials"]
+__all__ = ["FORMAT_TAG", "FORMAT_TAG_V1", "SUFFIXES", "TrialSet", "save_trials", "load_trials"]
 
-#: Value of the ``format`` key of a trial file.
-FORMAT_TAG = "gpff-trials-1"
+#: Value of the ``format`` key written by :func:`save_trials` (version 2: with a SHA-256 digest).
+FORMAT_TAG = "gpff-trials-2"
+#: Version 1 (files written before checksums, and files written by hand or by MATLAB): no digest.
+FORMAT_TAG_V1 = "gpff-trials-1"
+_FORMAT_VERSIONS = {FORMAT_TAG_V1: 1, FORMAT_TAG: 2}
+_HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
+_TRIAL_KEY = re.compile(r"trial(0|[1-9][0-9]*)_(.+)")
 #: File suffixes understood by :func:`save_trials` and :func:`load_trials`.
 SUFFIXES = (".npz", ".mat")
 #: Relative tolerance on sampling times (between trials, and against ``expected_Ts``).
@@ -134,7 +142,7 @@ TS_RTOL = 1e-9
 _LAYOUTS = ("per-trial", "stacked")
 _FIELDS_REQUIRED = ("position", "Ts", "r", "f", "e")
 _FIELDS_OPTIONAL = ("u", "y", "repeat", "theta", "meta_json")
-_FILE_KEYS = ("format", "n_trials", "metadata_json")
+_FILE_KEYS = ("format", "n_trials", "metadata_json", DIGEST_KEY)
 _ND = "__ndarray__"
 _FIELD_DOC = {
     "position": "start position, shape (n_pos,)",
@@ -143,7 +151,7 @@ _FIELD_DOC = {
     "f": "feedforward, shape (N, n_in)",
     "e": "measured error, shape (N, n_out)",
     "n_trials": "number of trials, a scalar integer",
-    "format": f"the format tag {FORMAT_TAG!r}",
+    "format": f"the format tag {FORMAT_TAG!r} or {FORMAT_TAG_V1!r}",
 }
 
 
@@ -311,19 +319,31 @@ def _dump_json(obj: Any, where: str) -> str:
     return json.dumps(_to_json(obj, where), ensure_ascii=True, allow_nan=True)
 
 
+_ND_DTYPES = {np.dtype(t).name for t in (bool, np.int8, np.int16, np.int32, np.int64, np.uint8, np.uint16,
+                                           np.uint32, np.uint64, np.float16, np.float32, np.float64)}
+
+
 def _json_hook(d: dict) -> Any:
-    if _ND in d:
-        if set(d) != {_ND, "dtype", "shape"}:
-            raise ValueError(f"malformed array entry with keys {sorted(d)}")
-        return np.array(d[_ND], dtype=np.dtype(d["dtype"])).reshape(d["shape"])
-    return d
+    """Turn a stored ``{"__ndarray__": …}`` entry back into the array (real dtypes only)."""
+    if _ND not in d:
+        return d
+    if set(d) != {_ND, "dtype", "shape"}:
+        raise ValueError(f"malformed array entry with keys {sorted(d)}")
+    dtype, shape, values = d["dtype"], d["shape"], d[_ND]
+    if dtype not in _ND_DTYPES:
+        raise ValueError(f"array entry: dtype {dtype!r} is not one of the real dtypes {sorted(_ND_DTYPES)}")
+    if (not isinstance(shape, list) or not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0
+                                                for n in shape)):
+        raise ValueError(f"array entry: shape {shape!r} is not a list of non-negative integers")
+    if not isinstance(values, list) or not all(isinstance(v, (int, float)) for v in values):
+        raise ValueError("array entry: values must be a flat list of numbers")
+    if math.prod(shape) != len(values):
+        raise ValueError(f"array entry: shape {shape} needs {math.prod(shape)} values, got {len(values)}")
+    return np.array(values, dtype=np.dtype(dtype)).reshape(shape)
 
 
 def _load_json(text: str, where: str, expect: type) -> Any:
-    try:
-        value = json.loads(text, object_hook=_json_hook)
-    except (ValueError, TypeError) as exc:
-        raise InputError(f"{where}: not valid JSON ({exc})") from exc
+    value = parse_json(text, where, object_hook=_json_hook)
     if not isinstance(value, expect):
         kind = "an object {...}" if expect is dict else "a list [...]"
         raise InputError(f"{where}: expected a JSON {kind}, got {type(value).__name__}")
@@ -348,59 +368,117 @@ def _check_path(path: Any) -> Path:
 
 
 def _read_raw(p: Path) -> dict[str, np.ndarray]:
+    """The named arrays of a trial file; every failure of the container is a named error."""
+    data = read_bytes(p)
+    where = f"path: {str(p)!r}"
     if p.suffix.lower() == ".npz":
-        try:
-            obj = np.load(p, allow_pickle=False)
-        except FileNotFoundError:
-            raise
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-            raise InputError(f"path: {str(p)!r} is not a readable .npz archive ({exc})") from exc
-        if not isinstance(obj, np.lib.npyio.NpzFile):
-            raise InputError(f"path: {str(p)!r} holds a single .npy array, not an .npz archive of named arrays")
-        raw = {}
-        with obj:
-            for k in obj.files:
-                try:
-                    raw[k] = obj[k]
-                except ValueError as exc:  # object arrays need pickle, which is refused
-                    raise InputTypeError(
-                        f"{p}: key {k!r} holds Python objects (needs pickle, which is refused); "
-                        "store numeric arrays and strings only"
-                    ) from exc
-        return raw
+        return read_npz(data, where)
+    if data[512:520] == _HDF5_MAGIC or data[124:128] in (b"\x00\x02IM", b"MI\x02\x00"):
+        return _read_mat73(p, data, where)
+    if len(data) >= 4 and 0 in data[:4]:
+        raise FileFormatError(f"{where} is a MATLAB v4 file (or not a .mat file at all), which is not "
+                              "supported; save it with save(file, ..., '-v7')")
+    check_mat5(data, where)  # scipy's compiled reader can crash on inconsistent sizes: check first
     import scipy.io
 
     try:
-        mat = scipy.io.loadmat(p, appendmat=False)  # squeeze_me=False: shapes stay 2-D
-    except FileNotFoundError:
-        raise
-    except NotImplementedError as exc:  # MATLAB v7.3 = HDF5
-        raise InputError(
-            f"path: {str(p)!r} is a MATLAB v7.3 (HDF5) file, which is not supported; "
-            "save it with save(file, ..., '-v7')"
-        ) from exc
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", scipy.io.matlab.MatReadWarning)
+            mat = scipy.io.loadmat(io.BytesIO(data), appendmat=False)  # squeeze_me=False: shapes stay 2-D
     except Exception as exc:  # scipy raises ValueError, TypeError, MatReadError, … on bad files
-        raise InputError(f"path: {str(p)!r} is not a readable MATLAB .mat file ({exc})") from exc
-    return {k: v for k, v in mat.items() if not k.startswith("__")}
+        raise FileFormatError(f"{where} is not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from exc
+    raw = {k: v for k, v in mat.items() if not k.startswith("__")}
+    return _unpack_struct(raw, where)
+
+
+def _unpack_struct(raw: dict[str, Any], where: str) -> dict[str, Any]:
+    """A file holding one MATLAB struct variable (``save(file, 's')``) is read field by field."""
+    if len(raw) != 1:
+        return raw
+    (name, s), = raw.items()
+    s = np.asarray(s)
+    if s.dtype.names is None:
+        return raw
+    if s.shape != (1, 1):
+        raise ShapeError(f"{where}: variable {name!r}: expected a 1×1 struct whose fields are the file's keys, "
+                         f"got a struct array of shape {s.shape}")
+    return {f: np.asarray(s[f][0, 0]) for f in s.dtype.names}
+
+
+def _read_mat73(p: Path, data: bytes, where: str) -> dict[str, np.ndarray]:
+    """MATLAB v7.3 (HDF5) variables: numeric and char datasets, and one level of struct groups."""
+    try:
+        import h5py
+    except ImportError as exc:
+        raise FileFormatError(f"{where} is a MATLAB v7.3 (HDF5) file; reading it needs h5py (pip install "
+                              "'gpff_opt[mat73]'), or save it with save(file, ..., '-v7')") from exc
+    try:
+        with h5py.File(io.BytesIO(data), "r") as h5:
+            raw = {}
+            for name, obj in h5.items():
+                if name.startswith("#"):  # MATLAB's #refs# / #subsystem# groups
+                    continue
+                if isinstance(obj, h5py.Group):
+                    if _h5_class(obj) != "struct":
+                        raise FileFormatError(f"{where}: variable {name!r} is a MATLAB {_h5_class(obj)!r} "
+                                              "group; only numeric, char and struct variables are read")
+                    if len(h5) - sum(k.startswith("#") for k in h5) != 1:
+                        raise FileFormatError(f"{where}: variable {name!r}: a struct must be the file's only variable")
+                    for fname, fobj in obj.items():
+                        raw[fname] = _h5_value(fobj, f"{where}: variable {name!r}, field {fname!r}")
+                else:
+                    raw[name] = _h5_value(obj, f"{where}: variable {name!r}")
+            return raw
+    except GpffError:
+        raise
+    except Exception as exc:  # h5py raises OSError, KeyError, ValueError, TypeError, … on bad files
+        raise FileFormatError(f"{where} is a MATLAB v7.3 (HDF5) file that cannot be read ({type(exc).__name__}: "
+                              f"{exc}); save it with save(file, ..., '-v7')") from exc
+
+
+def _h5_class(obj: Any) -> str:
+    c = obj.attrs.get("MATLAB_class", b"")
+    return c.decode("ascii", "replace") if isinstance(c, bytes) else str(c)
+
+
+_H5_NUMERIC = {"double", "single", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64"}
+
+
+def _h5_value(ds: Any, where: str) -> np.ndarray:
+    import h5py
+
+    if not isinstance(ds, h5py.Dataset):
+        raise FileFormatError(f"{where}: nested groups are not read (store plain arrays)")
+    cls = _h5_class(ds)
+    check_size(int(np.prod(ds.shape, dtype=object)) * ds.dtype.itemsize, where)
+    if ds.attrs.get("MATLAB_empty", 0):
+        return np.zeros((0, 0)) if cls != "char" else np.array("")
+    a = ds[()]
+    if cls == "char":
+        codes = np.asarray(a).T.reshape(-1) if np.ndim(a) else np.asarray(a).reshape(-1)
+        try:
+            return np.array("".join(chr(int(c)) for c in codes))
+        except (ValueError, OverflowError) as exc:
+            raise FileFormatError(f"{where}: character codes out of range") from exc
+    if cls not in _H5_NUMERIC and cls != "logical":
+        raise FileFormatError(f"{where}: MATLAB class {cls!r} is not read (numeric, logical, char and struct only)")
+    a = np.asarray(a)
+    if a.dtype.kind not in "biuf":
+        raise InputTypeError(f"{where}: expected real numbers, got HDF5 data of dtype {a.dtype}")
+    return np.ascontiguousarray(a.T)  # HDF5 holds MATLAB's column-major data with the dimensions reversed
 
 
 def _write_raw(p: Path, data: dict[str, Any], compress: bool) -> None:
     # write to a temporary file in the same folder, then rename: never a half-written file
-    # (opened with "xb" rather than mkstemp so that the file gets the usual umask permissions)
-    tmp = p.parent / f".{p.name}.{os.getpid()}.{uuid.uuid4().hex}.tmp"
-    try:
-        with open(tmp, "xb") as fh:
-            if p.suffix.lower() == ".npz":
-                (np.savez_compressed if compress else np.savez)(fh, **data)
-            else:
-                import scipy.io
+    def write(fh) -> None:
+        if p.suffix.lower() == ".npz":
+            (np.savez_compressed if compress else np.savez)(fh, **data)
+        else:
+            import scipy.io
 
-                scipy.io.savemat(fh, data, format="5", do_compression=compress, oned_as="row")
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+            scipy.io.savemat(fh, data, format="5", do_compression=compress, oned_as="row")
+
+    atomic_write(p, write)
 
 
 # ------------------------------------------------------------------------------------------
@@ -459,6 +537,7 @@ def save_trials(path: str | os.PathLike, records: Sequence[TrialRecord], metadat
                 data[pre + "meta_json"] = np.array(_dump_json(rec.meta, f"records[{i}].meta"))
     else:
         data.update(_stack(ts))
+    data[DIGEST_KEY] = np.array(arrays_digest(data))
     _write_raw(p, data, bool(compress))
 
 
@@ -532,7 +611,12 @@ def _string(arr: Any, where: str) -> str:
     if arr.size != 1:
         raise ShapeError(f"{where}: expected one string, got an array of shape {arr.shape}")
     s = arr.reshape(-1)[0]
-    return s.decode("utf-8") if isinstance(s, bytes) else str(s)
+    if isinstance(s, bytes):
+        try:
+            return s.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise FileFormatError(f"{where}: not UTF-8 text (byte {exc.start}: {exc.reason})") from exc
+    return str(s)
 
 
 def _scalar(arr: Any, where: str) -> float:
@@ -645,6 +729,8 @@ class _Loader:
     def check_shapes(self, i: int, fields: dict[str, Any], where) -> None:
         r, f = fields["r"], fields["f"]
         N = r.shape[0]
+        if f.shape[0] != N:  # before u is compared with f, so that a short f is blamed, not u
+            raise ShapeError(f"{where('f')}: expected {N} samples like 'r', got shape {f.shape}")
         for name, like in (("e", "r"), ("y", "r"), ("u", "f")):
             x = fields.get(name)
             ref = fields[like]
@@ -653,8 +739,6 @@ class _Loader:
                     f"{where(name)}: expected shape {ref.shape} like '{like}' (N, "
                     f"{'n_out' if like == 'r' else 'n_in'}), got {x.shape}"
                 )
-        if f.shape[0] != N:
-            raise ShapeError(f"{where('f')}: expected {N} samples like 'r', got shape {f.shape}")
         for name, x, want, arg in (("r", r, self.n_outputs, "n_outputs"), ("f", f, self.n_inputs, "n_inputs")):
             if want is not None and x.shape[1] != want:
                 raise ShapeError(
@@ -729,12 +813,21 @@ def load_trials(path: str | os.PathLike, expected_Ts: float | None = None, n_out
             f"{p}: no trials found; expected per-trial keys trial0_position, trial0_Ts, trial0_r, "
             f"trial0_f, trial0_e, … or stacked keys position, Ts, r, f, e (found {sorted(raw) or 'no keys'})"
         )
+    version = 1
     if "format" in raw:
         tag = _string(raw["format"], f"{p}: key 'format'")
-        if tag != FORMAT_TAG:
-            raise InputError(f"{p}: key 'format': unknown format tag {tag!r}, expected {FORMAT_TAG!r}")
+        if tag not in _FORMAT_VERSIONS:
+            raise FileFormatError(f"{p}: key 'format': unknown format tag {tag!r}, expected {FORMAT_TAG!r} "
+                                  f"(or {FORMAT_TAG_V1!r}, written before checksums and by hand)")
+        version = _FORMAT_VERSIONS[tag]
     elif per_trial:
         raise InputError(f"{p}: missing key 'format' ({_FIELD_DOC['format']})")
+    if DIGEST_KEY in raw:  # verified whenever present; required from version 2 on
+        verify_digest(_string(raw[DIGEST_KEY], f"{p}: key {DIGEST_KEY!r}"), arrays_digest(raw), str(p))
+    elif version >= 2:
+        raise ChecksumError(f"{p}: missing key {DIGEST_KEY!r}: a {FORMAT_TAG!r} file carries the SHA-256 digest "
+                            "of its content (a file without one is written as format "
+                            f"{FORMAT_TAG_V1!r})")
     metadata = {}
     if "metadata_json" in raw:
         metadata = _load_json(_string(raw["metadata_json"], f"{p}: key 'metadata_json'"),
@@ -747,13 +840,18 @@ def _load_per_trial(p: Path, raw: dict, loader: _Loader) -> list[TrialRecord]:
     if "n_trials" not in raw:
         raise InputError(f"{p}: missing key 'n_trials' ({_FIELD_DOC['n_trials']})")
     n = _integer(raw["n_trials"], f"{p}: key 'n_trials'", minimum=1)
-    allowed = set(_FILE_KEYS) | {f"trial{i}_{name}" for i in range(n)
-                                 for name in _FIELDS_REQUIRED + _FIELDS_OPTIONAL}
-    unexpected = sorted(set(raw) - allowed)
+    fields_known = set(_FIELDS_REQUIRED + _FIELDS_OPTIONAL)
+    unexpected = []
+    for k in raw:
+        if k in _FILE_KEYS:
+            continue
+        m = _TRIAL_KEY.fullmatch(k)
+        if m is None or m.group(2) not in fields_known or int(m.group(1)) >= n:
+            unexpected.append(k)
     if unexpected:
         raise InputError(
-            f"{p}: unexpected key(s) {unexpected}; a per-trial file holds format, n_trials, "
-            f"metadata_json and trial{{i}}_<field> for i = 0 … n_trials − 1 = {n - 1} with <field> in "
+            f"{p}: unexpected key(s) {sorted(unexpected)}; a per-trial file holds format, n_trials, "
+            f"metadata_json, {DIGEST_KEY} and trial{{i}}_<field> for i = 0 … n_trials − 1 = {n - 1} with <field> in "
             f"{_FIELDS_REQUIRED + _FIELDS_OPTIONAL}"
         )
     records = []

@@ -20,7 +20,7 @@ import scipy.io as sio
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gpff_opt.errors import InputError, InputTypeError, NonFiniteError, ShapeError
-from gpff_opt.io import FORMAT_TAG, TrialSet, load_trials, save_trials
+from gpff_opt.io import FORMAT_TAG, FORMAT_TAG_V1, TrialSet, load_trials, save_trials
 from gpff_opt.plant.trial import TrialRecord
 
 SUFFIXES = (".npz", ".mat")
@@ -82,7 +82,7 @@ def _assert_same_records(saved, loaded):
 
 def _raw_per_trial(recs, metadata="{}"):
     """An independent writer of the per-trial layout (plain dict of arrays)."""
-    d = {"format": FORMAT_TAG, "n_trials": len(recs), "metadata_json": metadata}
+    d = {"format": FORMAT_TAG_V1, "n_trials": len(recs), "metadata_json": metadata}
     for i, rec in enumerate(recs):
         d.update({f"trial{i}_position": rec.position, f"trial{i}_Ts": rec.Ts, f"trial{i}_r": rec.r,
                   f"trial{i}_f": rec.f, f"trial{i}_e": rec.e})
@@ -197,7 +197,7 @@ def test_matlab_per_trial_shapes(tmp_path):
     rng = np.random.default_rng(7)
     N = 6
     r, f, e = rng.random((N, 1)), rng.random((N, 2)), rng.random((N, 1))
-    d = {"format": FORMAT_TAG, "n_trials": 1.0, "metadata_json": '{"operator": "jv"}',
+    d = {"format": FORMAT_TAG_V1, "n_trials": 1.0, "metadata_json": '{"operator": "jv"}',
          "trial0_position": np.array([[0.25], [0.5]]), "trial0_Ts": np.array([[1e-3]]),
          "trial0_r": r, "trial0_f": f, "trial0_e": e, "trial0_repeat": 3.0,
          "trial0_theta": np.array([[1.0], [2.0], [3.0]])}
@@ -229,7 +229,7 @@ def test_matlab_stacked_single_channel(tmp_path):
 
 
 def test_npz_by_hand_one_dimensional_signals(tmp_path):
-    d = {"format": FORMAT_TAG, "n_trials": 1, "trial0_position": 0.3, "trial0_Ts": 1e-4,
+    d = {"format": FORMAT_TAG_V1, "n_trials": 1, "trial0_position": 0.3, "trial0_Ts": 1e-4,
          "trial0_r": np.arange(5.0), "trial0_f": np.ones(5), "trial0_e": np.zeros(5)}
     ts = load_trials(_write(tmp_path / "h.npz", d))
     assert ts[0].r.shape == (5, 1) and ts[0].position.shape == (1,) and ts[0].repeat == 0
@@ -428,8 +428,8 @@ def test_channel_count_arguments(tmp_path, suffix):
 
 
 def test_format_tag_and_keys(tmp_path, suffix):
-    p = _per_trial_file(tmp_path, suffix, lambda d: d.update(format="gpff-trials-2"))
-    _raises(InputError, p, r"unknown format tag 'gpff-trials-2'", FORMAT_TAG)
+    p = _per_trial_file(tmp_path, suffix, lambda d: d.update(format="gpff-trials-3"))
+    _raises(InputError, p, r"unknown format tag 'gpff-trials-3'", FORMAT_TAG)
     p = _stacked_file(tmp_path, suffix, lambda d: d.update(format="something"))
     _raises(InputError, p, r"unknown format tag")
     p = _per_trial_file(tmp_path, suffix, lambda d: d.update(format=np.array([1.0])))
@@ -442,7 +442,7 @@ def test_format_tag_and_keys(tmp_path, suffix):
     _raises(InputError, p, r"unexpected key", r"workspace_junk")
     p = _per_trial_file(tmp_path, suffix, lambda d: d.update(r=np.zeros((1, 7, 2))))
     _raises(InputError, p, r"one layout")
-    p = _write(tmp_path / f"empty{suffix}", {"format": FORMAT_TAG, "n_trials": 1})
+    p = _write(tmp_path / f"empty{suffix}", {"format": FORMAT_TAG_V1, "n_trials": 1})
     _raises(InputError, p, r"no trials found")
     p = _per_trial_file(tmp_path, suffix, lambda d: d.update(n_trials=0))
     _raises(InputError, p, r"n_trials", r">= 1")
