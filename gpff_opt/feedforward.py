@@ -20,14 +20,17 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 from dataclasses import dataclass
+from os import PathLike
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
 
 from ._validation import as_float_array, as_vector, check_finite, check_int
-from .errors import InputError, InputTypeError, ShapeError
+from .errors import ChecksumError, FileFormatError, GpffError, InputError, InputTypeError, ShapeError
+from .fileformat import DIGEST_KEY, FileKind, atomic_write, json_digest, parse_json, read_bytes, read_npz, verify_digest
 from .gp import ConstantKernel, ConstantMean, FixedMean, GaussianProcess, Kernel, SquaredExponential, ZeroMean
 from .gp.kernels import as_positions
 from .reference.basis import Basis, as_basis, basis_from_dict, basis_to_dict
@@ -338,48 +341,95 @@ class PositionDependentFeedforward:
 
     # ------------------------------------------------------------------ save / load
     def to_dict(self) -> dict:
+        """JSON-compatible state (format ``gpff_opt.PositionDependentFeedforward``, version 2),
+        with the SHA-256 digest of its canonical form under ``"sha256"``."""
         self._check_fitted()
-        return {"format": _FORMAT, "version": 1, "basis": basis_to_dict(self.basis), "n_pos": int(self.n_pos),
-                "gps": [gp.to_dict() for gp in self.gps], "shared_fit": self.shared_fit_,
-                "nominal_theta": None if self.nominal_theta is None else self.nominal_theta.tolist()}
+        d = {"format": _FORMAT, "version": _KIND.current, "basis": basis_to_dict(self.basis),
+             "n_pos": int(self.n_pos), "gps": [gp.to_dict() for gp in self.gps], "shared_fit": self.shared_fit_,
+             "nominal_theta": None if self.nominal_theta is None else self.nominal_theta.tolist()}
+        d[DIGEST_KEY] = json_digest(d)
+        return d
 
     @classmethod
-    def from_dict(cls, d: dict, basis: Basis | None = None) -> "PositionDependentFeedforward":
-        if not isinstance(d, dict) or d.get("format") != _FORMAT:
-            raise InputError(f"from_dict: expected a dict written by PositionDependentFeedforward ({_FORMAT!r})")
-        b = basis if basis is not None else basis_from_dict(d["basis"])
-        ff = cls(b, nominal_theta=d.get("nominal_theta"))
-        ff.gps = [GaussianProcess.from_dict(g) for g in d["gps"]]
-        ff.n_pos = int(d["n_pos"])
-        ff.shared_fit_ = d.get("shared_fit")
-        if len(ff.gps) != ff.n_theta:
-            raise InputError(f"from_dict: {len(ff.gps)} GPs stored for a basis of {ff.n_theta} parameters")
-        return ff
+    def from_dict(cls, d: dict, basis: Basis | None = None, *, where: str = "from_dict") -> "PositionDependentFeedforward":
+        """Rebuild a fitted model from :meth:`to_dict` output (or a loaded file), validating it.
+
+        Every field is checked (types, lengths, finiteness, ranges, the digest) before use, so
+        that a malformed or changed model is refused here, never at predict time.
+
+        Parameters
+        ----------
+        d : dict
+        basis : Basis, optional
+            Replaces the stored basis (needed when it holds user callables).
+        where : str
+            Prefix of error messages (the file name when called by :meth:`load`).
+
+        Raises
+        ------
+        FileFormatError
+            Wrong format name, unknown version, a missing/extra field, a field of the wrong type
+            or range (messages name the field, e.g. ``gps[1].y_scale``).
+        ChecksumError
+            The stored ``sha256`` does not match the content, or a version-2 dict lacks it.
+        """
+        if not isinstance(d, dict):
+            raise FileFormatError(f"{where}: expected a JSON object (dict), got {type(d).__name__}")
+        if d.get("format") != _FORMAT:
+            raise FileFormatError(f"{where}: field 'format': expected {_FORMAT!r} (a model written by "
+                                  f"PositionDependentFeedforward.save), got {_short(d.get('format'))}")
+        if "version" not in d:
+            raise FileFormatError(f"{where}: missing field 'version'")
+        return _KIND.reader(d["version"], where)(cls, d, basis, where)
 
     def save(self, path: str | Path) -> None:
         """Save to ``.json`` or ``.npz`` (the JSON text stored in the archive); floats round-trip
-        exactly, so predictions after :meth:`load` are bit-identical."""
+        exactly, so predictions after :meth:`load` are bit-identical.
+
+        Raises
+        ------
+        InputError
+            For a suffix other than .json/.npz.
+        OutputError
+            When the file cannot be written (message names ``path``).
+        """
         path = Path(path)
+        if path.suffix not in (".json", ".npz"):
+            raise InputError(f"path: expected a .json or .npz file name, got {path.name!r}")
         text = json.dumps(self.to_dict())
         if path.suffix == ".json":
-            path.write_text(text, encoding="utf-8")
-        elif path.suffix == ".npz":
-            np.savez(path, model_json=np.array(text))
+            atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
         else:
-            raise InputError(f"path: expected a .json or .npz file name, got {path.name!r}")
+            atomic_write(path, lambda fh: np.savez(fh, model_json=np.array(text)))
 
     @classmethod
     def load(cls, path: str | Path, basis: Basis | None = None) -> "PositionDependentFeedforward":
-        """Load a model saved by :meth:`save` (pass ``basis`` if it holds user callables)."""
+        """Load a model saved by :meth:`save` (pass ``basis`` if it holds user callables).
+
+        Files of version 1 (written before checksums) still load; every file is validated as in
+        :meth:`from_dict`.  Every failure of the container (truncated zip, bad CRC, not UTF-8,
+        invalid or too deeply nested JSON) is a :class:`~gpff_opt.errors.FileFormatError`
+        naming the file; a missing file raises ``FileNotFoundError``.
+        """
+        if not isinstance(path, (str, PathLike)):
+            raise InputTypeError(f"path: expected a file name (str or os.PathLike), got {type(path).__name__}")
         path = Path(path)
+        where = f"path: {str(path)!r}"
         if path.suffix == ".json":
-            d = json.loads(path.read_text(encoding="utf-8"))
+            d = parse_json(read_bytes(path), where)
         elif path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
-                d = json.loads(str(z["model_json"]))
+            members = read_npz(read_bytes(path), where)
+            if set(members) != {"model_json"}:
+                raise FileFormatError(f"{where}: expected exactly one member 'model_json' (the model's JSON "
+                                      f"text), found {sorted(members)}")
+            text = members["model_json"]
+            if text.dtype.kind != "U" or text.shape != ():
+                raise FileFormatError(f"{where}: member 'model_json': expected one string, got an array of "
+                                      f"dtype {text.dtype} and shape {text.shape}")
+            d = parse_json(str(text), f"{where}: member 'model_json'")
         else:
             raise InputError(f"path: expected a .json or .npz file name, got {path.name!r}")
-        return cls.from_dict(d, basis=basis)
+        return cls.from_dict(d, basis=basis, where=where)
 
     # ------------------------------------------------------------------ lookup table
     def export_lookup_table(self, axes: Sequence[Any]) -> LookupTable:
@@ -404,3 +454,168 @@ class PositionDependentFeedforward:
         Pm = np.column_stack([g.reshape(-1) for g in gm])
         err = np.max(np.abs(table.interpolate(Pm) - self.predict(Pm, return_std=False)), axis=0)
         return LookupTable(table.axes, table.theta, table.std, table.names, err)
+
+
+# ------------------------------------------------------------------------------------------
+# the model file's schema (versions 1 and 2; version 2 adds the digest)
+# ------------------------------------------------------------------------------------------
+
+_TOP_KEYS = {"format", "version", "basis", "n_pos", "gps", "shared_fit", "nominal_theta"}
+_GP_KEYS = {"format", "version", "kernel", "kernel_fitted", "mean", "noise_variance", "noise_variance_bounds",
+            "fitter", "fitter_options", "n_restarts", "normalize_y", "seed", "raise_on_failure", "train",
+            "y_scale", "theta", "fit_result"}
+_TRAIN_KEYS = {"X", "y_mean", "counts", "scatter", "n_obs"}
+#: Errors that malformed (but schema-passing) content can raise inside the GP/basis/kernel readers.
+_READ_ERRORS = (KeyError, TypeError, ValueError, IndexError, AttributeError, ZeroDivisionError, OverflowError,
+                ArithmeticError, RuntimeError, np.linalg.LinAlgError)
+
+
+def _short(v: Any) -> str:
+    r = repr(v)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def _keys(d: Any, want: set[str], where: str, optional: set[str] = frozenset()) -> dict:
+    if not isinstance(d, dict):
+        raise FileFormatError(f"{where}: expected an object, got {type(d).__name__}")
+    missing = sorted(want - set(d))
+    if missing:
+        raise FileFormatError(f"{where}: missing field(s) {missing}")
+    extra = sorted(set(d) - want - optional)
+    if extra:
+        raise FileFormatError(f"{where}: unexpected field(s) {extra}")
+    return d
+
+
+def _int(v: Any, where: str, minimum: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise FileFormatError(f"{where}: expected an integer, got {_short(v)}")
+    if minimum is not None and v < minimum:
+        raise FileFormatError(f"{where}: expected an integer >= {minimum}, got {v}")
+    return v
+
+
+def _float(v: Any, where: str, low: float | None = None, strict: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise FileFormatError(f"{where}: expected a number, got {_short(v)}")
+    x = float(v)
+    if not math.isfinite(x):
+        raise FileFormatError(f"{where}: expected a finite number, got {x!r}")
+    if low is not None and (x <= low if strict else x < low):
+        raise FileFormatError(f"{where}: expected a number {'>' if strict else '>='} {low:g}, got {x!r}")
+    return x
+
+
+def _floats(v: Any, where: str, length: int | None = None) -> list[float]:
+    if not isinstance(v, list):
+        raise FileFormatError(f"{where}: expected a list of numbers, got {type(v).__name__}")
+    if length is not None and len(v) != length:
+        raise FileFormatError(f"{where}: expected {length} value(s), got {len(v)}")
+    return [_float(x, f"{where}[{j}]") for j, x in enumerate(v)]
+
+
+def _check_gp(g: Any, where: str, n_pos: int) -> None:
+    """Schema of one stored GaussianProcess (fields of GaussianProcess.to_dict)."""
+    # the fields gpff_opt reads here; format, version and any further field are
+    # GaussianProcess.from_dict's to check (its own schema)
+    if not isinstance(g, dict):
+        raise FileFormatError(f"{where}: expected an object, got {type(g).__name__}")
+    missing = sorted(_GP_KEYS - set(g))
+    if missing:
+        raise FileFormatError(f"{where}: missing field(s) {missing}")
+    for k in ("kernel", "kernel_fitted", "mean", "fit_result"):
+        if not isinstance(g[k], dict):
+            raise FileFormatError(f"{where}.{k}: expected an object, got {type(g[k]).__name__}")
+    _float(g["noise_variance"], f"{where}.noise_variance", 0.0, strict=True)
+    nb = g["noise_variance_bounds"]
+    if not (nb == "fixed" or (isinstance(nb, list) and len(nb) == 2)):
+        raise FileFormatError(f"{where}.noise_variance_bounds: expected 'fixed' or [low, high], got {_short(nb)}")
+    if g["fitter"] is not None and not isinstance(g["fitter"], str):
+        raise FileFormatError(f"{where}.fitter: expected a fitter name or null, got {_short(g['fitter'])}")
+    if not isinstance(g["fitter_options"], dict):
+        raise FileFormatError(f"{where}.fitter_options: expected an object, got {_short(g['fitter_options'])}")
+    _int(g["n_restarts"], f"{where}.n_restarts", 0)
+    for k in ("normalize_y", "raise_on_failure"):
+        if not isinstance(g[k], bool):
+            raise FileFormatError(f"{where}.{k}: expected true or false, got {_short(g[k])}")
+    if g["seed"] is not None:
+        _int(g["seed"], f"{where}.seed")
+    t = _keys(g["train"], _TRAIN_KEYS, f"{where}.train")
+    counts = t["counts"]
+    if not isinstance(counts, list) or not counts:
+        raise FileFormatError(f"{where}.train.counts: expected a non-empty list of counts, got {_short(counts)}")
+    n = len(counts)
+    for j, c in enumerate(counts):
+        _int(c, f"{where}.train.counts[{j}]", 1)
+    X = t["X"]
+    if not isinstance(X, list) or len(X) != n:
+        raise FileFormatError(f"{where}.train.X: expected {n} positions (one per count), got {_short(X)}")
+    for j, row in enumerate(X):
+        _floats(row, f"{where}.train.X[{j}]")
+        if len(row) != n_pos:
+            raise FileFormatError(f"{where}.train.X[{j}]: holds {len(row)} coordinate(s), but field 'n_pos' "
+                                  f"says {n_pos}")
+    _floats(t["y_mean"], f"{where}.train.y_mean", n)
+    _float(t["scatter"], f"{where}.train.scatter", 0.0)
+    if _int(t["n_obs"], f"{where}.train.n_obs", 1) != sum(counts):
+        raise FileFormatError(f"{where}.train.n_obs: is {t['n_obs']}, the counts sum to {sum(counts)}")
+    _float(g["y_scale"], f"{where}.y_scale", 0.0, strict=True)
+    _floats(g["theta"], f"{where}.theta")
+    if not isinstance(g["fit_result"].get("seconds"), (int, float)):
+        raise FileFormatError(f"{where}.fit_result.seconds: expected a number")
+
+
+def _read_v1(cls, d: dict, basis: Basis | None, where: str, optional: set[str] = frozenset()):
+    _keys(d, _TOP_KEYS, where, optional)
+    n_pos = _int(d["n_pos"], f"{where}: field 'n_pos'", 1)
+    try:
+        b = as_basis(basis) if basis is not None else basis_from_dict(d["basis"])
+    except GpffError:
+        if basis is not None:
+            raise
+        b = None
+    except _READ_ERRORS:
+        b = None
+    if b is None:
+        raise FileFormatError(f"{where}: field 'basis': not a stored basis (expected {{'terms': [...], "
+                              f"'derivatives': ..., 'n_inputs': ...}}), got {_short(d['basis'])}")
+    gps = d["gps"]
+    if not isinstance(gps, list) or len(gps) != len(b):
+        raise FileFormatError(f"{where}: field 'gps': expected a list of {len(b)} GPs (one per parameter "
+                              f"{list(b.names)}), got {_short(gps) if not isinstance(gps, list) else len(gps)}")
+    nominal = d["nominal_theta"]
+    if nominal is not None:
+        nominal = _floats(nominal, f"{where}: field 'nominal_theta'", len(b))
+    if d["shared_fit"] is not None and not isinstance(d["shared_fit"], dict):
+        raise FileFormatError(f"{where}: field 'shared_fit': expected an object or null, got {_short(d['shared_fit'])}")
+    for i, g in enumerate(gps):
+        _check_gp(g, f"{where}: field gps[{i}]", n_pos)
+    ff = cls(b, nominal_theta=nominal)
+    ff.n_pos = n_pos
+    ff.shared_fit_ = d["shared_fit"]
+    out = []
+    for i, g in enumerate(gps):
+        gw = f"{where}: field gps[{i}]"
+        try:
+            with np.errstate(all="ignore"):
+                gp = GaussianProcess.from_dict(g)
+                # the stored state must predict finite values with a non-negative std at its data
+                m, sd = gp.predict(np.asarray(g["train"]["X"], float), return_std=True)
+        except (GpffError,) + _READ_ERRORS as exc:
+            raise FileFormatError(f"{gw}: not a valid stored GaussianProcess ({type(exc).__name__}: {exc})") from exc
+        if not (np.all(np.isfinite(m)) and np.all(np.isfinite(sd)) and np.all(sd >= 0)):
+            raise FileFormatError(f"{gw}: the stored state predicts non-finite values or a negative std")
+        out.append(gp)
+    ff.gps = out
+    return ff
+
+
+def _read_v2(cls, d: dict, basis: Basis | None, where: str):
+    if DIGEST_KEY not in d:
+        raise ChecksumError(f"{where}: missing field {DIGEST_KEY!r} (a version-2 model carries the SHA-256 digest "
+                            "of its content)")
+    verify_digest(d[DIGEST_KEY], json_digest(d), where)
+    return _read_v1(cls, d, basis, where, optional={DIGEST_KEY})
+
+
+_KIND = FileKind(_FORMAT, current=2, readers={1: _read_v1, 2: _read_v2})

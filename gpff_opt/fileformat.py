@@ -109,13 +109,20 @@ def json_digest(doc: Mapping[str, Any], key: str = DIGEST_KEY) -> str:
     """SHA-256 (hex) of a JSON document without its ``key`` entry, in canonical form.
 
     Canonical form: ``json.dumps(doc, sort_keys=True, separators=(',', ':'), allow_nan=False)``
-    encoded as UTF-8 — independent of whitespace, key order and float spelling on disk.
+    encoded as UTF-8 — independent of whitespace, key order and float spelling on disk.  A
+    document holding NaN/inf (which strict JSON cannot) is digested with the ``NaN``/``Infinity``
+    tokens; for every strict document the two forms are the same text.
     """
     body = {k: v for k, v in doc.items() if k != key}
     try:
         text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"document: cannot be digested as strict JSON ({exc})") from exc
+    except ValueError:
+        try:
+            text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=True)
+        except (TypeError, ValueError, RecursionError) as exc:
+            raise InputError(f"document: cannot be digested as JSON ({exc})") from exc
+    except (TypeError, RecursionError) as exc:
+        raise InputError(f"document: cannot be digested as JSON ({exc})") from exc
     return hashlib.sha256(text.encode()).hexdigest()
 
 
