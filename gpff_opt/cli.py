@@ -1,11 +1,18 @@
 """The ``gpff`` command: ``gpff list``, ``gpff run [NAME]``, ``gpff diagnose``, ``gpff exercise``.
 
 ``gpff run`` without a name runs the catalogue's default problem and prints where its report is.
+
+Errors: every error of the user's making (a bad option value, a missing or corrupted file, an
+output folder that cannot be created) is one line ``gpff: error: <option or file>: <what>`` on
+stderr with exit status 2; options are checked before any work starts.  ``--debug`` (anywhere
+on the command line) shows the traceback instead.  An unexpected internal error is also one
+line (exit status 1) unless ``--debug``.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -15,21 +22,59 @@ from .errors import GpffError
 __all__ = ["main", "build_parser"]
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error (``gpff: error: argument --seed: …``) and exit status 2."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _seed(text: str) -> int:
+    """``--seed``: a non-negative integer (numpy's seeds are 0 … 2**128 − 1)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {v}")
+    return v
+
+
+def _check_out_dir(path: Path, option: str) -> None:
+    """An output folder must be creatable: not an existing file, not below one, and writable."""
+    if path.exists() and not path.is_dir():
+        raise GpffError(f"{option}: {str(path)!r} is an existing file, expected a folder (or a new name)")
+    parent = path
+    while not parent.exists():
+        if parent.parent == parent:
+            break
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise GpffError(f"{option}: {str(path)!r} lies below {str(parent)!r}, which is a file, not a folder")
+    if parent.exists() and not os.access(parent, os.W_OK | os.X_OK):
+        raise GpffError(f"{option}: cannot create or write {str(path)!r}: {str(parent)!r} is not writable")
+
+
 def build_parser() -> argparse.ArgumentParser:
     import problems
 
-    p = argparse.ArgumentParser(
+    p = _Parser(
         prog="gpff",
         description="Gaussian-process position-dependent feedforward: ILCBF at training positions, "
                     "GPs over position, feedforward anywhere (van Haren et al.).",
     )
-    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    p.add_argument("--debug", action="store_true", help="show tracebacks of errors (may be given anywhere)")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.add_parser("list", help="list the problem catalogue, one line each")
     run = sub.add_parser("run", help="run a problem of the catalogue end to end and write its report")
     run.add_argument("problem", nargs="?", default=problems.DEFAULT_PROBLEM,
                      help=f"catalogue name (default: {problems.DEFAULT_PROBLEM}; see `gpff list`)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default ./gpff_runs/<problem>)")
-    run.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    run.add_argument("--seed", type=_seed, default=0, help="random seed, a non-negative integer (default 0)")
     run.add_argument("--solver", default=None, help="tuning solver name (default: the closed form (12) for unconstrained problems, "
                           "cvxpy-osqp with force limits or bounds)")
     run.add_argument("--fitter", default=None, help="GP hyperparameter fitter (default casadi-ipopt)")
@@ -89,10 +134,20 @@ def _one_blas_thread() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status.
+
+    0 on success, 2 for an error of the user's making (one line on stderr naming the option or
+    file), 1 for an unexpected internal error (one line, or the traceback with ``--debug``).
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     _one_blas_thread()  # before numpy is imported by the problems
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(argv)  # exits 2 with one line on a bad option
     try:
+        if getattr(args, "out", None) is not None:
+            _check_out_dir(Path(args.out), "--out")
         if args.command == "list":
             return _cmd_list()
         if args.command == "run":
@@ -107,9 +162,29 @@ def main(argv: list[str] | None = None) -> int:
             return diagnosis_cli.run(args)
         parser.print_help()
         return 0
-    except (GpffError, ValueError) as exc:
-        print(f"gpff: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print("gpff: interrupted", file=sys.stderr)
+        return 130
+    except (GpffError, ValueError, TypeError, OSError) as exc:
+        if debug:
+            raise
+        print(f"gpff: error: {_describe(exc)}", file=sys.stderr)
         return 2
+    except Exception as exc:  # a bug: one line, the traceback with --debug
+        if debug:
+            raise
+        print(f"gpff: internal error: {type(exc).__name__}: {_one_line(exc)} (run again with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
+
+
+def _describe(exc: BaseException) -> str:
+    """One line for an error: gpff_opt's own messages as they are, others with their file name."""
+    if isinstance(exc, OSError) and not isinstance(exc, GpffError) and exc.filename is not None:
+        return _one_line(f"{exc.filename}: {exc.strerror or exc}")
+    if isinstance(exc, (GpffError, ValueError)):
+        return _one_line(exc)
+    return _one_line(f"{type(exc).__name__}: {exc}")
 
 
 if __name__ == "__main__":  # pragma: no cover
