@@ -2,12 +2,27 @@
 
 :func:`save_trials` writes a sequence of :class:`~gpff_opt.plant.trial.TrialRecord` to a file,
 :func:`load_trials` reads it back as a validated :class:`TrialSet`.  The file type is chosen by
-the suffix: ``.npz`` (numpy, read with ``numpy.load(..., allow_pickle=False)`` — never pickle)
-or ``.mat`` (MATLAB level 5 / v7, via ``scipy.io.savemat`` / ``loadmat``; MATLAB v7.3 HDF5
-files are not supported, save with ``save(file, ..., '-v7')``).
+the suffix: ``.npz`` (numpy archive, read member by member — never pickle) or ``.mat``
+(MATLAB level 5 / v7 via ``scipy.io``, written and read; MATLAB v7.3 = HDF5 files are read with
+``h5py``, the optional extra ``gpff_opt[mat73]``).  A ``.mat`` file holding one MATLAB struct
+variable (``save(file, 's')``) is read field by field, as if saved with ``-struct``.
 
-File format ``"gpff-trials-1"``
--------------------------------
+Robustness: every failure of the container (zip: bad CRC, truncation, duplicate members,
+malformed or lying ``.npy`` headers, pickled objects; MAT: inconsistent element sizes — on
+which ``scipy.io.loadmat`` can crash the process —, sparse/object/opaque classes; HDF5;
+JSON: invalid, non-UTF-8, duplicate keys, nested too deep) is a named
+:class:`~gpff_opt.errors.FileFormatError` naming the file and key, raised before anything a
+header merely claims is allocated (see :mod:`gpff_opt.fileformat`).
+
+Versions and checksum: :func:`save_trials` writes format ``"gpff-trials-2"``, which adds the key
+``sha256``: the SHA-256 digest of every other key's name, dtype, shape (singleton dimensions
+dropped) and bytes (:func:`gpff_opt.fileformat.arrays_digest`, the same for the ``.npz``, the
+``.mat`` and a v7.3 copy of one content).  It is verified on load, so a changed digit is
+reported.  Format ``"gpff-trials-1"`` (files written before checksums, and files written by
+hand or by MATLAB) has no digest and is still read (a ``sha256`` key, if present, is verified).
+
+File format ``"gpff-trials-2"`` (and ``"gpff-trials-1"``)
+---------------------------------------------------------
 A file is a flat set of named arrays (npz members or MATLAB variables).  Units are SI: m, N, s.
 ``N`` is the number of samples of a trial, ``n_out`` the number of outputs (measured axes),
 ``n_in`` the number of actuator inputs, ``n_pos`` the number of position coordinates.
@@ -33,9 +48,10 @@ key                       shape                required  meaning
 plus the file-level keys
 
 ========================= ==================== ========= ===========================================
-``format``                string               yes       ``"gpff-trials-1"``
+``format``                string               yes       ``"gpff-trials-2"`` (or ``"gpff-trials-1"``)
 ``n_trials``              scalar integer       yes       number of trials, >= 1
 ``metadata_json``         string               no        a JSON object (machine id, date, …); ``{}``
+``sha256``                string               v2 only   SHA-256 digest of all other keys (hex)
 ========================= ==================== ========= ===========================================
 
 **Stacked layout** (natural in MATLAB; every trial has the same length N and the same fields):
@@ -50,7 +66,8 @@ plus the file-level keys
 ``repeat``            (n_trials,)              no    repeat indices (0)
 ``theta``             (n_trials, n_theta)      no    feedforward parameters
 ``meta_json``         string                   no    JSON list of n_trials objects (records' meta)
-``format``            string                   no    ``"gpff-trials-1"`` if present
+``format``            string                   no    ``"gpff-trials-2"``/``"gpff-trials-1"``
+``sha256``            string                   v2    digest of all other keys (hex)
 ``n_trials``          scalar integer           no    must equal ``r.shape[0]`` if present
 ``metadata_json``     string                   no    a JSON object
 ===================== ======================== ===== ========================================

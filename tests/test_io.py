@@ -530,3 +530,58 @@ def test_save_validation(tmp_path):
     with pytest.raises(InputTypeError, match="metadata"):
         save_trials(p, recs, metadata="machine 3")
     assert not p.exists() and os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------------------------------------
+# MATLAB v7.3 (HDF5) and struct variables
+# ------------------------------------------------------------------------------------------
+
+
+def _write_v73(path, raw, struct_name=None):
+    """An independent writer of MATLAB v7.3 files (h5py, MATLAB's layout): a 512-byte user block
+    with the MAT header, one dataset per variable with the dimensions reversed (HDF5 is
+    row-major, MATLAB column-major), ``MATLAB_class`` attributes, char arrays as uint16 codes;
+    with ``struct_name`` the variables become the fields of one struct group."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as h5:
+        where = h5.create_group(struct_name) if struct_name else h5
+        if struct_name:
+            where.attrs["MATLAB_class"] = np.bytes_("struct")
+        for k, v in raw.items():
+            v = np.asarray(v)
+            if v.dtype.kind in "US":
+                codes = np.array([ord(c) for c in str(v)], dtype=np.uint16)[None, :]  # MATLAB 1×n char
+                ds = where.create_dataset(k, data=codes.T)
+                ds.attrs["MATLAB_class"] = np.bytes_("char")
+                continue
+            m = v.reshape(1, 1) if v.ndim == 0 else (v[None, :] if v.ndim == 1 else v)  # MATLAB ≥ 2-D
+            ds = where.create_dataset(k, data=np.ascontiguousarray(m.T))
+            ds.attrs["MATLAB_class"] = np.bytes_({"f": "double", "i": "int64"}[v.dtype.kind])
+    with open(path, "r+b") as fh:
+        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Thu Jan  1 00:00:00 2026 HDF5 schema 1.00 ."
+                 .ljust(116) + b"\x00" * 8 + b"\x00\x02IM")
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_mat73_and_struct_load_bit_identically_to_npz(tmp_path, layout):
+    """The same content as a v7.3 (HDF5) file, as one MATLAB struct variable (v7 and v7.3), and as
+    the .npz: every load is bit-identical, and the checksum written with the .npz verifies in all
+    of them (it is computed over the content, not over the container)."""
+    recs = _records(5)
+    save_trials(tmp_path / "t.npz", recs, {"machine": "m"}, layout=layout)
+    ref = load_trials(tmp_path / "t.npz")
+    raw = dict(np.load(tmp_path / "t.npz"))
+    assert "sha256" in raw
+    _write_v73(tmp_path / "v73.mat", raw)
+    _write_v73(tmp_path / "v73_struct.mat", raw, struct_name="trials")
+    sio.savemat(tmp_path / "struct.mat", {"trials": raw})
+    for name in ("v73.mat", "v73_struct.mat", "struct.mat"):
+        back = load_trials(tmp_path / name)
+        _assert_same_records(ref.records, back.records)
+        assert back.metadata == ref.metadata == {"machine": "m"}
+    # a changed digit in the v7.3 file is caught by the same checksum
+    raw["trial0_r" if layout == "per-trial" else "r"].flat[3] += 1e-12
+    _write_v73(tmp_path / "changed.mat", raw)
+    with pytest.raises(InputError, match=r"changed\.mat.*sha256.*mismatch"):
+        load_trials(tmp_path / "changed.mat")
