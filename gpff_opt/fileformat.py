@@ -396,6 +396,7 @@ class _Mat5:
         if version != 0x0100:
             raise _MatError(f"bad MAT-file header (version 0x{version:04x}, expected 0x0100)")
         self.names: list[str] = []
+        self.compressed = False
 
     def tag(self, buf: bytes, pos: int, end: int) -> tuple[int, int, int, int]:
         """(type, nbytes, data start, next element position) of the element at ``pos``."""
@@ -413,7 +414,9 @@ class _Mat5:
             raise _MatError(f"data element at byte {pos} claims {nbytes:,} bytes, only {end - pos - 8:,} remain")
         return mtype, nbytes, pos + 8, pos + 8 + nbytes + (-nbytes % 8)
 
-    def walk(self, data: bytes) -> None:
+    def walk(self, data: bytes) -> bytes:
+        """Check every variable; returns the file with every compressed element inflated."""
+        parts = [data[:128]]
         pos, end = 128, len(data)
         while pos < end:
             if end - pos < 8 and not any(data[pos:end]):
@@ -423,13 +426,19 @@ class _Mat5:
                 raise _MatError(f"empty top-level data element at byte {pos}")
             nxt = start + nbytes
             if mtype == _MI_COMPRESSED:
+                self.compressed = True
                 buf = self.inflate(data[start:nxt], pos)
-                self.variable(buf, 0, len(buf), top=True)
+                stop = self.variable(buf, 0, len(buf), top=True)
+                parts.append(buf[:stop])
             elif mtype == _MI_MATRIX:
                 self.variable(data, pos, nxt, top=True)
+                parts.append(memoryview(data)[pos:nxt])
             else:
                 raise _MatError(f"top-level data element at byte {pos} has type {mtype}, expected a matrix")
             pos = nxt
+        if len(parts) == 1 + len(self.names) and not self.compressed:
+            return data  # nothing inflated: the file as it is (no copy)
+        return b"".join(parts)
 
     def inflate(self, comp: bytes, pos: int) -> bytes:
         d = zlib.decompressobj()
@@ -531,14 +540,15 @@ class _Mat5:
         return nxt
 
 
-def check_mat5(data: bytes, where: str, limit: int = MAX_FILE_BYTES) -> list[str]:
-    """Checked pre-parse of a MATLAB level-5 (v6/v7) file; returns the variable names.
+def check_mat5(data: bytes, where: str, limit: int = MAX_FILE_BYTES) -> bytes:
+    """Checked pre-parse of a MATLAB level-5 (v6/v7) file; returns it with compression undone.
 
     Every data element's tag must fit inside its parent, numeric and character data must hold
     exactly the bytes their dimensions need, compressed elements are inflated with a size limit,
     variable names must be unique, and classes scipy cannot turn into plain arrays (objects,
     sparse, function handles, opaque MATLAB classes) are refused — so that the bytes handed to
-    ``scipy.io.loadmat`` afterwards are consistent.
+    ``scipy.io.loadmat`` afterwards are consistent.  The returned file holds the same variables
+    uncompressed (each inflated once, here; scipy then reads plain elements).
 
     Raises
     ------
@@ -546,13 +556,11 @@ def check_mat5(data: bytes, where: str, limit: int = MAX_FILE_BYTES) -> list[str
         Naming ``where`` and the variable or byte offset at fault.
     """
     try:
-        m = _Mat5(data, where, limit)
-        m.walk(data)
+        return _Mat5(data, where, limit).walk(data)
     except _MatError as exc:
         raise FileFormatError(f"{where} is not a readable MATLAB .mat file ({exc})") from exc
     except struct.error as exc:  # defensive: every unpack is bounds-checked above
         raise FileFormatError(f"{where} is not a readable MATLAB .mat file (truncated: {exc})") from exc
-    return m.names
 
 
 # ------------------------------------------------------------------------------------------

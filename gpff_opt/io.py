@@ -395,7 +395,7 @@ def _read_raw(p: Path) -> dict[str, np.ndarray]:
     if len(data) >= 4 and 0 in data[:4]:
         raise FileFormatError(f"{where} is a MATLAB v4 file (or not a .mat file at all), which is not "
                               "supported; save it with save(file, ..., '-v7')")
-    check_mat5(data, where)  # scipy's compiled reader can crash on inconsistent sizes: check first
+    data = check_mat5(data, where)  # scipy's compiled reader can crash on inconsistent sizes: check first
     import scipy.io
 
     try:
