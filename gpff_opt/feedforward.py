@@ -89,15 +89,16 @@ class LookupTable:
         point: positions then parameters)."""
         path = Path(path)
         if path.suffix == ".npz":
-            np.savez(path, theta=self.theta, std=self.std, names=np.array(self.names),
-                     max_interpolation_error=self.max_interpolation_error,
-                     **{f"axis{d}": a for d, a in enumerate(self.axes)})
+            atomic_write(path, lambda fh: np.savez(fh, theta=self.theta, std=self.std, names=np.array(self.names),
+                                                   max_interpolation_error=self.max_interpolation_error,
+                                                   **{f"axis{d}": a for d, a in enumerate(self.axes)}))
         elif path.suffix == ".csv":
             grids = np.meshgrid(*self.axes, indexing="ij")
             cols = [g.reshape(-1) for g in grids] + [self.theta.reshape(-1, self.theta.shape[-1])[:, i]
                                                      for i in range(self.theta.shape[-1])]
             header = ",".join([f"rho{d}" for d in range(len(self.axes))] + list(self.names))
-            np.savetxt(path, np.column_stack(cols), delimiter=",", header=header, comments="", fmt="%.17g")
+            atomic_write(path, lambda fh: np.savetxt(fh, np.column_stack(cols), delimiter=",", header=header,
+                                                     comments="", fmt="%.17g"))
         else:
             raise InputError(f"path: expected a .npz or .csv file name, got {path.name!r}")
 

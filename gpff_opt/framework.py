@@ -142,8 +142,23 @@ def fit_position_dependent(training: TrainingData, basis: Basis, trials: tuple[i
     ``kwargs`` go to :class:`~gpff_opt.feedforward.PositionDependentFeedforward` (kernel, mean,
     fitter, n_restarts, shared_kernel, …).
     """
+    if not isinstance(training, TrainingData):
+        raise InputTypeError(f"training: expected the TrainingData of learn_at_positions, got {type(training).__name__}")
+    trials = _check_trials(trials, min(h.theta.shape[0] for h in training.histories))  # θ of trials 1 … n
     basis = as_basis(basis)
     if tuple(basis.names) != tuple(training.names):
         raise InputError(f"basis: parameters {basis.names} differ from the training data's {training.names}")
     X, Y = training.observations(trials)
     return PositionDependentFeedforward(basis, **kwargs).fit(X, Y, progress=progress)
+
+
+def _check_trials(trials: Any, n_trials: int) -> tuple[int, int]:
+    """``trials``: a pair (first, last) of 1-based trial numbers with 1 <= first <= last <= n_trials."""
+    if (not isinstance(trials, (tuple, list)) or len(trials) != 2
+            or any(isinstance(t, bool) or not isinstance(t, (int, np.integer)) for t in trials)):
+        raise InputTypeError(f"trials: expected a pair (first, last) of trial numbers, got {trials!r}")
+    first, last = int(trials[0]), int(trials[1])
+    if not 1 <= first <= last <= n_trials:
+        raise InputError(f"trials: expected 1 <= first <= last <= {n_trials} (trials run per position), "
+                         f"got ({first}, {last})")
+    return first, last

@@ -507,8 +507,51 @@ API_VALIDATION = [
 ]
 
 
-@pytest.mark.parametrize("name,call,exc,pattern", API_TRIALS + API_VALIDATION,
-                         ids=_case_ids(API_TRIALS + API_VALIDATION))
+def _training(n_trials=20):
+    from types import SimpleNamespace
+
+    from gpff_opt.framework import TrainingData
+
+    hist = SimpleNamespace(theta=np.zeros((n_trials, 2)))
+    return TrainingData(positions=np.zeros((2, 1)), histories=[hist, hist], names=_basis().names)
+
+
+def _basis():
+    from gpff_opt.reference.basis import acceleration, velocity
+
+    return velocity(0) + acceleration(0)
+
+
+def _fit(**kw):
+    from gpff_opt.framework import fit_position_dependent
+
+    return fit_position_dependent(**{"training": _training(), "basis": _basis(), **kw})
+
+
+def _learn(**kw):
+    from gpff_opt.framework import learn_at_positions
+
+    return learn_at_positions(**{"trial_at": lambda p: None, "tuner_at": lambda p: None, "positions": [0.0], **kw})
+
+
+API_FRAMEWORK = [
+    ("trials scalar", lambda t: _fit(trials=13), InputTypeError, r"trials"),
+    ("trials floats", lambda t: _fit(trials=(13.0, 20.0)), InputTypeError, r"trials"),
+    ("trials zero", lambda t: _fit(trials=(0, 5)), InputError, r"trials.*1 <= first"),
+    ("trials beyond", lambda t: _fit(trials=(13, 99)), InputError, r"trials.*<= 20"),
+    ("trials reversed", lambda t: _fit(trials=(8, 3)), InputError, r"trials"),
+    ("training dict", lambda t: _fit(training={"theta": 1}), InputTypeError, r"training"),
+    ("basis names", lambda t: _fit(basis=__import__("gpff_opt.reference.basis").reference.basis.velocity(0)),
+     InputError, r"basis: parameters"),
+    ("n_trials zero", lambda t: _learn(n_trials=0), InputError, r"n_trials"),
+    ("n_trials text", lambda t: _learn(n_trials="20"), InputTypeError, r"n_trials"),
+    ("tuner_at number", lambda t: _learn(tuner_at=3), InputTypeError, r"tuner_at"),
+    ("positions nan", lambda t: _learn(positions=[np.nan]), InputError, r"positions"),
+]
+
+
+@pytest.mark.parametrize("name,call,exc,pattern", API_TRIALS + API_VALIDATION + API_FRAMEWORK,
+                         ids=_case_ids(API_TRIALS + API_VALIDATION + API_FRAMEWORK))
 def test_api_arguments(tmp_path, name, call, exc, pattern):
     with pytest.raises(exc, match=pattern):
         call(tmp_path)
@@ -767,7 +810,7 @@ def test_every_catalogue_error_is_a_gpff_error():
 
 def test_catalogue_size():
     n = (2 * len(PER_TRIAL) + 2 * len(STACKED) + len(NPZ_CONTAINER) + len(MAT_CONTAINER) + len(API_TRIALS)
-         + len(API_VALIDATION) + len(MODEL_DICT) + len(MODEL_FILE) + len(MODEL_API) + len(REPORTS))
+         + len(API_VALIDATION) + len(API_FRAMEWORK) + len(MODEL_DICT) + len(MODEL_FILE) + len(MODEL_API) + len(REPORTS))
     from test_bad_inputs_cli import CLI_CASES
 
     print(f"\nbad-input catalogue: {n} API/file cases + {len(CLI_CASES)} CLI cases = {n + len(CLI_CASES)}")
