@@ -419,7 +419,7 @@ class PositionDependentFeedforward:
         if path.suffix == ".json":
             d = parse_json(read_bytes(path), where)
         elif path.suffix == ".npz":
-            members = read_npz(read_bytes(path), where)
+            members = read_npz(path, where)
             if set(members) != {"model_json"}:
                 raise FileFormatError(f"{where}: expected exactly one member 'model_json' (the model's JSON "
                                       f"text), found {sorted(members)}")

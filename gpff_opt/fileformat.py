@@ -129,14 +129,16 @@ def json_digest(doc: Mapping[str, Any], key: str = DIGEST_KEY) -> str:
 def _canonical_array(a: np.ndarray) -> tuple[str, tuple[int, ...], bytes]:
     """(dtype, shape, bytes) of an array independent of the container's conventions.
 
-    Singleton dimensions are dropped from the shape (MATLAB stores every array at least 2-D),
-    strings are hashed as their UTF-8 text, numbers as little-endian C-order bytes.
+    Singleton dimensions are dropped from the shape (MATLAB stores every array at least 2-D) and
+    an empty array has shape (0,); strings are hashed as their UTF-8 text, numbers as
+    little-endian C-order bytes.
     """
     a = np.asarray(a)
     if a.dtype.kind in "US":
         text = "".join(s.decode("utf-8", "replace") if isinstance(s, bytes) else str(s) for s in a.reshape(-1))
         return "str", (), text.encode("utf-8")
-    shape = tuple(int(n) for n in a.shape if n != 1)
+    # scipy writes an empty (0,) as (0, 0): every empty array has the canonical shape (0,)
+    shape = tuple(int(n) for n in a.shape if n != 1) if a.size else (0,)
     dt = a.dtype.newbyteorder("<") if a.dtype.byteorder not in "|=" else a.dtype
     return dt.str, shape, np.ascontiguousarray(a, dtype=dt).tobytes()
 
@@ -275,13 +277,14 @@ _ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError, ValueError, No
                TypeError)
 
 
-def read_npz(data: bytes, where: str, limit: int = MAX_FILE_BYTES) -> dict[str, np.ndarray]:
+def read_npz(source: bytes | Path, where: str, limit: int = MAX_FILE_BYTES) -> dict[str, np.ndarray]:
     """Named arrays of an ``.npz`` archive (never pickle), every member checked before allocation.
 
     Parameters
     ----------
-    data : bytes
-        The archive.
+    source : bytes or Path
+        The archive, or its file (read member by member: memory for one member at a time,
+        beyond the arrays returned).
     where : str
         The file, used at the start of every message.
     limit : int
@@ -295,11 +298,38 @@ def read_npz(data: bytes, where: str, limit: int = MAX_FILE_BYTES) -> dict[str, 
         need more (or fewer) bytes than the member holds.
     InputTypeError
         A member holding Python objects (would need pickle, which is refused).
+    FileNotFoundError
+        If ``source`` is a path that does not exist.
     """
-    if data[:6] == b"\x93NUMPY":
+    if isinstance(source, (bytes, bytearray)):
+        fh: Any = io.BytesIO(source)
+    else:
+        fh = _open(Path(source))
+    with fh:
+        return _read_npz(fh, where, limit)
+
+
+def _open(path: Path):
+    try:
+        if path.is_dir():
+            raise FileFormatError(f"path: {str(path)!r} is a directory, not a file")
+        return open(path, "rb")
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise FileFormatError(f"path: {str(path)!r} cannot be read ({exc.strerror or exc})") from exc
+
+
+def _read_npz(fh: Any, where: str, limit: int) -> dict[str, np.ndarray]:
+    try:
+        single = fh.read(6) == b"\x93NUMPY"
+        fh.seek(0)
+    except OSError as exc:
+        raise FileFormatError(f"{where} cannot be read ({exc.strerror or exc})") from exc
+    if single:
         raise FileFormatError(f"{where} holds a single .npy array, not an .npz archive of named arrays")
     try:
-        zf = zipfile.ZipFile(io.BytesIO(data))
+        zf = zipfile.ZipFile(fh)
         infos = zf.infolist()
     except _ZIP_ERRORS as exc:
         raise FileFormatError(f"{where} is not a readable .npz archive ({type(exc).__name__}: {exc})") from exc
@@ -436,7 +466,7 @@ class _Mat5:
             else:
                 raise _MatError(f"top-level data element at byte {pos} has type {mtype}, expected a matrix")
             pos = nxt
-        if len(parts) == 1 + len(self.names) and not self.compressed:
+        if not self.compressed:
             return data  # nothing inflated: the file as it is (no copy)
         return b"".join(parts)
 
@@ -484,9 +514,7 @@ class _Mat5:
         if t not in (1, 2):
             raise _MatError(f"array name at byte {s - 8}: expected int8 characters, got type {t}")
         name = buf[s:s + n].decode("latin1")
-        if top:
-            if not name:
-                raise _MatError(f"variable at byte {pos} has no name")
+        if top and name:  # (MATLAB's unnamed function workspace is read by scipy as __function_workspace__)
             if name in self.names:
                 raise _MatError(f"variable {name!r} appears more than once")
             self.names.append(name)
@@ -526,9 +554,9 @@ class _Mat5:
             t, n, s, p = self.tag(buf, p, stop)
             if t not in (1, 2):
                 raise _MatError(f"{label}: struct field names are not int8 characters")
-            if width <= 0 or n % width:
+            if n and (width <= 0 or n % width):
                 raise _MatError(f"{label}: struct field names of {n} bytes do not divide into width {width}")
-            n_fields = n // width
+            n_fields = n // width if n else 0
             for _ in range(count * n_fields):
                 p = self.variable(buf, p, stop, depth=depth + 1)
         elif cls in _MX_NAMES:

@@ -386,10 +386,10 @@ def _check_path(path: Any) -> Path:
 
 def _read_raw(p: Path) -> dict[str, np.ndarray]:
     """The named arrays of a trial file; every failure of the container is a named error."""
-    data = read_bytes(p)
     where = f"path: {str(p)!r}"
     if p.suffix.lower() == ".npz":
-        return read_npz(data, where)
+        return read_npz(p, where)
+    data = read_bytes(p)
     if data[512:520] == _HDF5_MAGIC or data[124:128] in (b"\x00\x02IM", b"MI\x02\x00"):
         return _read_mat73(p, data, where)
     if len(data) >= 4 and 0 in data[:4]:

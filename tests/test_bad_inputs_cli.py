@@ -3,7 +3,6 @@ or file, exit status 2, no traceback (``--debug`` shows it)."""
 
 from __future__ import annotations
 
-import io
 import re
 import subprocess
 import sys

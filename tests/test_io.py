@@ -585,3 +585,23 @@ def test_mat73_and_struct_load_bit_identically_to_npz(tmp_path, layout):
     _write_v73(tmp_path / "changed.mat", raw)
     with pytest.raises(InputError, match=r"changed\.mat.*sha256.*mismatch"):
         load_trials(tmp_path / "changed.mat")
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_files_written_before_checksums_still_load(tmp_path, suffix):
+    """A file as the previous release's save_trials wrote it (format gpff-trials-1, no sha256;
+    written here key by key with numpy/scipy) loads bit-identically; the current save_trials
+    writes gpff-trials-2 with the digest."""
+    recs = _records(6)
+    d = {"format": np.array(FORMAT_TAG_V1), "n_trials": np.array(3, dtype=np.int64), "metadata_json": np.array("{}")}
+    for i, rec in enumerate(recs):
+        d.update({f"trial{i}_position": rec.position, f"trial{i}_Ts": np.array(rec.Ts), f"trial{i}_r": rec.r,
+                  f"trial{i}_f": rec.f, f"trial{i}_e": rec.e, f"trial{i}_u": rec.u, f"trial{i}_y": rec.y,
+                  f"trial{i}_theta": rec.theta, f"trial{i}_repeat": np.array(rec.repeat, dtype=np.int64)})
+    p = _write(tmp_path / f"old{suffix}", d)
+    back = load_trials(p)
+    _assert_same_records([r.with_(meta={}) for r in recs], back.records)
+    save_trials(tmp_path / f"new{suffix}", recs)
+    raw = (dict(np.load(tmp_path / f"new{suffix}")) if suffix == ".npz"
+           else sio.loadmat(tmp_path / f"new{suffix}"))
+    assert str(np.asarray(raw["format"]).reshape(-1)[0]) == FORMAT_TAG and "sha256" in raw
