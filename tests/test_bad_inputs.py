@@ -13,6 +13,7 @@ import copy
 import io
 import json
 import re
+import struct
 import warnings
 import zipfile
 from pathlib import Path
@@ -291,6 +292,14 @@ def _huge_header(shape) -> bytes:
     return b"\x93NUMPY\x01\x00" + hdr.getvalue()[8:] + b"\x00" * 64
 
 
+def _end_record_field(data: bytes, offset: int, value: bytes) -> bytes:
+    """Overwrite a field of the end-of-central-directory record (directory offset at +16)."""
+    b = bytearray(data)
+    i = b.rindex(b"PK\x05\x06") + offset
+    b[i:i + len(value)] = value
+    return bytes(b)
+
+
 def _central_field(data: bytes, offset: int, value: bytes) -> bytes:
     """Overwrite a field of the first central-directory entry (flags at +8, method at +10)."""
     b = bytearray(data)
@@ -334,6 +343,10 @@ NPZ_CONTAINER = [
      FileFormatError, r"'metadata_json'.*nested 100000"),
     ("n_trials 1e9", lambda: _npz_bytes({**_per_trial_dict(), "n_trials": np.int64(10**9)}), InputError,
      r"trial3_position"),
+    ("EINVAL central directory offset", lambda: _end_record_field(_npz_bytes(), 16, struct.pack("<I", 0xFFFFFF00)),
+     FileFormatError, r"key 'format'.*Errno 22|not a readable"),
+    ("local header beyond the end", lambda: _central_field(_npz_bytes(), 42, struct.pack("<I", 0xFFFFFFF0)),
+     FileFormatError, r"key 'format'.*cannot be read"),
     ("structured member", lambda: _zip_with(_replace_member("trial0_r.npy", _npy(np.zeros(3, dtype=[("a", "f8")])))),
      InputTypeError, r"'trial0_r'"),
 ]
