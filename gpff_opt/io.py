@@ -528,6 +528,8 @@ def save_trials(path: str | os.PathLike, records: Sequence[TrialRecord], metadat
         For a suffix other than .npz/.mat, an unknown ``layout``, records that do not form a
         trial set (see :class:`TrialSet`), records that do not fit the stacked layout, or
         metadata/meta that cannot be stored as JSON.
+    OutputError
+        The file cannot be written (missing or read-only folder, a file in the way).
     """
     p = _check_path(path)
     if layout not in _LAYOUTS:
@@ -811,7 +813,13 @@ def load_trials(path: str | os.PathLike, expected_Ts: float | None = None, n_out
     NonFiniteError
         NaN or inf in a field (message gives trial, field and first sample index).
     InputTypeError
-        A field that is not real numbers (or not a string where one is expected).
+        A field that is not real numbers (or not a string where one is expected), or an npz
+        member holding Python objects (pickle is refused).
+    FileFormatError
+        The container is not readable (zip, MAT, HDF5 or JSON failure, too large, truncated,
+        a bad CRC, duplicate members, an array header that does not match its data).
+    ChecksumError
+        The stored ``sha256`` does not match the content, or a ``gpff-trials-2`` file lacks it.
     FileNotFoundError
         If ``path`` does not exist.
     """
