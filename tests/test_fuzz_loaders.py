@@ -15,10 +15,12 @@ bit for bit; the mutations are independent of the code under test.
 from __future__ import annotations
 
 import collections
+import io
 import json
 import subprocess
 import sys
 import textwrap
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +29,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gpff_opt.errors import GpffError
 from gpff_opt.feedforward import PositionDependentFeedforward
+from gpff_opt.fileformat import json_digest
 from gpff_opt.io import load_trials, save_trials
 from gpff_opt.plant.trial import TrialRecord
 
@@ -113,15 +116,41 @@ def originals(tmp_path_factory):
                                              "trial_mat_compressed": (".mat", "stacked", True)}.items():
         p = d / f"{kind}{suffix}"
         save_trials(p, recs, {"machine": "fuzz"}, layout=layout, compress=compress)
-        files[kind] = p.read_bytes()
+        files[kind] = _fixed_bytes(p.read_bytes(), suffix)
     model = _model()
     for suffix in (".json", ".npz"):
         p = d / f"model{suffix}"
         model.save(p)
-        files[f"model{suffix}"] = p.read_bytes()
+        files[f"model{suffix}"] = _fixed_bytes(p.read_bytes(), suffix)
     probe = np.linspace(-0.04, 0.04, 9)
     return {"dir": d, "files": files, "records": recs, "model": model, "probe": probe,
             "prediction": model.predict(probe)}
+
+
+def _fixed_bytes(data: bytes, suffix: str) -> bytes:
+    """The same file without what changes from run to run (zip member times, the MAT header's
+    creation date, the fit's wall time in a model), so that the corpus is the same every run."""
+    if suffix == ".mat":
+        return b"MATLAB 5.0 MAT-file, fixed header for the fuzz corpus".ljust(116) + data[116:]
+    if suffix == ".json":
+        doc = json.loads(data)
+        for g in doc["gps"]:
+            g["fit_result"]["seconds"] = 0.0
+        doc["sha256"] = json_digest(doc)
+        return json.dumps(doc).encode()
+    src = zipfile.ZipFile(io.BytesIO(data))
+    out = io.BytesIO()
+    with zipfile.ZipFile(out, "w") as z:
+        for info in src.infolist():
+            body = src.read(info)
+            if info.filename == "model_json.npy":  # the model's JSON text, as above
+                text = str(np.load(io.BytesIO(body)))
+                buf = io.BytesIO()
+                np.save(buf, np.array(_fixed_bytes(text.encode(), ".json").decode()))
+                body = buf.getvalue()
+            z.writestr(zipfile.ZipInfo(info.filename, date_time=(1980, 1, 1, 0, 0, 0)), body,
+                       compress_type=info.compress_type)
+    return out.getvalue()
 
 
 def _model():
