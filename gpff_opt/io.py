@@ -136,6 +136,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
+from . import errors as errors_module
 from ._validation import check_int, check_positive
 from .errors import ChecksumError, FileFormatError, GpffError, InputError, InputTypeError, NonFiniteError, ShapeError
 from .fileformat import (DIGEST_KEY, arrays_digest, atomic_write, check_mat5, check_size, parse_json, read_bytes,
@@ -406,6 +407,49 @@ def _read_raw(p: Path) -> dict[str, np.ndarray]:
         raise FileFormatError(f"{where} is not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from exc
     raw = {k: v for k, v in mat.items() if not k.startswith("__")}
     return _unpack_struct(raw, where)
+
+
+def _read_raw_isolated(p: Path, timeout: float) -> dict[str, np.ndarray]:
+    """:func:`_read_raw` in a child interpreter with a time limit; the arrays come back through a
+    plain ``.npz`` the child writes (read here with the checked :func:`read_npz`)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    if not p.exists():
+        raise FileNotFoundError(f"path: {str(p)!r} does not exist")
+    code = "import sys; from gpff_opt.io import _isolated_main; sys.exit(_isolated_main(sys.argv[1], sys.argv[2]))"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(x for x in sys.path if x))  # the child's copy only
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "raw.npz"
+        try:
+            res = subprocess.run([sys.executable, "-c", code, str(p), str(out)], capture_output=True, text=True,
+                                 timeout=timeout, env=env)
+        except subprocess.TimeoutExpired as exc:
+            raise FileFormatError(f"path: {str(p)!r}: reading took longer than timeout = {timeout:g} s "
+                                  "(child process stopped); the file was not read") from exc
+        if res.returncode == 0:
+            return read_npz(out, f"path: {str(p)!r} (as read by the child process)")
+        try:
+            err = json.loads(res.stdout.strip().splitlines()[-1])
+            cls = getattr(errors_module, err["class"], FileFormatError)
+            cls = cls if isinstance(cls, type) and issubclass(cls, GpffError) else FileFormatError
+            message = str(err["message"])
+        except (ValueError, IndexError, KeyError, TypeError):
+            raise FileFormatError(f"path: {str(p)!r}: the file reader died (exit status {res.returncode}); the "
+                                  "file is corrupted") from None
+        raise cls(message)
+
+
+def _isolated_main(src: str, out: str) -> int:
+    """Entry point of the child process of ``load_trials(..., isolate=True)``."""
+    try:
+        raw = _read_raw(Path(src))
+        np.savez(out, **raw)
+        return 0
+    except GpffError as exc:
+        print(json.dumps({"class": type(exc).__name__, "message": str(exc)}))
+        return 2
 
 
 def _unpack_struct(raw: dict[str, Any], where: str) -> dict[str, Any]:
@@ -784,7 +828,7 @@ class _Loader:
 
 
 def load_trials(path: str | os.PathLike, expected_Ts: float | None = None, n_outputs: int | None = None,
-                n_inputs: int | None = None) -> TrialSet:
+                n_inputs: int | None = None, *, isolate: bool = False, timeout: float = 60.0) -> TrialSet:
     """Read and validate a trial file written by :func:`save_trials`, MATLAB or by hand.
 
     Parameters
@@ -796,6 +840,13 @@ def load_trials(path: str | os.PathLike, expected_Ts: float | None = None, n_out
     n_outputs, n_inputs : int, optional
         Required numbers of output channels (columns of r, e, y) and input channels
         (columns of f, u).
+    isolate : bool
+        Read the container in a child Python process with a time limit (for files from
+        untrusted sources): should a reader still crash or hang on a corrupted file, the
+        child dies, not the caller, and a named error is raised.  Costs the start of a Python
+        interpreter (about 1 s); the default path relies on the checked pre-parse instead.
+    timeout : float
+        Time limit of the child process (s), with ``isolate``.
 
     Returns
     -------
@@ -825,7 +876,7 @@ def load_trials(path: str | os.PathLike, expected_Ts: float | None = None, n_out
     """
     p = _check_path(path)
     loader = _Loader(p, expected_Ts, n_outputs, n_inputs)
-    raw = _read_raw(p)
+    raw = _read_raw_isolated(p, check_positive(timeout, "timeout")) if isolate else _read_raw(p)
     per_trial = sorted(k for k in raw if k.startswith("trial") and "_" in k)
     stacked = sorted(k for k in raw if k in _FIELDS_REQUIRED + _FIELDS_OPTIONAL)
     if per_trial and stacked:

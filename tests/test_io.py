@@ -605,3 +605,24 @@ def test_files_written_before_checksums_still_load(tmp_path, suffix):
     raw = (dict(np.load(tmp_path / f"new{suffix}")) if suffix == ".npz"
            else sio.loadmat(tmp_path / f"new{suffix}"))
     assert str(np.asarray(raw["format"]).reshape(-1)[0]) == FORMAT_TAG and "sha256" in raw
+
+
+def test_isolated_reading_gives_the_same_result(tmp_path):
+    """load_trials(..., isolate=True) reads in a child interpreter: the same records bit for bit,
+    the same named error for a corrupted file, and a named error when the time limit is hit."""
+    recs = _records(8)
+    save_trials(tmp_path / "t.mat", recs, compress=True)
+    _assert_same_records(load_trials(tmp_path / "t.mat").records,
+                         load_trials(tmp_path / "t.mat", isolate=True).records)
+    data = bytearray((tmp_path / "t.mat").read_bytes())
+    data[200:204] = b"\xff\xff\xff\x7f"
+    (tmp_path / "bad.mat").write_bytes(bytes(data))
+    with pytest.raises(InputError) as direct:
+        load_trials(tmp_path / "bad.mat")
+    with pytest.raises(InputError) as isolated:
+        load_trials(tmp_path / "bad.mat", isolate=True)
+    assert type(direct.value) is type(isolated.value) and str(direct.value) == str(isolated.value)
+    with pytest.raises(InputError, match=r"t\.mat.*timeout = 0\.01 s"):
+        load_trials(tmp_path / "t.mat", isolate=True, timeout=0.01)
+    with pytest.raises(InputError, match="timeout"):
+        load_trials(tmp_path / "t.mat", isolate=True, timeout=-1)
