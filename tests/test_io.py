@@ -20,7 +20,7 @@ import scipy.io as sio
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from gpff_opt.errors import InputError, InputTypeError, NonFiniteError, ShapeError
-from gpff_opt.io import FORMAT_TAG, TrialSet, load_trials, save_trials
+from gpff_opt.io import FORMAT_TAG, FORMAT_TAG_V1, TrialSet, load_trials, save_trials
 from gpff_opt.plant.trial import TrialRecord
 
 SUFFIXES = (".npz", ".mat")
@@ -82,7 +82,7 @@ def _assert_same_records(saved, loaded):
 
 def _raw_per_trial(recs, metadata="{}"):
     """An independent writer of the per-trial layout (plain dict of arrays)."""
-    d = {"format": FORMAT_TAG, "n_trials": len(recs), "metadata_json": metadata}
+    d = {"format": FORMAT_TAG_V1, "n_trials": len(recs), "metadata_json": metadata}
     for i, rec in enumerate(recs):
         d.update({f"trial{i}_position": rec.position, f"trial{i}_Ts": rec.Ts, f"trial{i}_r": rec.r,
                   f"trial{i}_f": rec.f, f"trial{i}_e": rec.e})
@@ -197,7 +197,7 @@ def test_matlab_per_trial_shapes(tmp_path):
     rng = np.random.default_rng(7)
     N = 6
     r, f, e = rng.random((N, 1)), rng.random((N, 2)), rng.random((N, 1))
-    d = {"format": FORMAT_TAG, "n_trials": 1.0, "metadata_json": '{"operator": "jv"}',
+    d = {"format": FORMAT_TAG_V1, "n_trials": 1.0, "metadata_json": '{"operator": "jv"}',
          "trial0_position": np.array([[0.25], [0.5]]), "trial0_Ts": np.array([[1e-3]]),
          "trial0_r": r, "trial0_f": f, "trial0_e": e, "trial0_repeat": 3.0,
          "trial0_theta": np.array([[1.0], [2.0], [3.0]])}
@@ -229,7 +229,7 @@ def test_matlab_stacked_single_channel(tmp_path):
 
 
 def test_npz_by_hand_one_dimensional_signals(tmp_path):
-    d = {"format": FORMAT_TAG, "n_trials": 1, "trial0_position": 0.3, "trial0_Ts": 1e-4,
+    d = {"format": FORMAT_TAG_V1, "n_trials": 1, "trial0_position": 0.3, "trial0_Ts": 1e-4,
          "trial0_r": np.arange(5.0), "trial0_f": np.ones(5), "trial0_e": np.zeros(5)}
     ts = load_trials(_write(tmp_path / "h.npz", d))
     assert ts[0].r.shape == (5, 1) and ts[0].position.shape == (1,) and ts[0].repeat == 0
@@ -428,8 +428,8 @@ def test_channel_count_arguments(tmp_path, suffix):
 
 
 def test_format_tag_and_keys(tmp_path, suffix):
-    p = _per_trial_file(tmp_path, suffix, lambda d: d.update(format="gpff-trials-2"))
-    _raises(InputError, p, r"unknown format tag 'gpff-trials-2'", FORMAT_TAG)
+    p = _per_trial_file(tmp_path, suffix, lambda d: d.update(format="gpff-trials-3"))
+    _raises(InputError, p, r"unknown format tag 'gpff-trials-3'", FORMAT_TAG)
     p = _stacked_file(tmp_path, suffix, lambda d: d.update(format="something"))
     _raises(InputError, p, r"unknown format tag")
     p = _per_trial_file(tmp_path, suffix, lambda d: d.update(format=np.array([1.0])))
@@ -442,7 +442,7 @@ def test_format_tag_and_keys(tmp_path, suffix):
     _raises(InputError, p, r"unexpected key", r"workspace_junk")
     p = _per_trial_file(tmp_path, suffix, lambda d: d.update(r=np.zeros((1, 7, 2))))
     _raises(InputError, p, r"one layout")
-    p = _write(tmp_path / f"empty{suffix}", {"format": FORMAT_TAG, "n_trials": 1})
+    p = _write(tmp_path / f"empty{suffix}", {"format": FORMAT_TAG_V1, "n_trials": 1})
     _raises(InputError, p, r"no trials found")
     p = _per_trial_file(tmp_path, suffix, lambda d: d.update(n_trials=0))
     _raises(InputError, p, r"n_trials", r">= 1")
@@ -530,3 +530,99 @@ def test_save_validation(tmp_path):
     with pytest.raises(InputTypeError, match="metadata"):
         save_trials(p, recs, metadata="machine 3")
     assert not p.exists() and os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------------------------------------
+# MATLAB v7.3 (HDF5) and struct variables
+# ------------------------------------------------------------------------------------------
+
+
+def _write_v73(path, raw, struct_name=None):
+    """An independent writer of MATLAB v7.3 files (h5py, MATLAB's layout): a 512-byte user block
+    with the MAT header, one dataset per variable with the dimensions reversed (HDF5 is
+    row-major, MATLAB column-major), ``MATLAB_class`` attributes, char arrays as uint16 codes;
+    with ``struct_name`` the variables become the fields of one struct group."""
+    import h5py
+
+    with h5py.File(path, "w", userblock_size=512) as h5:
+        where = h5.create_group(struct_name) if struct_name else h5
+        if struct_name:
+            where.attrs["MATLAB_class"] = np.bytes_("struct")
+        for k, v in raw.items():
+            v = np.asarray(v)
+            if v.dtype.kind in "US":
+                codes = np.array([ord(c) for c in str(v)], dtype=np.uint16)[None, :]  # MATLAB 1×n char
+                ds = where.create_dataset(k, data=codes.T)
+                ds.attrs["MATLAB_class"] = np.bytes_("char")
+                continue
+            m = v.reshape(1, 1) if v.ndim == 0 else (v[None, :] if v.ndim == 1 else v)  # MATLAB ≥ 2-D
+            ds = where.create_dataset(k, data=np.ascontiguousarray(m.T))
+            ds.attrs["MATLAB_class"] = np.bytes_({"f": "double", "i": "int64"}[v.dtype.kind])
+    with open(path, "r+b") as fh:
+        fh.write(b"MATLAB 7.3 MAT-file, Platform: GLNXA64, Created on: Thu Jan  1 00:00:00 2026 HDF5 schema 1.00 ."
+                 .ljust(116) + b"\x00" * 8 + b"\x00\x02IM")
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_mat73_and_struct_load_bit_identically_to_npz(tmp_path, layout):
+    """The same content as a v7.3 (HDF5) file, as one MATLAB struct variable (v7 and v7.3), and as
+    the .npz: every load is bit-identical, and the checksum written with the .npz verifies in all
+    of them (it is computed over the content, not over the container)."""
+    recs = _records(5)
+    save_trials(tmp_path / "t.npz", recs, {"machine": "m"}, layout=layout)
+    ref = load_trials(tmp_path / "t.npz")
+    raw = dict(np.load(tmp_path / "t.npz"))
+    assert "sha256" in raw
+    _write_v73(tmp_path / "v73.mat", raw)
+    _write_v73(tmp_path / "v73_struct.mat", raw, struct_name="trials")
+    sio.savemat(tmp_path / "struct.mat", {"trials": raw})
+    for name in ("v73.mat", "v73_struct.mat", "struct.mat"):
+        back = load_trials(tmp_path / name)
+        _assert_same_records(ref.records, back.records)
+        assert back.metadata == ref.metadata == {"machine": "m"}
+    # a changed digit in the v7.3 file is caught by the same checksum
+    raw["trial0_r" if layout == "per-trial" else "r"].flat[3] += 1e-12
+    _write_v73(tmp_path / "changed.mat", raw)
+    with pytest.raises(InputError, match=r"changed\.mat.*sha256.*mismatch"):
+        load_trials(tmp_path / "changed.mat")
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_files_written_before_checksums_still_load(tmp_path, suffix):
+    """A file as the previous release's save_trials wrote it (format gpff-trials-1, no sha256;
+    written here key by key with numpy/scipy) loads bit-identically; the current save_trials
+    writes gpff-trials-2 with the digest."""
+    recs = _records(6)
+    d = {"format": np.array(FORMAT_TAG_V1), "n_trials": np.array(3, dtype=np.int64), "metadata_json": np.array("{}")}
+    for i, rec in enumerate(recs):
+        d.update({f"trial{i}_position": rec.position, f"trial{i}_Ts": np.array(rec.Ts), f"trial{i}_r": rec.r,
+                  f"trial{i}_f": rec.f, f"trial{i}_e": rec.e, f"trial{i}_u": rec.u, f"trial{i}_y": rec.y,
+                  f"trial{i}_theta": rec.theta, f"trial{i}_repeat": np.array(rec.repeat, dtype=np.int64)})
+    p = _write(tmp_path / f"old{suffix}", d)
+    back = load_trials(p)
+    _assert_same_records([r.with_(meta={}) for r in recs], back.records)
+    save_trials(tmp_path / f"new{suffix}", recs)
+    raw = (dict(np.load(tmp_path / f"new{suffix}")) if suffix == ".npz"
+           else sio.loadmat(tmp_path / f"new{suffix}"))
+    assert str(np.asarray(raw["format"]).reshape(-1)[0]) == FORMAT_TAG and "sha256" in raw
+
+
+def test_isolated_reading_gives_the_same_result(tmp_path):
+    """load_trials(..., isolate=True) reads in a child interpreter: the same records bit for bit,
+    the same named error for a corrupted file, and a named error when the time limit is hit."""
+    recs = _records(8)
+    save_trials(tmp_path / "t.mat", recs, compress=True)
+    _assert_same_records(load_trials(tmp_path / "t.mat").records,
+                         load_trials(tmp_path / "t.mat", isolate=True).records)
+    data = bytearray((tmp_path / "t.mat").read_bytes())
+    data[200:204] = b"\xff\xff\xff\x7f"
+    (tmp_path / "bad.mat").write_bytes(bytes(data))
+    with pytest.raises(InputError) as direct:
+        load_trials(tmp_path / "bad.mat")
+    with pytest.raises(InputError) as isolated:
+        load_trials(tmp_path / "bad.mat", isolate=True)
+    assert type(direct.value) is type(isolated.value) and str(direct.value) == str(isolated.value)
+    with pytest.raises(InputError, match=r"t\.mat.*timeout = 0\.01 s"):
+        load_trials(tmp_path / "t.mat", isolate=True, timeout=0.01)
+    with pytest.raises(InputError, match="timeout"):
+        load_trials(tmp_path / "t.mat", isolate=True, timeout=-1)
