@@ -12,6 +12,7 @@ from gpff_opt.errors import InputError, InputTypeError, ShapeError
 from gpff_opt.gp import (
     ConstantKernel,
     LocallyPeriodic,
+    Matern12,
     Matern32,
     Matern52,
     Periodic,
@@ -48,6 +49,8 @@ def pairs():
     return [
         ("se", SquaredExponential(0.3), sk.RBF(0.3), X1, Y1),
         ("se-ard", SquaredExponential([0.3, 0.7]), sk.RBF([0.3, 0.7]), X2, Y2),
+        ("m12", Matern12(0.4), sk.Matern(0.4, nu=0.5), X1, Y1),
+        ("m12-ard", Matern12([0.4, 0.2]), sk.Matern([0.4, 0.2], nu=0.5), X2, Y2),
         ("m32", Matern32(0.4), sk.Matern(0.4, nu=1.5), X1, Y1),
         ("m32-ard", Matern32([0.4, 0.2]), sk.Matern([0.4, 0.2], nu=1.5), X2, Y2),
         ("m52", Matern52(0.25), sk.Matern(0.25, nu=2.5), X1, Y1),

@@ -268,16 +268,18 @@ def test_bad_training_data_raise_clear_errors():
 
 
 def test_bad_settings_and_predict_misuse_raise():
+    # scikit-learn convention: the constructor stores, fit() validates before any work
+    X, y = np.linspace(0, 1, 5), np.arange(5.0)
     with pytest.raises(InputError, match="noise_variance"):
-        GaussianProcess(noise_variance=1.0, noise_variance_bounds=(1e-6, 1e-2))
+        GaussianProcess(noise_variance=1.0, noise_variance_bounds=(1e-6, 1e-2)).fit(X, y)
     with pytest.raises(InputError, match="noise_variance"):
-        GaussianProcess(noise_variance=-1.0)
+        GaussianProcess(noise_variance=-1.0).fit(X, y)
     with pytest.raises(InputError, match="constant"):
         ConstantMean(5.0, (0.0, 1.0))
     with pytest.raises(TypeError):
         GaussianProcess(kernal=SquaredExponential())  # unknown keyword
     with pytest.raises(InputError, match="fitter"):
-        GaussianProcess(fitter="gradient-descent")
+        GaussianProcess(fitter="gradient-descent").fit(X, y)
     gp = GaussianProcess(fitter=None)
     with pytest.raises(FitError, match="fit"):
         gp.predict([0.1])

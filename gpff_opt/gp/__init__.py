@@ -2,7 +2,9 @@
 
 Kernels (:mod:`.kernels`), mean functions (:mod:`.mean`), the marginal likelihood with
 repeated observations (:mod:`.likelihood`), the estimator (:class:`GaussianProcess`) and
-swappable hyperparameter fitters (:mod:`.fitters`: CasADi+IPOPT, scipy L-BFGS-B, callables).
+swappable hyperparameter fitters (:mod:`.fitters`: CasADi+IPOPT, scipy L-BFGS-B, callables),
+BLAS thread control (:mod:`.threads`: one thread by default, :func:`blas_threads` to change
+it) and scikit-learn interoperability (:mod:`.sklearn_interop`: kernel conversion).
 """
 
 from .fitters import available_fitters, get_fitter, register_fitter
@@ -11,6 +13,7 @@ from .kernels import (
     ConstantKernel,
     Kernel,
     LocallyPeriodic,
+    Matern12,
     Matern32,
     Matern52,
     Periodic,
@@ -22,6 +25,8 @@ from .kernels import (
 from .likelihood import LMLProblem, ReducedData, reduce_observations
 from .mean import ConstantMean, FixedMean, MeanFunction, ZeroMean
 from .regressor import GaussianProcess
+from .sklearn_interop import NotFittedError, from_sklearn, to_sklearn
+from .threads import DEFAULT_N_THREADS, blas_threads
 
 __all__ = [
     "Kernel",
@@ -31,6 +36,7 @@ __all__ = [
     "Matern52",
     "Periodic",
     "LocallyPeriodic",
+    "Matern12",
     "Sum",
     "Product",
     "kernel_from_dict",
@@ -39,6 +45,11 @@ __all__ = [
     "ConstantMean",
     "FixedMean",
     "GaussianProcess",
+    "NotFittedError",
+    "from_sklearn",
+    "to_sklearn",
+    "blas_threads",
+    "DEFAULT_N_THREADS",
     "GPFitResult",
     "StartOutcome",
     "Fitter",

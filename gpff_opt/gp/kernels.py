@@ -40,6 +40,7 @@ __all__ = [
     "Kernel",
     "ConstantKernel",
     "SquaredExponential",
+    "Matern12",
     "Matern32",
     "Matern52",
     "Periodic",
@@ -56,18 +57,66 @@ _DEFAULT_BOUNDS = (1e-5, 1e5)
 # ----------------------------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------------------------
+#: log-parametrised hyperparameters must lie in [LOG_RANGE[0], LOG_RANGE[1]] (natural units):
+#: then ℓ², 1/ℓ², c, 1/σ² stay far from float64 overflow (1e±200) in the likelihood and its
+#: derivatives, and the bounds cover any physically meaningful value.
+LOG_RANGE = (1e-100, 1e100)
+#: data values beyond this magnitude are refused: their squares (sums of squares) must stay finite
+VALUE_LIMIT = 1e100
+#: largest admissible ratio of the positions' span to the smallest length scale / period
+SPAN_RATIO_LIMIT = 1e25
+
+
+def _as_real_array(x: Any, name: str) -> np.ndarray:
+    """``x`` as a float64 array; sparse, complex and non-numeric input refused with a reason."""
+    if x is None:
+        raise InputError(f"{name}: requires {name} to be passed, but the target {name} is None")
+    if type(x).__module__.startswith("scipy.sparse"):
+        raise InputTypeError(f"{name}: sparse input is not supported; pass a dense array (e.g. {name}.toarray())")
+    try:
+        arr = np.asarray(x)
+        if arr.dtype.kind == "c":
+            raise InputError(f"{name}: Complex data not supported (got dtype {arr.dtype}); pass real numbers")
+        arr = np.asarray(arr, dtype=float)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputTypeError(f"{name}: expected an array of real numbers ({exc})") from exc
+    return arr
+
+
+def as_targets(y: Any, name: str = "y") -> np.ndarray:
+    """Observations as a finite 1-D float array (a column vector (n, 1) is raveled with a
+    scikit-learn-style ``DataConversionWarning``)."""
+    arr = _as_real_array(y, name)
+    if arr.ndim == 2 and arr.shape[1] == 1:
+        from .sklearn_interop import warn_column_y
+
+        warn_column_y(arr.shape[0])
+        arr = arr[:, 0]
+    if arr.ndim != 1:
+        raise ShapeError(f"{name}: expected a 1-D array of observations (one parameter), got shape {arr.shape}")
+    check_finite(arr, name)
+    return arr
+
+
 def as_positions(X: Any, name: str = "X", n_pos: int | None = None) -> np.ndarray:
     """Return positions as a finite float array of shape ``(n, n_pos)``.
 
     A 1-D input of length n is read as n positions in a one-dimensional operating range.
     """
-    arr = as_float_array(X, name)
+    arr = _as_real_array(X, name)
     if arr.ndim == 1:
         arr = arr[:, None]
     if arr.ndim != 2:
         raise ShapeError(f"{name}: expected positions of shape (n,) or (n, n_pos), got shape {arr.shape}")
     if arr.shape[0] == 0:
-        raise ShapeError(f"{name}: expected at least one position, got none")
+        raise ShapeError(f"{name}: expected at least one position, got none (shape {arr.shape})")
+    if arr.shape[1] == 0:
+        raise ShapeError(
+            f"{name}: 0 feature(s) (shape={arr.shape}) while a minimum of 1 is required "
+            "(a position needs at least one dimension)"
+        )
     if n_pos is not None and arr.shape[1] != n_pos:
         raise ShapeError(
             f"{name}: expected positions with {n_pos} dimension(s) (as in the training data), "
@@ -75,6 +124,49 @@ def as_positions(X: Any, name: str = "X", n_pos: int | None = None) -> np.ndarra
         )
     check_finite(arr, name)
     return arr
+
+
+def check_value_range(values: np.ndarray, name: str, what: str = "value") -> None:
+    """Refuse data whose magnitude exceeds :data:`VALUE_LIMIT` (sums of squares would overflow)."""
+    m = float(np.max(np.abs(values))) if np.size(values) else 0.0
+    if not m <= VALUE_LIMIT:
+        raise InputError(
+            f"{name}: |{what}| up to {m:.3g} is beyond the range the GP works in (≤ {VALUE_LIMIT:.0e}: the "
+            "likelihood squares the data and would overflow float64); express it in other units"
+        )
+
+
+def check_log_range(b: np.ndarray, name: str) -> None:
+    """Refuse natural-unit bounds outside :data:`LOG_RANGE` (see there for the reason)."""
+    b = np.asarray(b, float)
+    lo, hi = LOG_RANGE
+    if np.any(b < lo) or np.any(b > hi):
+        raise InputError(
+            f"{name}: bounds {b.tolist()} reach outside [{lo:.0e}, {hi:.0e}]; beyond that range squares and "
+            "inverses of the hyperparameter overflow float64 and the likelihood is flat (an optimizer stops "
+            "'optimal' at a meaningless value); use bounds within the physically meaningful range"
+        )
+
+
+def check_position_range(kernel: "Kernel", X: np.ndarray) -> None:
+    """Refuse positions whose span exceeds :data:`SPAN_RATIO_LIMIT` × the smallest admissible
+    length scale or period of a leaf (the scaled distances would overflow in the derivatives)."""
+    for leaf in kernel._leaves():
+        dims = list(range(X.shape[1])) if leaf.active_dims is None else list(leaf.active_dims)
+        if not leaf._position_params or max(dims) >= X.shape[1]:
+            continue
+        Xa = X[:, dims]
+        span = float(np.sqrt(np.sum((Xa.max(0) - Xa.min(0)) ** 2)))
+        for p in leaf._position_params:
+            b = leaf._bounds[p]
+            low = float(np.min(leaf._values[p] if b is None else b[:, 0]))
+            if span > SPAN_RATIO_LIMIT * low:
+                raise InputError(
+                    f"X: the positions span {span:.3g} (dims {dims}), {span / low:.2e} times the smallest admissible "
+                    f"{p} {low:.3g} of {type(leaf).__name__}; beyond {SPAN_RATIO_LIMIT:.0e} the scaled distances "
+                    f"overflow float64 in the likelihood's derivatives: rescale the positions or raise the lower "
+                    f"bound of {p}_bounds"
+                )
 
 
 class _Backend:
@@ -106,6 +198,7 @@ def _check_bounds(name: str, value: np.ndarray, bounds: Any) -> np.ndarray | Non
         raise ShapeError(f"{name}_bounds: expected shape (2,) or ({n}, 2), got {b.shape}")
     if not np.all(np.isfinite(b)) or np.any(b <= 0):
         raise InputError(f"{name}_bounds: expected finite positive bounds (log-parametrised), got {b.tolist()}")
+    check_log_range(b, f"{name}_bounds")
     if np.any(b[:, 0] >= b[:, 1]):
         raise InputError(
             f"{name}_bounds: expected low < high, got {b.tolist()} (use bounds='fixed' to fix a value)"
@@ -129,6 +222,8 @@ def _check_value(name: str, value: Any, allow_vector: bool) -> np.ndarray:
         )
     if not np.all(np.isfinite(v)) or np.any(v <= 0):
         raise InputError(f"{name}: expected finite values > 0, got {v.tolist()}")
+    if np.any(v < LOG_RANGE[0]) or np.any(v > LOG_RANGE[1]):
+        raise InputError(f"{name}: {v.tolist()} outside [{LOG_RANGE[0]:.0e}, {LOG_RANGE[1]:.0e}] (see LOG_RANGE)")
     return v.copy()
 
 
@@ -433,6 +528,7 @@ def _as_kernel(k) -> Kernel:
 class _Leaf(Kernel):
     _order: tuple[str, ...] = ()
     _vector_params: tuple[str, ...] = ()  # parameters that may be ARD vectors
+    _position_params: tuple[str, ...] = ()  # parameters in position units (checked against the span)
 
     def __init__(self, active_dims: Sequence[int] | None = None, **params):
         self._values: dict[str, np.ndarray] = {}
@@ -611,6 +707,7 @@ class _LengthScaleKernel(_Leaf):
 
     _order = ("length_scale",)
     _vector_params = ("length_scale",)
+    _position_params = ("length_scale",)
 
     def __init__(
         self,
@@ -676,6 +773,33 @@ class SquaredExponential(_LengthScaleKernel):
 
     def _cas_values(self, D, bound, cb):
         return cb.exp(-0.5 * self._cas_r2(D, bound, cb))
+
+
+class Matern12(_LengthScaleKernel):
+    """Matérn kernel with ν = 1/2 (exponential kernel): ``k = exp(−r)``, ``r² = Σ_k (ρ_k − ρ'_k)²/ℓ_k²``.
+
+    Continuous but not mean-square differentiable (an Ornstein–Uhlenbeck process in 1-D):
+    the roughest of the Matérn family. Parameters as for :class:`SquaredExponential`.
+    """
+
+    def _eval_all(self, D, order):
+        R = self._R(D)
+        r = np.sqrt(R.sum(0))
+        K = np.exp(-r)
+        dK = d2K = None
+        rinv = np.divide(1.0, r, out=np.zeros_like(r), where=r > 0)  # R_q / r → 0 as r → 0
+        if order >= 1:
+            dK = K * rinv * R  # ∂r/∂log ℓ_q = −R_q / r  →  ∂K/∂log ℓ_q = K R_q / r
+        if order >= 2:
+            q = R.shape[0]
+            # ∂/∂log ℓ_s (K R_q / r) = K R_q R_s (1/r² + 1/r³) − 2 K R_q δ_qs / r
+            d2K = (K * (rinv**2 + rinv**3)) * R[:, None] * R[None, :]
+            idx = np.arange(q)
+            d2K[idx, idx] -= 2.0 * K * rinv * R
+        return K, dK, d2K
+
+    def _cas_values(self, D, bound, cb):
+        return cb.exp(-cb.sqrt(self._cas_r2(D, bound, cb)))
 
 
 class Matern32(_LengthScaleKernel):
@@ -762,6 +886,7 @@ class Periodic(_Leaf):
     """
 
     _order = ("length_scale", "period")
+    _position_params = ("period",)
 
     def __init__(
         self,
@@ -847,6 +972,7 @@ class LocallyPeriodic(Periodic):
     """
 
     _order = ("length_scale", "period", "decay_length_scale")
+    _position_params = ("period", "decay_length_scale")
 
     def __init__(
         self,
@@ -980,7 +1106,7 @@ class Product(_Binary):
 
 
 _LEAF_TYPES: dict[str, type[_Leaf]] = {
-    c.__name__: c for c in (ConstantKernel, SquaredExponential, Matern32, Matern52, Periodic, LocallyPeriodic)
+    c.__name__: c for c in (ConstantKernel, SquaredExponential, Matern12, Matern32, Matern52, Periodic, LocallyPeriodic)
 }
 
 

@@ -36,7 +36,7 @@ import scipy.linalg as sla
 
 from ..errors import InputError, ShapeError
 from .._validation import as_float_array, check_finite
-from .kernels import Kernel, as_positions
+from .kernels import Kernel, as_positions, as_targets, check_value_range
 
 __all__ = ["ReducedData", "LMLProblem", "reduce_observations"]
 
@@ -93,22 +93,19 @@ def reduce_observations(X: Any, y: Any) -> ReducedData:
         Mismatched lengths, NaN/inf, or fewer than two distinct positions.
     """
     Xa = as_positions(X, "X")
-    ya = as_float_array(y, "y")
-    if ya.ndim == 2 and ya.shape[1] == 1:
-        ya = ya[:, 0]
-    if ya.ndim != 1:
-        raise ShapeError(f"y: expected a 1-D array of observations (one parameter), got shape {ya.shape}")
+    ya = as_targets(y, "y")
+    check_value_range(ya, "y", "observation")
     if ya.shape[0] != Xa.shape[0]:
         raise ShapeError(
             f"X and y: expected one observation per position row, got {Xa.shape[0]} positions and {ya.shape[0]} observations"
         )
-    check_finite(ya, "y")
     Xa = Xa + 0.0  # −0.0 → 0.0 so that equal positions compare equal
     Xu, inv, counts = np.unique(Xa, axis=0, return_inverse=True, return_counts=True)
     inv = inv.reshape(-1)
     if Xu.shape[0] < 2:
         raise InputError(
-            f"X: expected at least two distinct positions to fit a GP over position, got {Xu.shape[0]}"
+            f"X: expected at least two distinct positions to fit a GP over position, got {Xu.shape[0]} "
+            f"distinct position(s) in {Xa.shape[0]} sample(s)"
         )
     sums = np.bincount(inv, weights=ya, minlength=Xu.shape[0])
     y_mean = sums / counts

@@ -18,18 +18,23 @@ Example
 from __future__ import annotations
 
 import copy
+import inspect
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
 import scipy.linalg as sla
 
-from ..errors import FitError, InputError, InputTypeError
+from ..errors import FitError, InputError, InputTypeError, ShapeError
 from .._validation import check_int, check_positive
 from .fitters import get_fitter
 from .fitters.base import SKIPPED, Fitter, GPFitResult, make_starts, run_multistart
-from .kernels import ConstantKernel, Kernel, SquaredExponential, as_positions, kernel_from_dict
+from .kernels import (ConstantKernel, Kernel, SquaredExponential, as_positions, as_targets, check_log_range,
+                      check_position_range, check_value_range, kernel_from_dict)
 from .likelihood import LMLProblem, ReducedData, _NotPositiveDefinite, reduce_observations
 from .mean import MeanFunction, ZeroMean, mean_from_dict
+from .sklearn_interop import from_sklearn, is_sklearn_kernel, not_fitted_error, sklearn_tags
+from .threads import check_n_threads, limit_blas
 
 __all__ = ["GaussianProcess"]
 
@@ -39,11 +44,21 @@ _FORMAT = "gpff_opt.gp.GaussianProcess"
 class GaussianProcess:
     """GP regression over positions ρ ∈ R^{n_pos} with fitted hyperparameters.
 
+    A scikit-learn-compatible regressor (without depending on scikit-learn): the constructor
+    only stores its arguments, :meth:`get_params`/:meth:`set_params`, :meth:`fit`,
+    :meth:`predict` (``return_std``/``return_cov``) and :meth:`score` (R²) follow scikit-learn's
+    conventions, so ``sklearn.base.clone``, ``cross_val_score`` and ``GridSearchCV`` work.
+    Arguments are validated when :meth:`fit` starts (before any work).
+
     Parameters
     ----------
-    kernel : Kernel, optional
+    kernel : Kernel or scikit-learn kernel, optional
         Covariance function (its values are the initial hyperparameters). Default
         ``ConstantKernel(1.0) * SquaredExponential(1.0)`` (the paper's squared exponential).
+        A ``sklearn.gaussian_process.kernels`` kernel is converted by
+        :func:`~gpff_opt.gp.sklearn_interop.from_sklearn`; a ``WhiteKernel`` summand then gives
+        the noise variance and its bounds (``noise_variance``/``noise_variance_bounds`` must
+        keep their defaults).
     mean : MeanFunction, optional
         Prior mean (default :class:`ZeroMean`, as in the paper; see :mod:`gpff_opt.gp.mean`
         for what each choice does to extrapolation).
@@ -51,6 +66,7 @@ class GaussianProcess:
         Initial (or fixed) observation noise variance σ_n² of eq. (5)–(6), in the units the
         GP works in (normalised data if ``normalize_y``).
     noise_variance_bounds : (float, float) or "fixed"
+        Within [1e-100, 1e100] (see *Numerical range*).
     fitter : str, Fitter, callable or None
         ``"casadi-ipopt"`` (default), ``"scipy-lbfgsb"``, a :class:`Fitter`, a
         scikit-learn-style ``optimizer(obj_func, initial_theta, bounds) -> (theta, f_min)``,
@@ -71,16 +87,29 @@ class GaussianProcess:
     raise_on_failure : bool
         If every start fails: raise :class:`~gpff_opt.errors.FitError` (default) or keep
         ``fit_result_.status == "failed"`` and refuse to predict.
+    n_threads : int or None
+        BLAS threads for this GP's fits, predictions and likelihood evaluations (a scoped
+        ``threadpoolctl`` limit; the caller's settings are restored afterwards). None: the
+        library default — 1 thread, or the count of an enclosing
+        ``with gpff_opt.gp.blas_threads(n):`` block (see :mod:`gpff_opt.gp.threads`).
+    warm_start : bool
+        If True and the GP is already fitted with the same hyperparameter layout, :meth:`fit`
+        starts once from the previously fitted hyperparameters instead of the multi-start
+        (``n_restarts`` is not used): a cheap refit after adding a few positions. The result
+        is the local optimum nearest the previous one; refit cold if the data changed much.
 
     Attributes
     ----------
     kernel_ : Kernel
-        Kernel with the fitted hyperparameters.
+        Kernel with the fitted hyperparameters (a gpff_opt kernel, also when ``kernel`` was a
+        scikit-learn one; :func:`~gpff_opt.gp.sklearn_interop.to_sklearn` converts back).
     noise_variance_ : float
     mean_ : MeanFunction
         Mean with fitted parameters (physical units).
     theta_ : ndarray
         Fitted optimisation vector (names in ``hyperparameter_names_``).
+    log_marginal_likelihood_value_ : float
+        LML at ``theta_`` (normalised units, as ``fit_result_.lml``).
     fit_result_ : GPFitResult
     X_train_ : ndarray, shape (l, n_pos)
         Distinct training positions.
@@ -88,12 +117,40 @@ class GaussianProcess:
         Mean observation at each position (physical units).
     counts_ : ndarray, shape (l,)
         Observations per position.
+    n_features_in_ : int
+        Position dimensions n_pos.
     y_scale_ : float
+
+    Notes
+    -----
+    *Numerical range.* Rejected up front with the reason (:class:`~gpff_opt.errors.InputError`
+    naming the argument): |y| (and the prior mean at the training positions) above 1e100,
+    whose squares would overflow in the likelihood; positions whose span exceeds 1e25 times
+    the smallest admissible length scale or period (scaled distances overflow in the
+    derivatives); hyperparameter bounds outside [1e-100, 1e100] (e.g. (1e-300, 1e300): 1/ℓ²
+    overflows, and L-BFGS-B has been seen to stop "optimal" on the flat likelihood at
+    ℓ = 3e-40). A user fitter's output (type, shape, finiteness, status) is checked before
+    use; malformed outputs count as failed starts, so no non-finite hyperparameter is stored.
+
+    *scikit-learn's estimator checks* (``tests/test_gp_sklearn.py`` runs them all) pass except:
+
+    - ``check_fit1d``: a 1-D ``X`` of length n is accepted as n positions on a one-dimensional
+      operating range (the common case for a feedforward parameter over position) instead of
+      being refused.
+
+    Not supported (so their checks do not apply): sample weights in :meth:`fit` (repeated
+    observations are given as repeated rows of ``X``), multi-output ``y`` (one GP per
+    feedforward parameter; a column vector y is raveled with scikit-learn's
+    ``DataConversionWarning``), sparse ``X`` (refused with a message saying so), NaN inputs.
+    The class does not inherit ``sklearn.base.BaseEstimator`` (scikit-learn is optional),
+    so the checks warn about that.
     """
+
+    _estimator_type = "regressor"  # scikit-learn < 1.6 reads this; newer versions the tags
 
     def __init__(
         self,
-        kernel: Kernel | None = None,
+        kernel: Any = None,
         mean: MeanFunction | None = None,
         noise_variance: float = 1e-2,
         noise_variance_bounds: Any = (1e-10, 1e1),
@@ -103,69 +160,174 @@ class GaussianProcess:
         normalize_y: bool = True,
         seed: int | None = 0,
         raise_on_failure: bool = True,
+        n_threads: int | None = None,
+        warm_start: bool = False,
     ):
+        # scikit-learn convention: store the arguments as given; validate in fit()
+        self.kernel = kernel
+        self.mean = mean
+        self.noise_variance = noise_variance
+        self.noise_variance_bounds = noise_variance_bounds
+        self.fitter = fitter
+        self.fitter_options = fitter_options
+        self.n_restarts = n_restarts
+        self.normalize_y = normalize_y
+        self.seed = seed
+        self.raise_on_failure = raise_on_failure
+        self.n_threads = n_threads
+        self.warm_start = warm_start
+
+    # -- scikit-learn parameter protocol ---------------------------------------------------
+    @classmethod
+    def _get_param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        return [p.name for p in sig.parameters.values() if p.name != "self" and p.kind != p.VAR_KEYWORD]
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """Constructor arguments by name (scikit-learn convention).
+
+        Parameters
+        ----------
+        deep : bool
+            Also return the parameters of arguments that have ``get_params`` (e.g. a
+            scikit-learn kernel: ``kernel__length_scale``).
+        """
+        out: dict[str, Any] = {}
+        for key in self._get_param_names():
+            value = getattr(self, key)
+            if deep and hasattr(value, "get_params") and not isinstance(value, type):
+                out.update((f"{key}__{k}", v) for k, v in value.get_params().items())
+            out[key] = value
+        return out
+
+    def set_params(self, **params: Any) -> "GaussianProcess":
+        """Set constructor arguments (``name=value``, nested ``kernel__length_scale=...``).
+
+        Values are stored as given and validated by the next :meth:`fit`.
+
+        Raises
+        ------
+        InputError
+            Unknown parameter name.
+        """
+        if not params:
+            return self
+        valid = self.get_params(deep=True)
+        nested: dict[str, dict[str, Any]] = {}
+        for key, value in params.items():
+            head, delim, sub = key.partition("__")
+            if head not in valid:
+                raise InputError(
+                    f"set_params: invalid parameter {head!r} for GaussianProcess; valid: {self._get_param_names()}"
+                )
+            if delim:
+                nested.setdefault(head, {})[sub] = value
+            else:
+                setattr(self, head, value)
+                valid[head] = value
+        for head, sub_params in nested.items():
+            target = valid[head]
+            if not hasattr(target, "set_params"):
+                raise InputError(f"set_params: {head} ({type(target).__name__}) has no nested parameters {list(sub_params)}")
+            target.set_params(**sub_params)
+        return self
+
+    def __sklearn_tags__(self):
+        return sklearn_tags(self)
+
+    def __sklearn_is_fitted__(self) -> bool:
+        return bool(getattr(self, "_fitted", False))
+
+    # -- validation ------------------------------------------------------------------------
+    def _settings(self) -> _Settings:
+        """Validate the constructor arguments (each error names its argument)."""
+        defaults = {p.name: p.default for p in inspect.signature(type(self).__init__).parameters.values()
+                    if p.name != "self"}
+        kernel = self.kernel
+        noise, noise_b = self.noise_variance, self.noise_variance_bounds
         if kernel is None:
             kernel = ConstantKernel(1.0) * SquaredExponential(1.0)
-        if not isinstance(kernel, Kernel):
-            raise InputTypeError(f"kernel: expected a gpff_opt.gp Kernel, got {type(kernel).__name__}")
-        if mean is None:
-            mean = ZeroMean()
+        elif is_sklearn_kernel(kernel):
+            kernel, white, white_b = from_sklearn(kernel, return_noise=True)
+            if white is not None:
+                changed = [n for n in ("noise_variance", "noise_variance_bounds")
+                           if not _same(getattr(self, n), defaults[n])]
+                if changed:
+                    raise InputError(
+                        f"kernel: its WhiteKernel gives the noise variance, and {', '.join(changed)} "
+                        "was set as well; keep one of them"
+                    )
+                noise, noise_b = white, white_b
+        elif isinstance(kernel, Kernel):
+            kernel = copy.deepcopy(kernel)
+        else:
+            raise InputTypeError(
+                f"kernel: expected a gpff_opt.gp Kernel or a scikit-learn kernel, got {type(kernel).__name__}"
+            )
+        mean = ZeroMean() if self.mean is None else self.mean
         if not isinstance(mean, MeanFunction):
             raise InputTypeError(f"mean: expected a MeanFunction, got {type(mean).__name__}")
-        self.kernel = copy.deepcopy(kernel)
-        self.mean = mean
-        self.noise_variance = check_positive(noise_variance, "noise_variance")
-        if isinstance(noise_variance_bounds, str):
-            if noise_variance_bounds != "fixed":
-                raise InputError(f"noise_variance_bounds: expected (low, high) or 'fixed', got {noise_variance_bounds!r}")
-            self.noise_variance_bounds: Any = "fixed"
+        noise = check_positive(noise, "noise_variance")
+        if isinstance(noise_b, str):
+            if noise_b != "fixed":
+                raise InputError(f"noise_variance_bounds: expected (low, high) or 'fixed', got {noise_b!r}")
         else:
-            b = np.asarray(noise_variance_bounds, dtype=float).reshape(-1)
+            try:
+                b = np.asarray(noise_b, dtype=float).reshape(-1)
+            except (TypeError, ValueError) as exc:
+                raise InputTypeError(f"noise_variance_bounds: expected (low, high) or 'fixed', got {noise_b!r}") from exc
             if b.shape != (2,) or not np.all(np.isfinite(b)) or b[0] <= 0 or b[0] >= b[1]:
+                raise InputError(f"noise_variance_bounds: expected finite 0 < low < high, got {b.tolist()}")
+            check_log_range(b, "noise_variance_bounds")
+            if not b[0] <= noise <= b[1]:
                 raise InputError(
-                    f"noise_variance_bounds: expected finite 0 < low < high, got {np.asarray(noise_variance_bounds).tolist()}"
+                    f"noise_variance: initial value {noise} lies outside noise_variance_bounds {b.tolist()}"
                 )
-            if not b[0] <= self.noise_variance <= b[1]:
-                raise InputError(
-                    f"noise_variance: initial value {self.noise_variance} lies outside noise_variance_bounds {b.tolist()}"
-                )
-            self.noise_variance_bounds = (float(b[0]), float(b[1]))
-        self.fitter_spec = fitter
-        self.fitter_options = dict(fitter_options or {})
-        self._fitter = None if fitter is None else get_fitter(fitter, **self.fitter_options)
-        self.n_restarts = check_int(n_restarts, "n_restarts", minimum=0)
-        self.normalize_y = bool(normalize_y)
-        if seed is not None:
-            seed = check_int(seed, "seed", minimum=0)
-        self.seed = seed
-        self.raise_on_failure = bool(raise_on_failure)
-        self._fitted = False
-        self._data: ReducedData | None = None
+            noise_b = (float(b[0]), float(b[1]))
+        if self.fitter_options is not None and not isinstance(self.fitter_options, dict):
+            raise InputTypeError(f"fitter_options: expected a dict or None, got {type(self.fitter_options).__name__}")
+        options = dict(self.fitter_options or {})
+        fitter = None if self.fitter is None else get_fitter(self.fitter, **options)
+        n_restarts = check_int(self.n_restarts, "n_restarts", minimum=0)
+        seed = None if self.seed is None else check_int(self.seed, "seed", minimum=0)
+        flags = {}
+        for name in ("normalize_y", "raise_on_failure", "warm_start"):
+            v = getattr(self, name)
+            if not isinstance(v, (bool, np.bool_)):
+                raise InputTypeError(f"{name}: expected True or False, got {v!r}")
+            flags[name] = bool(v)
+        return _Settings(kernel, mean, noise, noise_b, fitter, options, n_restarts, flags["normalize_y"], seed,
+                         flags["raise_on_failure"], check_n_threads(self.n_threads), flags["warm_start"])
 
     # ------------------------------------------------------------------------------------------
-    def _build_problem(self, data: ReducedData, scale: float | None = None) -> tuple[LMLProblem, float]:
+    def _build_problem(self, data: ReducedData, st: _Settings, scale: float | None = None) -> tuple[LMLProblem, float]:
         """Normalise the data and set up the likelihood (x0 = the given hyperparameters).
 
         ``scale`` overrides the computed ``y_scale`` (used when restoring a stored GP)."""
-        self.kernel._check_dims(data.X.shape[1])
-        mean = self.mean
-        fixed = mean.fixed_values(data.X)
+        st.kernel._check_dims(data.X.shape[1])
+        check_position_range(st.kernel, data.X)
+        mean = st.mean
+        fixed = np.asarray(mean.fixed_values(data.X), float)
+        check_value_range(fixed, "mean", "the prior mean at the training positions")
         H = mean.basis(data.X)
         beta0 = mean.initial_params(data.y_mean, data.counts, fixed)
         bnds = mean.param_bounds(data.y_mean, fixed)
         s = 1.0
         if scale is not None:
             s = float(scale)
-        elif self.normalize_y:
+        elif st.normalize_y:
             resid = data.y_mean - fixed - H @ beta0
-            ms = (float(np.sum(data.counts * resid**2)) + data.scatter) / data.n_obs
-            s = float(np.sqrt(ms))
-            if not (np.isfinite(s) and s > 0):
-                s = 1.0  # data equal to the mean function: nothing to scale
+            # RMS about the mean function, scaled by max |.| first so that no square overflows
+            m = max(float(np.max(np.abs(resid))), float(np.sqrt(data.scatter / data.n_obs)))
+            if m > 0:
+                ms = (float(np.sum(data.counts * (resid / m) ** 2)) + data.scatter / m**2) / data.n_obs
+                s = m * float(np.sqrt(ms))
+            if not (np.isfinite(s) and s > 0):  # cannot happen within the checked ranges
+                raise InputError(f"y: the scale of the data about the mean function is {s!r}; rescale y")
         nd = data.scaled(s)
-        noise_b = None if self.noise_variance_bounds == "fixed" else np.asarray(self.noise_variance_bounds)
+        noise_b = None if st.noise_variance_bounds == "fixed" else np.asarray(st.noise_variance_bounds)
         problem = LMLProblem(
-            copy.deepcopy(self.kernel), nd, self.noise_variance, noise_b, fixed / s, H, beta0 / s, bnds / s,
+            copy.deepcopy(st.kernel), nd, st.noise_variance, noise_b, fixed / s, H, beta0 / s, bnds / s,
             mean.param_names,
         )
         lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
@@ -179,7 +341,7 @@ class GaussianProcess:
 
         Parameters
         ----------
-        X : array_like, shape (N,) or (N, n_pos)
+        X : array_like, shape (N, n_pos) or (N,)
             Training positions; identical rows are repeated observations at one position
             (e.g. trials 13–20 of ILCBF at each training position).
         y : array_like, shape (N,)
@@ -191,20 +353,30 @@ class GaussianProcess:
 
         Raises
         ------
-        ShapeError, NonFiniteError, InputError
-            Mismatched lengths/dimensions, NaN, fewer than two distinct positions, initial
+        ShapeError, NonFiniteError, InputError, InputTypeError
+            Invalid constructor arguments, mismatched lengths/dimensions, NaN, fewer than two
+            distinct positions, values beyond the numerical range (class notes), initial
             hyperparameters outside their bounds.
         FitError
             Every start failed (unless ``raise_on_failure=False``), or ``K_y`` is not positive
             definite at the final hyperparameters.
         """
+        st = self._settings()
+        with limit_blas(st.n_threads):
+            return self._fit(st, X, y)
+
+    def _fit(self, st: _Settings, X: Any, y: Any) -> "GaussianProcess":
         data = reduce_observations(X, y)
-        problem, s = self._build_problem(data)
+        problem, s = self._build_problem(data, st)
+        previous = self.theta_ if (st.warm_start and self.__sklearn_is_fitted__()
+                                   and getattr(self, "hyperparameter_names_", None) == list(problem.names)) else None
         self._fitted = False
+        self._st = st
         self._data, self._problem, self.y_scale_ = data, problem, s
         self.X_train_, self.y_train_, self.counts_ = data.X, data.y_mean, data.counts
         self.n_obs_ = data.n_obs
-        if self._fitter is None:
+        self.n_features_in_ = int(data.X.shape[1])
+        if st.fitter is None:
             x = problem.x0.copy()
             lml = problem.lml(x)
             res = GPFitResult(
@@ -213,8 +385,13 @@ class GaussianProcess:
                 bounds=problem.bounds.copy(), fitter="none", message="hyperparameters kept (fitter=None)",
             )
         else:
-            starts = make_starts(problem, self.n_restarts, self.seed)
-            res, x = run_multistart(self._fitter, problem, starts, raise_on_failure=self.raise_on_failure)
+            if previous is not None:
+                starts = np.clip(previous, problem.bounds[:, 0], problem.bounds[:, 1])[None, :]
+            else:
+                starts = make_starts(problem, st.n_restarts, st.seed)
+            res, x = run_multistart(st.fitter, problem, starts, raise_on_failure=st.raise_on_failure)
+            if previous is not None:
+                res.message += " (warm start from the previous fit)"
         res.y_scale = s
         self.fit_result_ = res
         if x is None:  # every start failed, raise_on_failure=False: refuse to predict
@@ -224,7 +401,11 @@ class GaussianProcess:
         return self
 
     def _finalise(self, x: np.ndarray) -> None:
-        problem, s = self._problem, self.y_scale_
+        problem, s, st = self._problem, self.y_scale_, self._st
+        x = np.asarray(x, float)
+        if x.shape != (problem.n_params,) or not np.all(np.isfinite(x)):
+            raise FitError(f"GaussianProcess: the fitter returned hyperparameters {x.tolist()} "
+                           f"(expected {problem.n_params} finite values); nothing stored")
         th, s2, beta = problem.unpack(x)
         try:
             L, alpha = problem.posterior_factor(x)
@@ -233,38 +414,64 @@ class GaussianProcess:
                 "K_y = K + σ_n² diag(1/n_p) is not positive definite at the hyperparameters "
                 f"{problem.natural(x)}; raise the lower bound of noise_variance ({exc})"
             ) from exc
-        self.kernel_ = self.kernel.clone_with_theta(th)
+        if not np.all(np.isfinite(alpha)):
+            raise FitError(f"GaussianProcess: K_y⁻¹ y is not finite at the hyperparameters {problem.natural(x)}")
+        self.kernel_ = st.kernel.clone_with_theta(th)
         self.noise_variance_ = s2
-        self.mean_ = self.mean.with_params(beta * s)
+        self.mean_ = st.mean.with_params(beta * s)
         self._beta = np.asarray(beta, float)
-        self.theta_ = np.asarray(x, float).copy()
+        self.theta_ = x.copy()
         self.bounds_ = problem.bounds.copy()
         self.hyperparameter_names_ = list(problem.names)
         self.L_, self.alpha_ = L, alpha
         res = self.fit_result_
         hp = self.kernel_.hyperparameters()
         hp["noise_variance"] = s2
-        for name, b in zip(self.mean.param_names, beta):
+        for name, b in zip(st.mean.param_names, beta):
             hp[name] = float(b)
         res.hyperparameters = hp
         res.lml = problem.lml(x)
         res.lml_physical = res.lml - self._data.n_obs * np.log(s)
+        self.log_marginal_likelihood_value_ = float(res.lml)
         self._fitted = True
 
     @property
     def lml_problem_(self) -> LMLProblem:
         """The likelihood this GP maximises (after :meth:`fit`): ``bounds``, ``names``, ``x0``,
         ``n_params``, ``unpack(x)`` — for joint fits of several GPs (e.g. a shared kernel)."""
-        if self._data is None:
-            raise FitError("GaussianProcess: call fit(X, y) first")
+        if getattr(self, "_data", None) is None:
+            raise not_fitted_error("GaussianProcess: call fit(X, y) first")
         return self._problem
 
     # ------------------------------------------------------------------------------------------
-    def _check_fitted(self):
-        if not self._fitted:
-            if getattr(self, "fit_result_", None) is not None and self.fit_result_.status == "failed":
-                raise FitError(f"GaussianProcess: the fit failed, no prediction ({self.fit_result_.message})")
-            raise FitError("GaussianProcess: call fit(X, y) before predict")
+    def _check_fitted(self, method: str = "predict"):
+        if not self.__sklearn_is_fitted__():
+            res = getattr(self, "fit_result_", None)
+            if res is not None and res.status == "failed":
+                raise FitError(f"GaussianProcess: the fit failed, no {method} ({res.message})")
+            raise not_fitted_error(
+                f"This GaussianProcess instance is not fitted yet. Call 'fit' with appropriate arguments before {method}."
+            )
+
+    def _test_positions(self, X: Any) -> np.ndarray:
+        Xs = as_positions(X, "X")
+        n = self.n_features_in_
+        if Xs.shape[1] != n and np.ndim(X) == 1:
+            raise ShapeError(
+                f"X: a 1-D X is read as {Xs.shape[0]} positions on a one-dimensional range, but GaussianProcess "
+                f"is expecting {n} features as input (position dimensions). Reshape your data: one position "
+                "as X.reshape(1, -1)"
+            )
+        if Xs.shape[1] != n:
+            raise ShapeError(
+                f"X: X has {Xs.shape[1]} features, but GaussianProcess is expecting {n} features as input "
+                "(the position dimensions of the training data)"
+            )
+        return Xs
+
+    def _limit(self):
+        st = getattr(self, "_st", None)
+        return limit_blas(st.n_threads if st is not None else check_n_threads(self.n_threads))
 
     def predict(
         self,
@@ -277,7 +484,7 @@ class GaussianProcess:
 
         Parameters
         ----------
-        X : array_like, shape (m,) or (m, n_pos)
+        X : array_like, shape (m, n_pos) or (m,)
             Test positions P*.
         return_std : bool
             Also return the posterior standard deviation, shape (m,).
@@ -292,11 +499,22 @@ class GaussianProcess:
             θ̄(P*) in the physical units of the data.
         std or cov : ndarray
             If requested.
+
+        Raises
+        ------
+        NotFittedError
+            Before a successful :meth:`fit` (a FitError; also scikit-learn's NotFittedError).
+        ShapeError, NonFiniteError, InputError
+            Positions of the wrong dimension, NaN, both ``return_std`` and ``return_cov``.
         """
-        self._check_fitted()
+        self._check_fitted("predict")
         if return_std and return_cov:
             raise InputError("return_std and return_cov: ask for at most one of them")
-        Xs = as_positions(X, "X", n_pos=self.X_train_.shape[1])
+        Xs = self._test_positions(X)
+        with self._limit():
+            return self._predict(Xs, return_std, return_cov, include_noise)
+
+    def _predict(self, Xs, return_std, return_cov, include_noise):
         s = self.y_scale_
         Ks = self.kernel_(self.X_train_, Xs)  # K_* = K(P, P*), (l, m)
         m_star = self.mean_(Xs)  # prior mean at P*
@@ -316,6 +534,41 @@ class GaussianProcess:
         # round-off can make var slightly negative where the posterior is (nearly) exact
         return mean, s * np.sqrt(np.maximum(var, 0.0))
 
+    def score(self, X: Any, y: Any, sample_weight: Any = None) -> float:
+        """Coefficient of determination R² of :meth:`predict` on (X, y), as scikit-learn's regressors.
+
+        ``R² = 1 − Σ w (y − ŷ)² / Σ w (y − ȳ_w)²`` (1 is perfect, 0 is the weighted mean of y;
+        it can be negative). If y is constant: 1.0 for a perfect prediction, else 0.0
+        (scikit-learn's ``r2_score`` with ``force_finite=True``).
+
+        Parameters
+        ----------
+        X : array_like, shape (m, n_pos) or (m,)
+        y : array_like, shape (m,)
+        sample_weight : array_like, shape (m,), optional
+            Non-negative weights.
+
+        Returns
+        -------
+        float
+        """
+        y_pred = self.predict(X)
+        yt = as_targets(y, "y")
+        if yt.shape[0] != y_pred.shape[0]:
+            raise ShapeError(f"X and y: {y_pred.shape[0]} positions but {yt.shape[0]} observations")
+        if sample_weight is None:
+            w = np.ones_like(yt)
+        else:
+            w = as_targets(sample_weight, "sample_weight")
+            if w.shape != yt.shape or np.any(w < 0):
+                raise InputError(f"sample_weight: expected {yt.shape[0]} non-negative weights, got shape {w.shape}")
+        num = float(np.sum(w * (yt - y_pred) ** 2))
+        ybar = float(np.sum(w * yt) / np.sum(w)) if np.sum(w) > 0 else 0.0
+        den = float(np.sum(w * (yt - ybar) ** 2))
+        if den == 0.0:
+            return 1.0 if num == 0.0 else 0.0
+        return 1.0 - num / den
+
     def log_marginal_likelihood(
         self, theta: Any = None, eval_gradient: bool = False, eval_hessian: bool = False
     ):
@@ -334,21 +587,22 @@ class GaussianProcess:
         lml : float
             ``−inf`` where ``K_y`` is not positive definite (gradient and Hessian NaN then).
         """
-        if self._data is None:
-            raise FitError("GaussianProcess: call fit(X, y) first (the LML needs training data)")
+        if getattr(self, "_data", None) is None:
+            raise not_fitted_error("GaussianProcess: call fit(X, y) first (the LML needs training data)")
         x = getattr(self, "theta_", self._problem.x0) if theta is None else np.asarray(theta, float).reshape(-1)
         order = 2 if eval_hessian else (1 if eval_gradient else 0)
-        try:
-            f, g, H = self._problem.evaluate(x, order)
-            out = [-f]
-            if eval_gradient:
-                out.append(-g)
-            if eval_hessian:
-                out.append(-H)
-        except _NotPositiveDefinite:
-            n = self._problem.n_params
-            out = [-np.inf] + ([np.full(n, np.nan)] if eval_gradient else []) + (
-                [np.full((n, n), np.nan)] if eval_hessian else [])
+        with self._limit():
+            try:
+                f, g, H = self._problem.evaluate(x, order)
+                out = [-f]
+                if eval_gradient:
+                    out.append(-g)
+                if eval_hessian:
+                    out.append(-H)
+            except _NotPositiveDefinite:
+                n = self._problem.n_params
+                out = [-np.inf] + ([np.full(n, np.nan)] if eval_gradient else []) + (
+                    [np.full((n, n), np.nan)] if eval_hessian else [])
         return out[0] if len(out) == 1 else tuple(out)
 
     # ------------------------------------------------------------------------------------------
@@ -357,26 +611,28 @@ class GaussianProcess:
 
         Floats are stored as Python floats (``json`` writes their shortest round-trip repr, so
         they come back bit-for-bit). A :class:`FixedMean` with a callable and a callable
-        fitter cannot be stored; pass them to :meth:`from_dict`.
+        fitter cannot be stored; pass them to :meth:`from_dict`. A scikit-learn kernel is
+        stored as its gpff_opt conversion (and its WhiteKernel as the noise variance).
+        ``n_threads`` and ``warm_start`` are run-time settings and not stored.
         """
-        self._check_fitted()
-        d = self._data
-        fitter = self.fitter_spec if isinstance(self.fitter_spec, str) or self.fitter_spec is None else None
+        self._check_fitted("to_dict")
+        d, st = self._data, self._st
+        fitter = self.fitter if isinstance(self.fitter, str) or self.fitter is None else None
         return {
             "format": _FORMAT,
             "version": 1,
-            "kernel": self.kernel.to_dict(),
+            "kernel": st.kernel.to_dict(),
             "kernel_fitted": self.kernel_.to_dict(),
-            "mean": self.mean.to_dict(),
-            "noise_variance": float(self.noise_variance),
-            "noise_variance_bounds": self.noise_variance_bounds if isinstance(self.noise_variance_bounds, str)
-            else [float(v) for v in self.noise_variance_bounds],
+            "mean": st.mean.to_dict(),
+            "noise_variance": float(st.noise_variance),
+            "noise_variance_bounds": st.noise_variance_bounds if isinstance(st.noise_variance_bounds, str)
+            else [float(v) for v in st.noise_variance_bounds],
             "fitter": fitter,
-            "fitter_options": self.fitter_options if fitter is not None else {},
-            "n_restarts": int(self.n_restarts),
-            "normalize_y": bool(self.normalize_y),
-            "seed": self.seed,
-            "raise_on_failure": bool(self.raise_on_failure),
+            "fitter_options": st.fitter_options if fitter is not None else {},
+            "n_restarts": int(st.n_restarts),
+            "normalize_y": bool(st.normalize_y),
+            "seed": st.seed,
+            "raise_on_failure": bool(st.raise_on_failure),
             "train": {
                 "X": d.X.tolist(),
                 "y_mean": [float(v) for v in d.y_mean],
@@ -418,6 +674,7 @@ class GaussianProcess:
             seed=d["seed"],
             raise_on_failure=d["raise_on_failure"],
         )
+        st = gp._settings()
         t = d["train"]
         data = ReducedData(
             np.asarray(t["X"], float).reshape(len(t["counts"]), -1),
@@ -426,14 +683,43 @@ class GaussianProcess:
             float(t["scatter"]),
             int(t["n_obs"]),
         )
-        problem, s = gp._build_problem(data, scale=float(d["y_scale"]))
-        gp._data, gp._problem, gp.y_scale_ = data, problem, s
-        gp.X_train_, gp.y_train_, gp.counts_, gp.n_obs_ = data.X, data.y_mean, data.counts, data.n_obs
-        gp.fit_result_ = GPFitResult.from_dict(d["fit_result"])
-        gp._finalise(np.asarray(d["theta"], float))
+        with limit_blas(st.n_threads):
+            problem, s = gp._build_problem(data, st, scale=float(d["y_scale"]))
+            gp._st = st
+            gp._data, gp._problem, gp.y_scale_ = data, problem, s
+            gp.X_train_, gp.y_train_, gp.counts_, gp.n_obs_ = data.X, data.y_mean, data.counts, data.n_obs
+            gp.n_features_in_ = int(data.X.shape[1])
+            gp.fit_result_ = GPFitResult.from_dict(d["fit_result"])
+            gp._finalise(np.asarray(d["theta"], float))
         gp.fit_result_.seconds = float(d["fit_result"]["seconds"])
         return gp
 
     def __repr__(self):
-        state = "fitted" if self._fitted else "unfitted"
-        return f"GaussianProcess(kernel={self.kernel!r}, mean={self.mean!r}, fitter={self.fitter_spec!r}, {state})"
+        state = "fitted" if self.__sklearn_is_fitted__() else "unfitted"
+        return f"GaussianProcess(kernel={self.kernel!r}, mean={self.mean!r}, fitter={self.fitter!r}, {state})"
+
+
+@dataclass
+class _Settings:
+    """The validated constructor arguments (what :meth:`GaussianProcess.fit` works with)."""
+
+    kernel: Kernel
+    mean: MeanFunction
+    noise_variance: float
+    noise_variance_bounds: Any
+    fitter: Fitter | None
+    fitter_options: dict
+    n_restarts: int
+    normalize_y: bool
+    seed: int | None
+    raise_on_failure: bool
+    n_threads: int | None
+    warm_start: bool
+
+
+def _same(a: Any, b: Any) -> bool:
+    """Equality of two argument values (tuples/arrays/floats) without raising."""
+    try:
+        return bool(np.array_equal(np.asarray(a, dtype=object), np.asarray(b, dtype=object)))
+    except Exception:
+        return a is b

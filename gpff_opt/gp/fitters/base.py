@@ -56,6 +56,7 @@ INFEASIBLE = "infeasible"
 FAILED = "failed"
 SKIPPED = "skipped"
 SUCCESS_STATUSES = frozenset({OPTIMAL, OPTIMAL_INACCURATE})
+_KNOWN_STATUSES = frozenset({OPTIMAL, OPTIMAL_INACCURATE, MAX_ITER, TIME_LIMIT, INFEASIBLE, FAILED})
 
 #: log-space distance to a bound below which a hyperparameter is reported "at a bound" (0.1 %)
 AT_BOUND_TOL = 1e-3
@@ -389,6 +390,42 @@ def _at_bound(problem: LMLProblem, x: np.ndarray) -> tuple[list[str], dict[str, 
     return names, sides
 
 
+def _checked_outcome(fitter: Fitter, problem: LMLProblem, x0: np.ndarray) -> StartOutcome:
+    """Run one start and check the fitter's answer before anything uses it.
+
+    A fitter (built in or user-supplied) that raises, returns something other than a
+    :class:`StartOutcome`, a point of the wrong shape, non-finite values or a status outside
+    the shared vocabulary gives a *failed* start with a message saying which — never a
+    stored NaN or a crash deep inside numpy.
+    """
+    t0 = time.perf_counter()
+
+    def failed(solver_status, msg):
+        return StartOutcome(x0.copy(), x0.copy(), -np.inf, FAILED, solver_status, f"{fitter.name}: {msg}", None,
+                            time.perf_counter() - t0)
+
+    try:
+        out = fitter.solve(problem, x0.copy())
+    except Exception as exc:  # a user fitter may raise anything: a failed start, reported
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
+        return failed("exception", f"solve raised {type(exc).__name__}: {exc}")
+    if not isinstance(out, StartOutcome):
+        return failed("invalid_output", f"solve returned {type(out).__name__}, expected a StartOutcome")
+    try:
+        x = np.asarray(out.x, dtype=float)
+    except (TypeError, ValueError):
+        return failed("invalid_output", f"solve returned x of type {type(out.x).__name__}, expected {problem.n_params} floats")
+    if x.shape != (problem.n_params,):
+        return failed("invalid_output", f"solve returned x of shape {x.shape}, expected ({problem.n_params},)")
+    if not np.all(np.isfinite(x)):
+        return failed("invalid_output", f"solve returned non-finite hyperparameters {x.tolist()}")
+    if not isinstance(out.status, str) or out.status not in _KNOWN_STATUSES:
+        return failed("invalid_output", f"solve returned status {out.status!r}, expected one of {sorted(_KNOWN_STATUSES)}")
+    out.x = x.copy()
+    return out
+
+
 def run_multistart(
     fitter: Fitter,
     problem: LMLProblem,
@@ -420,10 +457,11 @@ def run_multistart(
         prep_error = f"{type(exc).__name__}: {exc}"
     if prep_error is None:
         for s in starts:
-            out = fitter.solve(problem, np.asarray(s, float))
-            x = np.clip(np.asarray(out.x, float), lo, hi)
-            out.x = x
-            out.lml = problem.lml(x) if np.all(np.isfinite(x)) else -np.inf  # solver-independent value
+            out = _checked_outcome(fitter, problem, np.asarray(s, float))
+            if out.status != FAILED:
+                x = np.clip(out.x, lo, hi)
+                out.x = x
+                out.lml = problem.lml(x)  # solver-independent value (−inf if K_y is not positive definite)
             outcomes.append(out)
     ok = [o for o in outcomes if o.success]
     n_failed = len(starts) - len(ok)

@@ -305,6 +305,12 @@ class CasadiIpoptFitter(Fitter):
         self._p = None
         self._holder = None
 
+    def __getstate__(self):
+        # the built solver is a cache (also kept module-wide): not pickled or deep-copied
+        state = dict(self.__dict__)
+        state.update(_solver=None, _mode=None, _hess=None, _p=None, _holder=None)
+        return state
+
     def _opts(self, hessian: str) -> dict:
         o = {
             "ipopt.print_level": 5 if self.verbose else 0,
