@@ -156,7 +156,10 @@ def check_position_range(kernel: "Kernel", X: np.ndarray) -> None:
         if not leaf._position_params or max(dims) >= X.shape[1]:
             continue
         Xa = X[:, dims]
-        span = float(np.sqrt(np.sum((Xa.max(0) - Xa.min(0)) ** 2)))
+        with np.errstate(over="ignore", invalid="ignore"):
+            d = Xa.max(0) - Xa.min(0)  # inf if the range itself overflows
+            m = float(np.max(d))
+            span = m * float(np.sqrt(np.sum((d / m) ** 2))) if 0 < m < np.inf else m  # no overflow in d²
         for p in leaf._position_params:
             b = leaf._bounds[p]
             low = float(np.min(leaf._values[p] if b is None else b[:, 0]))

@@ -471,7 +471,7 @@ def run_multistart(
         reason = prep_error or ", ".join(f"{k} ×{v}" for k, v in counts.items())
         first = next((o.message for o in outcomes if o.message), "")
         msg = (
-            f"{fitter.name}: all {len(starts)} start(s) failed ({reason})"
+            f"fitter {fitter.name!r}: all {len(starts)} start(s) failed ({reason})"
             + (f"; first message: {first}" if first else "")
         )
         if raise_on_failure:
