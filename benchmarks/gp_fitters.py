@@ -138,6 +138,23 @@ def run_ours(ds, fitter, n_restarts, warm_y, repeat):
     return gp.theta_, min(secs), min(warm), gp.fit_result_.status
 
 
+def run_warm_refit(ds, fitter, n_restarts, repeat):
+    """Refit with ``warm_start=True`` after one position is added (the design loop's case).
+
+    The GP is first fitted (cold, multi-start) without the last distinct position; the timed
+    refit on all positions starts once from those hyperparameters. Returns the fastest time
+    and the LML the refit reaches (to compare with the cold fit on all positions)."""
+    last = np.unique(ds.X, axis=0)[-1]
+    keep = ~np.all(ds.X == last, axis=1)
+    secs = []
+    for _ in range(repeat):
+        gp = _gp(ds.kind, fitter, n_restarts, warm_start=True).fit(ds.X[keep], ds.y[keep])
+        t0 = time.perf_counter()
+        gp.fit(ds.X, ds.y)
+        secs.append(time.perf_counter() - t0)
+    return min(secs), gp.theta_
+
+
 def run_sklearn(ds, n_restarts, repeat):
     from sklearn.gaussian_process import GaussianProcessRegressor
 
@@ -204,7 +221,11 @@ def main(argv=None):
             ]:
                 try:
                     th, secs, warm, status = run_ours(ds, fitter, nr, warm_y, repeat)
-                    rows.append(dict(fitter=label, lml=score(th), seconds=secs, seconds_warm=warm, status=status))
+                    row = dict(fitter=label, lml=score(th), seconds=secs, seconds_warm=warm, status=status)
+                    if nr == N_RESTARTS_MULTI:
+                        row["seconds_refit"], th_r = run_warm_refit(ds, fitter, nr, repeat)
+                        row["refit_lml_gap"] = float(row["lml"] - score(th_r))
+                    rows.append(row)
                 except Exception as exc:  # a failed fit is a result, not a crash
                     rows.append(dict(fitter=label, lml=float("-inf"), seconds=float("nan"), status=f"error: {exc}"))
             if have_sklearn:
@@ -230,13 +251,16 @@ def main(argv=None):
     datasets = list(dict.fromkeys(c["dataset"] for c in cases))
     multi = f"casadi-ipopt ({N_RESTARTS_MULTI + 1} starts)"
     sk10 = f"sklearn ({SKLEARN_RESTARTS} restarts)"
-    print("\n| dataset | l | fitter | LML | worse than best | seconds | seconds (warm) |")
-    print("|---|---:|---|---:|---:|---:|---:|")
+    print("\n| dataset | l | fitter | LML | worse than best | seconds | seconds (warm) | refit +1 position "
+          "(warm_start) | refit LML gap |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|")
     for c in cases:
         warm = f"{c['seconds_warm']:.3f}" if "seconds_warm" in c else ""
+        refit = f"{c['seconds_refit']:.3f}" if "seconds_refit" in c else ""
+        gap = f"{c['refit_lml_gap']:.1e}" if "refit_lml_gap" in c else ""
         print(f"| {c['dataset']} | {c['n_train']} | {c['fitter']} | {c['lml']:.6f} | {c['worse_than_best']:.1e} | "
-              f"{c['seconds']:.3f} | {warm} |")
-    n_best = n_faster = 0
+              f"{c['seconds']:.3f} | {warm} | {refit} | {gap} |")
+    n_best = n_faster = n_half = n_refit = 0
     for d in datasets:
         cs = {c["fitter"]: c for c in cases if c["dataset"] == d}
         m = cs[multi]
@@ -244,8 +268,12 @@ def main(argv=None):
         n_best += m["worse_than_best"] <= tol
         if sk10 in cs:
             n_faster += m["seconds"] < cs[sk10]["seconds"]
+            n_half += m["seconds"] <= 0.5 * cs[sk10]["seconds"]
+        n_refit += m.get("seconds_refit", np.inf) <= 0.2 * m["seconds"]
     print(f"\n{multi}: best LML (within 1e-6 relative) on {n_best}/{len(datasets)} datasets; "
-          f"faster than {sk10} on {n_faster}/{len(datasets)} (cold, build included); total {total:.1f} s")
+          f"faster than {sk10} on {n_faster}/{len(datasets)}, at most half its time on {n_half}/{len(datasets)} "
+          f"(cold, build included); warm refit after one added position ≤ 20 % of the cold fit on "
+          f"{n_refit}/{len(datasets)}; total {total:.1f} s")
     if not have_gpy:
         print("GPy: not installed, skipped")
     if args.json:

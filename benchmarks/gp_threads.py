@@ -15,9 +15,11 @@ Three variants, each in a fresh Python process (the same workload, the same run)
                 Python user got before (the BLAS default: one thread per core).
 
 Workload: the datasets of ``benchmarks/gp_fitters.py`` (1-D, 2-D ARD, ripple, repeated
-observations), each fitted by CasADi+IPOPT with 9 starts, plus ``n_gp`` more fits per dataset
-as for the parameters of one feedforward model; the time of the whole workload (imports and
-one warm-up fit excluded) is the fastest of ``--repeat`` runs.
+observations), each fitted three times (as the parameters of one feedforward model) by
+CasADi+IPOPT with 9 starts. Each run is one child process per variant, the variants
+interleaved round by round (the load of a shared machine changes within minutes); the time
+of the whole workload (imports and one warm-up fit excluded) is the fastest of ``--repeat``
+rounds, and every round's time is in the JSON.
 
 Usage::
 
@@ -71,31 +73,40 @@ def _worker(variant: str, quick: bool, repeat: int) -> dict:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="the quick datasets of gp_fitters.py (≈ 1 minute)")
-    ap.add_argument("--repeat", type=int, default=None, help="timed runs per variant (default 2 quick, else 3)")
+    ap.add_argument("--repeat", type=int, default=None, help="interleaved rounds (default 3 quick, else 5)")
     ap.add_argument("--json", type=Path, help="write the results to this JSON file")
     ap.add_argument("--worker", choices=("env-pinned", "library", "unlimited"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    repeat = args.repeat or (2 if args.quick else 3)
+    repeat = args.repeat or (3 if args.quick else 5)
     if args.worker:
         print(json.dumps(_worker(args.worker, args.quick, repeat)))
         return 0
+    variants = ("env-pinned", "library", "unlimited")
+    runs: dict[str, list[dict]] = {v: [] for v in variants}
+    # interleaved rounds (A B C A B C …): the load of a shared machine changes within minutes
+    for rnd in range(repeat):
+        for variant in variants:
+            env = {k: v for k, v in os.environ.items() if k not in ENV_VARS}
+            if variant == "env-pinned":
+                env.update({k: "1" for k in ENV_VARS})
+            cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", variant, "--repeat", "1"]
+            if args.quick:
+                cmd.append("--quick")
+            out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=ROOT)
+            runs[variant].append(json.loads(out.stdout.strip().splitlines()[-1]))
+            print(f"  round {rnd + 1}: {variant}: {runs[variant][-1]['seconds']:.2f} s", file=sys.stderr)
     rows = []
-    for variant in ("env-pinned", "library", "unlimited"):
-        env = {k: v for k, v in os.environ.items() if k not in ENV_VARS}
-        if variant == "env-pinned":
-            env.update({k: "1" for k in ENV_VARS})
-        cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", variant, "--repeat", str(repeat)]
-        if args.quick:
-            cmd.append("--quick")
-        out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=ROOT)
-        rows.append(json.loads(out.stdout.strip().splitlines()[-1]))
-        print(f"  {variant}: {rows[-1]['seconds']:.2f} s", file=sys.stderr)
+    for variant in variants:
+        r = dict(runs[variant][0])
+        r["all_seconds"] = [x["seconds"] for x in runs[variant]]
+        r["seconds"] = min(r["all_seconds"])
+        rows.append(r)
     base = rows[0]["seconds"]
     print("\n| variant | BLAS threads outside the fits | seconds | ratio to env-pinned |")
     print("|---|---|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | {r['blas_threads_outside_fits']} | {r['seconds']:.2f} | {r['seconds'] / base:.2f} |")
-    print(f"\n{rows[0]['n_fits']} GP fits (CasADi+IPOPT, 9 starts each) per run; fastest of {repeat} runs; "
+    print(f"\n{rows[0]['n_fits']} GP fits (CasADi+IPOPT, 9 starts each) per run; fastest of {repeat} interleaved rounds; "
           f"{os.cpu_count()} CPUs")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "quick": bool(args.quick), "repeat": repeat,

@@ -185,6 +185,8 @@ class LMLProblem:
         self._cache_key: bytes | None = None
         self._cache: dict[str, Any] = {}
         self.n_evaluations = 0
+        #: number of starts the multi-start will run (set by ``run_multistart``; a fitter hint)
+        self.n_starts_planned: int | None = None
         #: compute ∂²K together with the gradient (set by fitters that always ask for Hessians)
         self.eager_hessian = False
 

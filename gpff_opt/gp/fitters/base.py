@@ -449,6 +449,7 @@ def run_multistart(
     lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
     outcomes: list[StartOutcome] = []
     prep_error = None
+    problem.n_starts_planned = len(starts)  # a hint for fitters that build a solver per structure
     try:
         fitter.prepare(problem)
     except Exception as exc:  # a failed build is a failed fit, reported below

@@ -342,7 +342,8 @@ class CasadiIpoptFitter(Fitter):
         return "exact" if problem.data.n_positions <= self.exact_hessian_max_positions else "limited-memory"
 
     def mode_for(self, problem: LMLProblem) -> str:
-        """``"sx"`` or ``"callback"`` for this problem."""
+        """``"sx"`` or ``"callback"`` for this problem (by l; :meth:`prepare` also takes the
+        callback path for a single start whose SX solver is not cached yet)."""
         if self.path != "auto":
             return self.path
         return "sx" if problem.data.n_positions <= self.sx_max_positions else "callback"
@@ -351,9 +352,11 @@ class CasadiIpoptFitter(Fitter):
         import casadi as ca
 
         mode = self.mode_for(problem)
+        key = ("sx", problem.casadi_key(), self._opts_key("exact"))
+        if mode == "sx" and self.path == "auto" and getattr(problem, "n_starts_planned", 2) == 1 and key not in _CACHE:
+            mode = "callback"  # one start (e.g. a warm refit): building the SX NLP would cost more than it saves
         self._mode = mode
         if mode == "sx":
-            key = ("sx", problem.casadi_key(), self._opts_key("exact"))
 
             def build():
                 x, p, f = problem.casadi_objective()
