@@ -114,3 +114,33 @@ def test_predict_and_lml_run_limited(caller_two_threads, monkeypatch):
     gp.log_marginal_likelihood(gp.theta_ + 0.01)
     assert all(n == 1 for n in seen[-1])
     assert blas_counts() == caller_two_threads
+
+
+def test_casadis_own_openblas_is_limited_too(caller_two_threads):
+    """IPOPT's MUMPS calls the OpenBLAS bundled with casadi (unknown to threadpoolctl by file
+    name): inside a CasADi fit it runs one thread too — read from the library itself (ctypes)."""
+    import ctypes
+    import glob
+    import importlib.util
+    import os
+
+    pytest.importorskip("casadi")
+    from gpff_opt.gp.fitters.casadi_ipopt import CasadiIpoptFitter
+
+    folder = list(importlib.util.find_spec("casadi").submodule_search_locations)[0]
+    paths = sorted(glob.glob(os.path.join(folder, "libcasadi-tp-openblas.so*")))
+    if not paths:
+        pytest.skip("this casadi build bundles no OpenBLAS")
+    lib = ctypes.CDLL(next((p for p in paths if p.endswith(".so.0")), paths[0]))
+    seen = []
+
+    class Rec(CasadiIpoptFitter):
+        def solve(self, problem, x0):
+            seen.append(lib.openblas_get_num_threads())
+            return super().solve(problem, x0)
+
+    with threadpool_limits(2, user_api="blas"):  # now includes casadi's OpenBLAS
+        assert lib.openblas_get_num_threads() == 2
+        GaussianProcess(fitter=Rec(), n_restarts=2).fit(np.linspace(0, 1, 30), np.sin(np.linspace(0, 1, 30)))
+        assert seen == [1, 1, 1]
+        assert lib.openblas_get_num_threads() == 2  # restored

@@ -710,7 +710,7 @@ class _LengthScaleKernel(_Leaf):
 
     _order = ("length_scale",)
     _vector_params = ("length_scale",)
-    _position_params = ("length_scale",)
+    _position_params: tuple[str, ...] = ("length_scale",)
 
     def __init__(
         self,
@@ -888,8 +888,8 @@ class Periodic(_Leaf):
         d is the Euclidean distance over these dims (default: all).
     """
 
-    _order = ("length_scale", "period")
-    _position_params = ("period",)
+    _order: tuple[str, ...] = ("length_scale", "period")
+    _position_params: tuple[str, ...] = ("period",)
 
     def __init__(
         self,

@@ -147,6 +147,10 @@ class GaussianProcess:
     """
 
     _estimator_type = "regressor"  # scikit-learn < 1.6 reads this; newer versions the tags
+    # fitted attributes (annotations only: set by fit())
+    theta_: np.ndarray
+    hyperparameter_names_: list[str]
+    n_features_in_: int
 
     def __init__(
         self,
@@ -368,14 +372,16 @@ class GaussianProcess:
     def _fit(self, st: _Settings, X: Any, y: Any) -> "GaussianProcess":
         data = reduce_observations(X, y)
         problem, s = self._build_problem(data, st)
-        previous = self.theta_ if (st.warm_start and self.__sklearn_is_fitted__()
-                                   and getattr(self, "hyperparameter_names_", None) == list(problem.names)) else None
+        previous: np.ndarray | None = None
+        if st.warm_start and self.__sklearn_is_fitted__() and self.hyperparameter_names_ == list(problem.names):
+            previous = self.theta_
         self._fitted = False
         self._st = st
         self._data, self._problem, self.y_scale_ = data, problem, s
         self.X_train_, self.y_train_, self.counts_ = data.X, data.y_mean, data.counts
         self.n_obs_ = data.n_obs
         self.n_features_in_ = int(data.X.shape[1])
+        x: np.ndarray | None
         if st.fitter is None:
             x = problem.x0.copy()
             lml = problem.lml(x)

@@ -105,7 +105,7 @@ def _leaf(k, name: str):
     if isinstance(k, sk.Matern):  # before RBF: Matern subclasses RBF
         ls = np.asarray(k.length_scale, float)
         b = _bounds(k.hyperparameter_length_scale, ls)
-        ls_arg = float(ls) if ls.ndim == 0 else ls
+        ls_arg: Any = float(ls) if ls.ndim == 0 else ls
         nu = float(k.nu)
         cls = {0.5: Matern12, 1.5: Matern32, 2.5: Matern52, np.inf: SquaredExponential}.get(nu)
         if cls is None:
@@ -113,7 +113,8 @@ def _leaf(k, name: str):
         return cls(ls_arg, b)
     if isinstance(k, sk.RBF):
         ls = np.asarray(k.length_scale, float)
-        return SquaredExponential(float(ls) if ls.ndim == 0 else ls, _bounds(k.hyperparameter_length_scale, ls))
+        ls_val: Any = float(ls) if ls.ndim == 0 else ls
+        return SquaredExponential(ls_val, _bounds(k.hyperparameter_length_scale, ls))
     if isinstance(k, sk.ExpSineSquared):
         return Periodic(
             float(k.length_scale), float(k.periodicity),
@@ -228,8 +229,9 @@ def to_sklearn(kernel: Kernel, name: str = "kernel"):
         return sk.Sum(to_sklearn(kernel.k1, name + ".k1"), to_sklearn(kernel.k2, name + ".k2"))
     if isinstance(kernel, Product):
         return sk.Product(to_sklearn(kernel.k1, name + ".k1"), to_sklearn(kernel.k2, name + ".k2"))
-    if getattr(kernel, "active_dims", None) is not None:
-        raise InputError(f"{name}: active_dims {kernel.active_dims} have no scikit-learn equivalent")
+    active = getattr(kernel, "active_dims", None)
+    if active is not None:
+        raise InputError(f"{name}: active_dims {active} have no scikit-learn equivalent")
 
     def val(p):
         v = kernel._values[p]
@@ -276,11 +278,11 @@ _dual_classes: dict[str, type] = {}
 
 def _dual(base: type, sk_name: str) -> type:
     """``base``, or a subclass of ``base`` and scikit-learn's ``sk_name`` if sklearn is imported."""
-    exc_mod = sys.modules.get("sklearn.exceptions")
-    if exc_mod is None:
-        if "sklearn" not in sys.modules:
-            return base
-        import sklearn.exceptions as exc_mod  # sklearn imported but not yet this submodule
+    if "sklearn" not in sys.modules:
+        return base
+    import importlib
+
+    exc_mod = importlib.import_module("sklearn.exceptions")  # sklearn is imported: this is cheap
     key = base.__name__
     if key not in _dual_classes:
         # named as scikit-learn's class: its messages and reprs show that name

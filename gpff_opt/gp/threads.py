@@ -6,7 +6,10 @@ and matrix products. On a small or shared machine a multi-threaded BLAS makes th
 faster with one BLAS thread than with the default thread pool of an oversubscribed 2-core
 machine). The library therefore runs its GP fits, predictions and likelihood evaluations
 inside ``threadpoolctl.threadpool_limits(limits=n, user_api="blas")`` and restores the
-caller's thread counts on exit — no environment variables, no lasting change.
+caller's thread counts on exit — no environment variables, no lasting change. The limit
+also reaches the OpenBLAS bundled with the casadi wheel (IPOPT's linear solver MUMPS calls
+it; threadpoolctl does not know its file name, so this module registers it — see
+:func:`preload_casadi_blas`).
 
 The number of threads is, in order of precedence,
 
@@ -37,7 +40,8 @@ from typing import Any, Iterator
 
 from ..errors import InputError, InputTypeError
 
-__all__ = ["DEFAULT_N_THREADS", "blas_threads", "limit_blas", "current_n_threads", "check_n_threads"]
+__all__ = ["DEFAULT_N_THREADS", "blas_threads", "limit_blas", "current_n_threads", "check_n_threads",
+           "preload_casadi_blas"]
 
 #: BLAS threads used by the GP when neither ``n_threads`` nor :func:`blas_threads` says otherwise.
 DEFAULT_N_THREADS = 1
@@ -73,12 +77,69 @@ def current_n_threads(n_threads: int | None = None) -> int | None:
     return DEFAULT_N_THREADS if n is _UNSET else n
 
 
+_extra_registered = False
+
+
+def _register_casadi_openblas() -> None:
+    """Teach threadpoolctl the OpenBLAS bundled with the casadi wheel (once per process).
+
+    IPOPT's MUMPS calls ``libcasadi-tp-openblas``, an OpenBLAS whose file name threadpoolctl
+    does not recognise, so it would keep its default thread pool (one thread per core) under
+    any limit — while ``OPENBLAS_NUM_THREADS=1`` reached it. Registering a controller for it
+    is the one global effect of this module: afterwards the caller's own ``threadpool_limits``
+    reach that library too.
+    """
+    global _extra_registered
+    if _extra_registered:
+        return
+    _extra_registered = True
+    try:
+        from threadpoolctl import OpenBLASController, register
+    except ImportError:  # pragma: no cover - threadpoolctl < 3.1: casadi's BLAS stays unmanaged
+        return
+
+    class CasadiOpenBLASController(OpenBLASController):
+        filename_prefixes = ("libcasadi-tp-openblas",)
+
+    register(CasadiOpenBLASController)
+
+
+def preload_casadi_blas() -> None:
+    """Load the casadi wheel's OpenBLAS now rather than at IPOPT's first solve (inside a limit,
+    where a library loaded mid-block would escape it); the CasADi fitter calls this."""
+    global _controller
+    import ctypes
+    import glob
+    import importlib.util
+    import os
+
+    spec = importlib.util.find_spec("casadi")
+    if spec is None or not spec.submodule_search_locations:
+        return
+    folder = list(spec.submodule_search_locations)[0]
+    paths = sorted(glob.glob(os.path.join(folder, "libcasadi-tp-openblas.so*")), key=len)
+    if not paths:
+        return
+    path = next((p for p in paths if p.endswith(".so.0")), paths[0])  # the SONAME IPOPT asks for
+    if path in _preloaded:
+        return
+    try:
+        _preloaded[path] = ctypes.CDLL(path)
+    except OSError:  # pragma: no cover - an unusual casadi build: nothing to manage
+        _preloaded[path] = None
+    _controller = None  # rescan the loaded libraries at the next limit
+
+
+_preloaded: dict[str, Any] = {}
+
+
 def _get_controller():
     global _controller, _controller_key
     key = len(sys.modules)
     if _controller is None or key != _controller_key:
         from threadpoolctl import ThreadpoolController
 
+        _register_casadi_openblas()
         _controller, _controller_key = ThreadpoolController(), key
     return _controller
 

@@ -304,6 +304,10 @@ class CasadiIpoptFitter(Fitter):
         self._hess = None
         self._p = None
         self._holder = None
+        # IPOPT's MUMPS uses casadi's own OpenBLAS: load it before any thread limit is applied
+        from ..threads import preload_casadi_blas
+
+        preload_casadi_blas()
 
     def __getstate__(self):
         # the built solver is a cache (also kept module-wide): not pickled or deep-copied
