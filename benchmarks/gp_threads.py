@@ -15,11 +15,12 @@ Three variants, each in a fresh Python process (the same workload, the same run)
                 Python user got before (the BLAS default: one thread per core).
 
 Workload: the datasets of ``benchmarks/gp_fitters.py`` (1-D, 2-D ARD, ripple, repeated
-observations), each fitted three times (as the parameters of one feedforward model) by
-CasADi+IPOPT with 9 starts. Each run is one child process per variant, the variants
+observations), each fitted three times (as the parameters of one feedforward model; once
+with ``--quick``) by CasADi+IPOPT with 9 starts. Each run is one child process per variant, the variants
 interleaved round by round (the load of a shared machine changes within minutes); the time
-of the whole workload (imports and one warm-up fit excluded) is the fastest of ``--repeat``
-rounds, and every round's time is in the JSON.
+of the whole workload (imports and one warm-up fit excluded) is reported as the fastest and the
+median of ``--repeat`` rounds (wall time), together with the process CPU time (all threads),
+which a loaded machine disturbs far less; every round's numbers are in the JSON.
 
 Usage::
 
@@ -31,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -55,19 +57,20 @@ def _worker(variant: str, quick: bool, repeat: int) -> dict:
     scope = blas_threads(None) if variant in ("env-pinned", "unlimited") else contextlib.nullcontext()
     datasets = bench.make_datasets(quick)
     rng = np.random.default_rng(2)
-    times = []
+    times, cpu = [], []
     with scope:
         bench._gp("se1", "casadi-ipopt", 0).fit(np.linspace(0, 1, 5), np.sin(np.linspace(0, 1, 5)))  # warm-up
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for ds in datasets:
-                for j in range(3):  # three parameters of one feedforward model
+                for j in range(1 if quick else 3):  # (three) parameters of one feedforward model
                     y = ds.y + (0.05 * j) * rng.standard_normal(ds.y.size)
                     bench._gp(ds.kind, "casadi-ipopt", bench.N_RESTARTS_MULTI).fit(ds.X, y)
             times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
     blas = sorted({d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"})
-    return {"variant": variant, "seconds": min(times), "all_seconds": times, "blas_threads_outside_fits": blas,
-            "n_fits": 3 * len(datasets)}
+    return {"variant": variant, "seconds": min(times), "cpu_seconds": min(cpu), "blas_threads_outside_fits": blas,
+            "n_fits": (1 if quick else 3) * len(datasets)}
 
 
 def main(argv=None):
@@ -99,15 +102,22 @@ def main(argv=None):
     for variant in variants:
         r = dict(runs[variant][0])
         r["all_seconds"] = [x["seconds"] for x in runs[variant]]
+        r["all_cpu_seconds"] = [x["cpu_seconds"] for x in runs[variant]]
         r["seconds"] = min(r["all_seconds"])
+        r["median_seconds"] = float(statistics.median(r["all_seconds"]))
+        r["cpu_seconds"] = float(statistics.median(r["all_cpu_seconds"]))
         rows.append(r)
-    base = rows[0]["seconds"]
-    print("\n| variant | BLAS threads outside the fits | seconds | ratio to env-pinned |")
-    print("|---|---|---:|---:|")
+    base = rows[0]
+    print("\n| variant | BLAS threads outside the fits | wall s (fastest) | wall s (median) | median ratio to env-pinned "
+          "| CPU s (median, all threads) | CPU ratio |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for r in rows:
-        print(f"| {r['variant']} | {r['blas_threads_outside_fits']} | {r['seconds']:.2f} | {r['seconds'] / base:.2f} |")
-    print(f"\n{rows[0]['n_fits']} GP fits (CasADi+IPOPT, 9 starts each) per run; fastest of {repeat} interleaved rounds; "
-          f"{os.cpu_count()} CPUs")
+        print(f"| {r['variant']} | {r['blas_threads_outside_fits']} | {r['seconds']:.2f} | {r['median_seconds']:.2f} | "
+              f"{r['median_seconds'] / base['median_seconds']:.2f} | {r['cpu_seconds']:.2f} | "
+              f"{r['cpu_seconds'] / base['cpu_seconds']:.2f} |")
+    print(f"\n{rows[0]['n_fits']} GP fits (CasADi+IPOPT, 9 starts each) per run; {repeat} interleaved rounds; "
+          f"{os.cpu_count()} CPUs. CPU time counts every thread of the process (idle-spinning BLAS threads too) and "
+          "is much less sensitive than wall time to the load of a shared machine.")
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "quick": bool(args.quick), "repeat": repeat,
                                          "cpu_count": os.cpu_count()}, indent=1))
