@@ -16,8 +16,19 @@ from gpff_opt.gp.fitters.scipy_lbfgsb import ScipyLbfgsbFitter  # noqa: E402
 import gpff_opt.gp.regressor as regressor_module  # noqa: E402
 
 
-def blas_counts() -> list[int]:
-    return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
+def blas_counts() -> dict[str, int]:
+    """BLAS library → its current thread count (as threadpoolctl reads it from the library)."""
+    return {d["filepath"]: d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"}
+
+
+def all_at(counts: dict[str, int], n: int) -> bool:
+    """Every library at ``n`` threads, or at the most it can run (a library built for fewer
+    threads, loaded by another test, stays below ``n``)."""
+    return bool(counts) and all(v == min(n, MAX_THREADS.get(k, n)) for k, v in counts.items())
+
+
+#: libraries that cannot run 2 threads (filled by the fixture: other tests may load more BLAS)
+MAX_THREADS: dict[str, int] = {}
 
 
 class RecordingFitter(Fitter):
@@ -26,7 +37,7 @@ class RecordingFitter(Fitter):
     name = "recording"
 
     def __init__(self):
-        self.seen: list[list[int]] = []
+        self.seen: list[dict[str, int]] = []
         self._inner = ScipyLbfgsbFitter()
 
     def solve(self, problem, x0):
@@ -43,14 +54,15 @@ def caller_two_threads():
     """The caller runs BLAS with 2 threads (distinguishable from the library's 1)."""
     with threadpool_limits(2, user_api="blas"):
         before = blas_counts()
-        assert before and all(n == 2 for n in before)
+        MAX_THREADS.update({k: v for k, v in before.items() if v < 2})
+        assert all_at(before, 2)
         yield before
 
 
 def test_fit_runs_with_one_blas_thread_and_restores_the_callers_setting(caller_two_threads):
     f = RecordingFitter()
     GaussianProcess(fitter=f, n_restarts=2).fit(X, Y)
-    assert f.seen and all(counts and all(n == 1 for n in counts) for counts in f.seen)
+    assert f.seen and all(all_at(counts, 1) for counts in f.seen)
     assert blas_counts() == caller_two_threads  # restored
 
 
@@ -73,18 +85,18 @@ def test_n_threads_argument_and_blas_threads_context(caller_two_threads):
     f = RecordingFitter()
     with threadpool_limits(1, user_api="blas"):
         GaussianProcess(fitter=f, n_restarts=0, n_threads=2).fit(X, Y)
-        assert all(n == 2 for n in f.seen[-1])
+        assert all_at(f.seen[-1], 2)
         with blas_threads(2):
             GaussianProcess(fitter=f, n_restarts=0).fit(X, Y)  # default inside the block: 2
-            assert all(n == 2 for n in f.seen[-1])
-            assert all(n == 2 for n in blas_counts())  # the block itself limits too
-        assert all(n == 1 for n in blas_counts())
+            assert all_at(f.seen[-1], 2)
+            assert all_at(blas_counts(), 2)  # the block itself limits too
+        assert all_at(blas_counts(), 1)
     with blas_threads(None):  # leave BLAS alone: the caller's 2 threads apply
         GaussianProcess(fitter=f, n_restarts=0).fit(X, Y)
-        assert all(n == 2 for n in f.seen[-1])
+        assert all_at(f.seen[-1], 2)
     with blas_threads(None):
         GaussianProcess(fitter=f, n_restarts=0, n_threads=1).fit(X, Y)  # the argument wins
-        assert all(n == 1 for n in f.seen[-1])
+        assert all_at(f.seen[-1], 1)
     assert blas_counts() == caller_two_threads
 
 
@@ -99,7 +111,7 @@ def test_predict_and_lml_run_limited(caller_two_threads, monkeypatch):
 
     monkeypatch.setattr(regressor_module.sla, "solve_triangular", spy)
     m, s = gp.predict(np.linspace(0, 1, 7), return_std=True)
-    assert seen and all(n == 1 for n in seen[-1])
+    assert seen and all_at(seen[-1], 1)
     assert blas_counts() == caller_two_threads
     # the LML evaluation: record inside the likelihood's Cholesky call
     problem = gp.lml_problem_
@@ -112,7 +124,7 @@ def test_predict_and_lml_run_limited(caller_two_threads, monkeypatch):
     monkeypatch.setattr(problem, "_factor", factor_spy)
     problem._cache_key = None
     gp.log_marginal_likelihood(gp.theta_ + 0.01)
-    assert all(n == 1 for n in seen[-1])
+    assert all_at(seen[-1], 1)
     assert blas_counts() == caller_two_threads
 
 
