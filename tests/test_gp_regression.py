@@ -268,16 +268,18 @@ def test_bad_training_data_raise_clear_errors():
 
 
 def test_bad_settings_and_predict_misuse_raise():
+    # scikit-learn convention: the constructor stores, fit() validates before any work
+    X, y = np.linspace(0, 1, 5), np.arange(5.0)
     with pytest.raises(InputError, match="noise_variance"):
-        GaussianProcess(noise_variance=1.0, noise_variance_bounds=(1e-6, 1e-2))
+        GaussianProcess(noise_variance=1.0, noise_variance_bounds=(1e-6, 1e-2)).fit(X, y)
     with pytest.raises(InputError, match="noise_variance"):
-        GaussianProcess(noise_variance=-1.0)
+        GaussianProcess(noise_variance=-1.0).fit(X, y)
     with pytest.raises(InputError, match="constant"):
         ConstantMean(5.0, (0.0, 1.0))
     with pytest.raises(TypeError):
         GaussianProcess(kernal=SquaredExponential())  # unknown keyword
     with pytest.raises(InputError, match="fitter"):
-        GaussianProcess(fitter="gradient-descent")
+        GaussianProcess(fitter="gradient-descent").fit(X, y)
     gp = GaussianProcess(fitter=None)
     with pytest.raises(FitError, match="fit"):
         gp.predict([0.1])
@@ -288,3 +290,21 @@ def test_bad_settings_and_predict_misuse_raise():
         gp.predict([0.1], return_std=True, return_cov=True)
     with pytest.raises(NonFiniteError):
         gp.predict([np.nan])
+
+
+def test_warm_start_refit_after_an_added_position_reaches_the_cold_optimum():
+    rng = np.random.default_rng(11)
+    x = np.sort(rng.uniform(0.0, 1.0, 25))
+    y = np.sin(4.0 * x) + 0.02 * rng.standard_normal(x.size)
+    kern = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(0.3, (1e-3, 1e2))
+    gp = GaussianProcess(kern, warm_start=True, n_restarts=8).fit(x[:-1], y[:-1])
+    assert gp.fit_result_.n_starts == 9  # first fit: the full multi-start
+    gp.fit(x, y)
+    assert gp.fit_result_.n_starts == 1 and "warm start" in gp.fit_result_.message
+    cold = GaussianProcess(kern, n_restarts=8).fit(x, y)  # reference: cold multi-start on the same data
+    assert gp.log_marginal_likelihood_value_ == pytest.approx(cold.log_marginal_likelihood_value_, abs=1e-6)
+    np.testing.assert_allclose(gp.predict(x), cold.predict(x), rtol=1e-5, atol=1e-6)
+    # another hyperparameter layout: no warm start, the multi-start runs again
+    gp.set_params(kernel=ConstantKernel(1.0) * SquaredExponential([0.3]) + ConstantKernel(0.1))
+    gp.fit(x, y)
+    assert gp.fit_result_.n_starts == 9
