@@ -124,13 +124,21 @@ def _cmd_run(args) -> int:
     return 0
 
 
-def _one_blas_thread() -> None:
-    """Many small GP fits and nθ-sized solves: one BLAS thread is faster than two here (and
-    leaves the other core to the simulator). Only set when the user has not chosen."""
-    import os
+def _dispatch(args, parser) -> int:
+    if args.command == "list":
+        return _cmd_list()
+    if args.command == "run":
+        return _cmd_run(args)
+    if args.command == "exercise":
+        from . import exercise_cli
 
-    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+        return exercise_cli.run(args)
+    if args.command == "diagnose":
+        from .diagnosis import cli as diagnosis_cli
+
+        return diagnosis_cli.run(args)
+    parser.print_help()
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -142,26 +150,20 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
     argv = [a for a in argv if a != "--debug"]
-    _one_blas_thread()  # before numpy is imported by the problems
     parser = build_parser()
     args = parser.parse_args(argv)  # exits 2 with one line on a bad option
     try:
         if getattr(args, "out", None) is not None:
             _check_out_dir(Path(args.out), "--out")
-        if args.command == "list":
-            return _cmd_list()
-        if args.command == "run":
-            return _cmd_run(args)
-        if args.command == "exercise":
-            from . import exercise_cli
+        # Many small GP fits and nθ-sized solves: one BLAS thread is faster than two here (and
+        # leaves the other core to the simulator). Scoped to this run, restored afterwards — the
+        # library does the same around its GP fits, so Python callers get the same speed.
+        import numpy  # noqa: F401  (load BLAS so that the limit reaches it)
 
-            return exercise_cli.run(args)
-        if args.command == "diagnose":
-            from .diagnosis import cli as diagnosis_cli
+        from .gp.threads import blas_threads
 
-            return diagnosis_cli.run(args)
-        parser.print_help()
-        return 0
+        with blas_threads(1):
+            return _dispatch(args, parser)
     except KeyboardInterrupt:
         print("gpff: interrupted", file=sys.stderr)
         return 130
