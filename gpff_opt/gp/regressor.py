@@ -696,7 +696,11 @@ class GaussianProcess:
             gp.X_train_, gp.y_train_, gp.counts_, gp.n_obs_ = data.X, data.y_mean, data.counts, data.n_obs
             gp.n_features_in_ = int(data.X.shape[1])
             gp.fit_result_ = GPFitResult.from_dict(d["fit_result"])
-            gp._finalise(np.asarray(d["theta"], float))
+            theta = np.asarray(d["theta"], float)
+            if theta.shape != (problem.n_params,) or not np.all(np.isfinite(theta)):
+                raise InputError(f"from_dict: field 'theta': expected {problem.n_params} finite "
+                                 f"hyperparameters, got {theta.tolist()}")
+            gp._finalise(theta)
         gp.fit_result_.seconds = float(d["fit_result"]["seconds"])
         return gp
 
