@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from .._validation import as_signal, as_vector, check_finite, check_positive
+from .._validation import as_signal, as_vector, check_finite, check_int, check_positive
 from ..errors import InputError, InputTypeError, ShapeError
 from ..reference.basis import Basis, BasisMatrix, as_basis
 from .qp import QuadraticProgram, kkt_residuals, polish_active_set
 from .registry import DEFAULT_SOLVER, get_solver
-from .result import ActiveConstraint, SolverOutput, TuningResult
+from .result import POLISH_CHANGE_FLOOR, ActiveConstraint, RawAccuracy, SolverOutput, TuningResult
 from .solvers.base import QPSolver
 from .status import Status
 from .weights import ILCBFWeights
@@ -165,8 +165,15 @@ class ILCBFProblem:
         self.force_limit = self._check_force_limit(force_limit)
         self.lower, self.upper = self._check_bounds(theta_bounds)
         self.force_tol = check_positive(force_tol, "force_tol")
-        self.max_rounds = int(max_rounds)
-        self.rows_per_round = int(rows_per_round)
+        self.max_rounds = check_int(max_rounds, "max_rounds", minimum=1)
+        self.rows_per_round = check_int(rows_per_round, "rows_per_round", minimum=1)
+        # fixed row budget of every QP of this problem (bound rows + force rows): the rows active at
+        # an optimum (≤ nθ independent ones) plus two rounds of new rows per limited input (most
+        # updates need ≤ 2 rounds; later rounds first drop inactive rows); solvers that compile per
+        # shape (cvxpy) are set up once for it, whatever the number of rounds
+        n_lim = 0 if self.force_limit is None else int(np.sum(np.isfinite(self.force_limit)))
+        self.row_budget = int(np.sum(np.isfinite(self.lower) | np.isfinite(self.upper))) + (
+            nth + 2 * n_lim * self.rows_per_round if n_lim else 0)
         self._warm: dict[int, tuple[SolverOutput, list[tuple[int, int]], float]] = {}
 
     # ------------------------------------------------------------------ construction
@@ -239,6 +246,15 @@ class ILCBFProblem:
             raise ShapeError(f"theta_bounds: expected length {n} (one bound per parameter {list(self.psi.names)})")
         if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
             raise InputError("theta_bounds: NaN bound")
+        # ±inf on the wrong side leaves no finite θ (lower = +inf, upper = −inf): meaningless, refused;
+        # −inf ≤ θ ≤ +inf is the meaningful "unbounded" and is simply no bound
+        for side, arr, bad_val, want in (("lower", lo, np.inf, "-inf"), ("upper", hi, -np.inf, "+inf")):
+            bad = np.flatnonzero(arr == bad_val)
+            if bad.size:
+                c = int(bad[0])
+                raise InputError(
+                    f"theta_bounds: {side} bound {arr[c]} for parameter '{self.psi.names[c]}' admits no finite θ; "
+                    f"use {want} for no {side} bound")
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             c = int(bad[0])
@@ -360,8 +376,13 @@ class ILCBFProblem:
             out = slv.solve(qp, warm)
             total_it += out.iterations
             solve_time += out.seconds
+            if out.x is not None and (out.x.shape != (qp.n,) or not np.all(np.isfinite(out.x))):
+                return self._failed(Status.SOLVER_ERROR, slv.name,
+                                    f"solver '{slv.name}' returned a non-finite or wrongly shaped x "
+                                    f"(shape {out.x.shape}, claimed {out.status.value!r}); expected {qp.n} finite values",
+                                    t_start, iterations=total_it, solve_time=solve_time, rounds=n_rounds)
             # an answer from max_iter / time_limit is still polished: if the KKT conditions then
-            # hold to tight tolerance it *is* the optimum, whatever the solver's own status
+            # hold to tight tolerance it *is* the optimum — reported as optimal_polished
             if out.status in (Status.INFEASIBLE, Status.UNBOUNDED, Status.SOLVER_ERROR) or out.x is None:
                 status = out.status if out.x is None or out.status is not Status.OPTIMAL else Status.SOLVER_ERROR
                 msg = f"solver '{slv.name}' returned {out.raw_status!r}"
@@ -369,20 +390,23 @@ class ILCBFProblem:
                     msg = self._infeasibility_text()
                 return self._failed(status, slv.name, msg, t_start, iterations=total_it,
                                     solve_time=solve_time, rounds=n_rounds)
-            y0 = out.y if out.y is not None and out.y.shape == (qp.m,) else np.zeros(qp.m)
-            x, y, polished, _ = polish_active_set(qp, out.x, y0)
+            y0 = out.y if out.y is not None and out.y.shape == (qp.m,) and np.all(np.isfinite(out.y)) else None
+            x, y, polished, _ = polish_active_set(qp, out.x, np.zeros(qp.m) if y0 is None else y0)
             if not polished:
                 if out.status in (Status.MAX_ITER, Status.TIME_LIMIT):
                     return self._failed(out.status, slv.name, f"solver '{slv.name}' stopped with "
                                         f"{out.raw_status!r} and its answer does not satisfy the KKT conditions",
                                         t_start, iterations=total_it, solve_time=solve_time, rounds=n_rounds)
-                x, y = out.x, y0
+                x, y = out.x, (np.zeros(qp.m) if y0 is None else y0)
             theta = scale * x
             if self.force_limit is None:
                 break
             f = self.psi.force_unchecked(theta)  # check all N samples: O(N·nθ)
             viol = float(np.max((np.abs(f) - self.force_limit) / self.force_limit))
-            if viol <= self.force_tol or not self._add_violated(f, rows, keys):
+            if viol <= self.force_tol:
+                break
+            self._make_room(rows, keys, y, len(bound_rows), qp)
+            if not self._add_violated(f, rows, keys):
                 break
             warm = SolverOutput(x, None, Status.OPTIMAL)
         else:
@@ -394,13 +418,24 @@ class ILCBFProblem:
         if self.force_limit is None:
             viol = 0.0
         kkt = kkt_residuals(qp, x, y).worst
-        status = Status.OPTIMAL if (polished or (out.status is Status.OPTIMAL and kkt <= 1e-9)) else Status.OPTIMAL_INACCURATE
+        raw = self._raw_accuracy(slv, out, qp, x, polished, scale)
+        if raw.certified:
+            status = Status.OPTIMAL if raw.within_tolerance else Status.OPTIMAL_POLISHED
+        else:
+            status = Status.OPTIMAL_INACCURATE
         bviol = self._bound_violation(theta)
         if viol > self.force_tol or bviol > 1e-9:
             status = Status.OPTIMAL_INACCURATE
-        message = "" if status is Status.OPTIMAL else (
-            f"KKT residual {kkt:.2e} after solver '{slv.name}' (raw status {out.raw_status!r}); "
-            f"force violation {viol:.2e}")
+        if status is Status.OPTIMAL:
+            message = ""
+        elif status is Status.OPTIMAL_POLISHED:
+            message = (f"the optimum was reached by gpff_opt's polish, not by solver '{slv.name}' itself: its own "
+                       f"answer (claimed {raw.solver_status.value!r}, raw status {raw.raw_status!r}) was "
+                       f"{raw.x_deviation:.2e} from the certified optimum (θ deviation {raw.theta_deviation:.2e}, "
+                       f"row violation {raw.primal:.2e}; promised {raw.tolerance:.0e})")
+        else:
+            message = (f"KKT residual {kkt:.2e} after solver '{slv.name}' (raw status {out.raw_status!r}); "
+                       f"force violation {viol:.2e}")
         active = self._active(qp, y, bound_rows, rows)
         # keep the active force rows and the solution to warm-start the next trial
         act_rows = [rows[i] for i in range(len(rows)) if abs(y[len(bound_rows) + i]) > 0]
@@ -409,9 +444,62 @@ class ILCBFProblem:
             theta=theta, cost=self._cost(theta, thj, ee, b), status=status, solver=slv.name,
             iterations=total_it, solve_time=solve_time, total_time=time.perf_counter() - t_start,
             active_constraints=active, constraint_rounds=n_rounds, max_force_violation=float(viol),
-            kkt_residual=float(kkt), message=message,
+            kkt_residual=float(kkt), raw=raw,
+            polish_changed=bool(not raw.certified or raw.x_deviation > POLISH_CHANGE_FLOOR), message=message,
             info={"polished": polished, "raw_status": out.raw_status, **out.info},
         )
+
+    def _raw_accuracy(self, slv: QPSolver, out: SolverOutput, qp: QuadraticProgram, x: np.ndarray,
+                      polished: bool, scale: np.ndarray) -> RawAccuracy:
+        """Accuracy of the solver's own answer ``out`` against the certified optimum ``x`` (scaled)."""
+        x_raw = out.x
+        has_y = out.y is not None and out.y.shape == (qp.m,) and bool(np.all(np.isfinite(out.y)))
+        y_raw = out.y if has_y else np.zeros(qp.m)
+        r = kkt_residuals(qp, x_raw, y_raw)
+        # certified: the polish verified the KKT conditions, or the solver's own (x, y) satisfy them
+        # to the polish's tolerance (then x* = x_raw)
+        certified = bool(polished) or (has_y and r.worst <= 1e-9)
+        x_star = x if polished else x_raw
+        theta_raw = scale * x_raw
+        fviol = max(self.max_force_violation(theta_raw), 0.0) if self.force_limit is not None else 0.0
+        if certified:
+            dev = float(np.max(np.abs(x_raw - x_star), initial=0.0) / max(1.0, float(np.max(np.abs(x_star), initial=0.0))))
+            j_star = qp.objective(x_star)
+            gap = (qp.objective(x_raw) - j_star) / max(1.0, abs(j_star))
+            th_star = scale * x_star
+            nrm = float(np.linalg.norm(th_star))
+            d = float(np.linalg.norm(theta_raw - th_star))
+            th_dev = d / nrm if nrm > 0 else (0.0 if d == 0 else float("inf"))
+        else:
+            dev = gap = th_dev = float("nan")
+        tol = float(slv.TOLERANCE)
+        # the solver claimed a solution (optimal, or optimal_inaccurate — e.g. OSQP whose own polish
+        # failed) and its point is within its promised tolerance; max_iter / time_limit never are
+        claimed = out.status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE)
+        within = bool(certified and claimed and dev <= tol and r.primal <= tol)
+        return RawAccuracy(theta=theta_raw, solver_status=out.status, raw_status=str(out.raw_status), tolerance=tol,
+                           stationarity=r.stationarity, primal=r.primal, dual=r.dual,
+                           complementarity=r.complementarity, has_multipliers=has_y, objective_gap=float(gap),
+                           x_deviation=dev, theta_deviation=th_dev, max_force_violation=float(fviol),
+                           within_tolerance=within, certified=certified)
+
+    def _make_room(self, rows: list, keys: set, y: np.ndarray, off: int, qp: QuadraticProgram) -> None:
+        """Keep the QP within :attr:`row_budget`: before new rows are added, drop force rows that
+        are inactive at the current optimum (zero multiplier, not binding). The optimum of the
+        reduced set is the same point, so constraint generation still converges (each round's
+        optimum is the optimum of the rows it keeps, and adding a violated row raises the objective
+        strictly, so no set of rows repeats)."""
+        room = self.row_budget - off - len(rows)
+        if room >= self.n_inputs * self.rows_per_round or not rows:
+            return
+        keep = [i for i in range(len(rows)) if abs(y[off + i]) > 0]
+        if len(keep) == len(rows):
+            return
+        kept_rows = [rows[i] for i in keep]
+        rows.clear()
+        keys.clear()
+        for row in kept_rows:
+            self._add_row(row, rows, keys)
 
     # ------------------------------------------------------------------ helpers
     def force(self, theta: Any) -> np.ndarray:
@@ -474,6 +562,7 @@ class ILCBFProblem:
         return added
 
     def _assemble(self, P, q, scale, bound_rows, rows) -> QuadraticProgram:
+        """The scaled QP of this round: bound rows, then force rows (within :attr:`row_budget`)."""
         nth = self.n_theta
         m = len(bound_rows) + len(rows)
         A = np.zeros((m, nth))
@@ -489,7 +578,7 @@ class ILCBFProblem:
             A[off + r, cols] = self.psi.values[k, cols] * scale[cols] / self.force_limit[i]
             lo[off + r] = -1.0
             hi[off + r] = 1.0
-        return QuadraticProgram(P=P, q=q, A=A, l=lo, u=hi)
+        return QuadraticProgram(P=P, q=q, A=A, l=lo, u=hi, capacity=self.row_budget)
 
     def _active(self, qp, y, bound_rows, rows) -> tuple[ActiveConstraint, ...]:
         if qp.m == 0:

@@ -8,6 +8,7 @@ members and plug into :func:`learn` unchanged.
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from dataclasses import dataclass, field
@@ -21,9 +22,11 @@ from ..plant.trial import TrialRecord, as_trial
 from .ilcbf import ILCBFProblem
 from .registry import get_solver
 from .result import TuningResult
-from .status import Status
+from .status import SUCCESS_STATUSES, Status
 
-__all__ = ["Tuner", "ILCBF", "LearningHistory", "learn"]
+__all__ = ["Tuner", "ILCBF", "LearningHistory", "learn", "check_result"]
+
+logger = logging.getLogger(__name__)
 
 
 @runtime_checkable
@@ -58,7 +61,9 @@ class ILCBF:
         force limits or bounds. The instance is kept for the whole run (set-up once, warm
         start each trial).
     accept_inaccurate : bool
-        If False (default) an ``optimal_inaccurate`` update raises :class:`SolverError`.
+        If False (default) an ``optimal_inaccurate`` update raises :class:`SolverError`; if True
+        its (finite) θ is used. A non-finite θ is never stored. ``optimal_polished`` updates (the
+        certified optimum, reached by gpff_opt's polish) are always used and logged.
     solver_options : dict, optional
         Passed to the solver's constructor.
     """
@@ -74,21 +79,34 @@ class ILCBF:
         self.solver = get_solver(problem.default_solver() if solver is None else solver,
                                  **(solver_options or {}))
         self.accept_inaccurate = bool(accept_inaccurate)
+        # set up once per problem (compile / allocate for the fixed row budget) before trial 1
+        if problem.has_constraints:
+            self.solver.prepare(n, problem.row_budget)
 
     def update(self, record: TrialRecord) -> TuningResult:
         """Learn from trial j (its error and θ_j) and return θ_{j+1} (also stored in ``theta``)."""
         theta_j = record.theta if record.theta is not None else self.theta
         res = self.problem.solve(record.e, theta_j, solver=self.solver, warm_key=id(self))
         check_result(res, self.accept_inaccurate)
-        self.theta = res.theta
+        if res.status is Status.OPTIMAL_POLISHED:
+            logger.info("ILCBF update: %s", res.message)
+        self.theta = np.array(res.theta, dtype=float)
         return res
 
 
 def check_result(res: TuningResult, accept_inaccurate: bool = False) -> None:
-    """Raise for a failed update: InfeasibleError, or SolverError naming the status."""
-    if res.status is Status.OPTIMAL:
+    """Raise for a failed update: InfeasibleError, or SolverError naming the status.
+
+    Passes ``optimal`` and ``optimal_polished`` (certified θ), and ``optimal_inaccurate`` when
+    ``accept_inaccurate``; in every case θ must be present and finite.
+    """
+    finite = res.theta is not None and bool(np.all(np.isfinite(res.theta)))
+    if res.theta is not None and not finite:
+        raise SolverError(f"ILCBF update ({res.solver}, status '{res.status.value}') returned a non-finite θ "
+                          f"{np.asarray(res.theta).tolist()}; it is not used")
+    if res.status in SUCCESS_STATUSES and finite:
         return
-    if res.status is Status.OPTIMAL_INACCURATE and accept_inaccurate and res.theta is not None:
+    if res.status is Status.OPTIMAL_INACCURATE and accept_inaccurate and finite:
         return
     if res.status is Status.INFEASIBLE:
         raise InfeasibleError(res.message)

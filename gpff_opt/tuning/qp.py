@@ -40,6 +40,10 @@ class QuadraticProgram:
         Constraint rows (m may be 0).
     l, u : ndarray, shape (m,)
         Lower and upper bounds; ±inf for a missing side.
+    capacity : int
+        Row budget of the sequence of QPs this one belongs to (0: none): an adapter that
+        compiles or allocates per number of rows pads to ``max(capacity, m)`` rows so that the
+        rows of later constraint-generation rounds fit without a rebuild.
     """
 
     P: np.ndarray
@@ -47,6 +51,7 @@ class QuadraticProgram:
     A: np.ndarray
     l: np.ndarray
     u: np.ndarray
+    capacity: int = 0
 
     def __post_init__(self) -> None:
         n = self.q.shape[0]
@@ -75,15 +80,21 @@ class QuadraticProgram:
 
 @dataclass(frozen=True)
 class KKTResiduals:
-    """Scaled KKT residuals; ``worst`` is the largest of the three."""
+    """Scaled KKT residuals; ``worst`` is the largest of the four.
+
+    stationarity ‖Px + q + Aᵀy‖∞/(1 + ‖q‖∞); primal max(Ax − u, l − Ax, 0); dual: the largest
+    multiplier pushing on a missing (infinite) side; complementarity max |y_i|·gap_i over the
+    finite sides.
+    """
 
     stationarity: float
     primal: float
     complementarity: float
+    dual: float = 0.0
 
     @property
     def worst(self) -> float:
-        return max(self.stationarity, self.primal, self.complementarity)
+        return max(self.stationarity, self.primal, self.complementarity, self.dual)
 
 
 def kkt_residuals(qp: QuadraticProgram, x: np.ndarray, y: np.ndarray) -> KKTResiduals:
@@ -92,7 +103,8 @@ def kkt_residuals(qp: QuadraticProgram, x: np.ndarray, y: np.ndarray) -> KKTResi
     stationarity ‖Px + q + Aᵀy‖∞ relative to 1 + ‖q‖∞; primal infeasibility
     max(Ax − u, l − Ax, 0); complementarity: a positive multiplier on a row whose upper bound is
     not attained (or a negative one on a row whose lower bound is not attained), measured as
-    |y_i|·gap_i, plus any multiplier on a missing side.
+    |y_i|·gap_i; dual infeasibility: a multiplier on a missing side (y_i > 0 with u_i = +inf or
+    y_i < 0 with l_i = −inf).
     """
     ax = qp.A @ x if qp.m else np.zeros(0)
     stat = np.max(np.abs(qp.P @ x + qp.q + (qp.A.T @ y if qp.m else 0.0)), initial=0.0)
@@ -101,15 +113,16 @@ def kkt_residuals(qp: QuadraticProgram, x: np.ndarray, y: np.ndarray) -> KKTResi
         return KKTResiduals(float(stat), 0.0, 0.0)
     primal = float(np.max(np.maximum(ax - qp.u, qp.l - ax), initial=0.0))
     primal = max(primal, 0.0)
-    comp = 0.0
     pos, neg = y > 0, y < 0
-    gap_u = np.where(np.isfinite(qp.u), qp.u - ax, np.inf)
-    gap_l = np.where(np.isfinite(qp.l), ax - qp.l, np.inf)
-    with np.errstate(invalid="ignore"):
-        cu = np.where(pos, y * np.minimum(np.abs(gap_u), 1e300), 0.0)
-        cl = np.where(neg, -y * np.minimum(np.abs(gap_l), 1e300), 0.0)
+    fu, fl = np.isfinite(qp.u), np.isfinite(qp.l)
+    gap_u = np.where(fu, qp.u - ax, 0.0)
+    gap_l = np.where(fl, ax - qp.l, 0.0)
+    cu = np.where(pos & fu, y * np.abs(gap_u), 0.0)
+    cl = np.where(neg & fl, -y * np.abs(gap_l), 0.0)
     comp = float(max(np.max(cu, initial=0.0), np.max(cl, initial=0.0)))
-    return KKTResiduals(float(stat), primal, comp)
+    dual = float(max(np.max(np.where(pos & ~fu, y, 0.0), initial=0.0),
+                     np.max(np.where(neg & ~fl, -y, 0.0), initial=0.0)))
+    return KKTResiduals(float(stat), primal, comp, dual)
 
 
 def _feasible_start(qp: QuadraticProgram, x: np.ndarray) -> np.ndarray | None:

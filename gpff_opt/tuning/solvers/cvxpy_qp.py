@@ -2,8 +2,10 @@
 
 The problem is posed on the nθ×nθ data only: objective ½‖F x‖² + qᵀx with F the Cholesky
 factor of P (so the problem is DPP: F, q, A, l, u are cvxpy ``Parameter`` objects), and the
-constraint rows padded to a fixed capacity (padding rows are 0 ≤ 1). The compiled problem is
-cached per (n, capacity); re-solving only updates parameter values and warm-starts OSQP.
+constraint rows padded to a fixed capacity (padding rows are 0 ≤ 1). The capacity is the row
+budget the ILCBF problem announces (``QuadraticProgram.capacity``, fixed per problem), so the
+problem is compiled once — in :meth:`prepare`, before the first trial — and every update,
+whatever its number of constraint-generation rows, only sets parameter values and warm-starts.
 """
 
 from __future__ import annotations
@@ -23,21 +25,37 @@ __all__ = ["CvxpyOSQPSolver", "CvxpyClarabelSolver"]
 _BIG = 1e20  # stands for ±inf in cvxpy parameter values (variables are O(1) after scaling)
 
 
-def _capacity(m: int) -> int:
+def _capacity(m: int, hint: int = 0) -> int:
+    """Rows to allocate for a QP with ``m`` rows: the announced budget ``hint`` when it holds them,
+    else the next power of two ≥ max(8, m) (a rebuild, only when the budget was exceeded)."""
+    if hint >= m and hint > 0:
+        return int(hint)
     cap = 8
     while cap < m:
         cap *= 2
     return cap
 
 
+# OSQP 1.x settings (osqp.OSQP().settings), accepted by the direct and the cvxpy adapter
+OSQP_SETTINGS = ("adaptive_rho", "adaptive_rho_fraction", "adaptive_rho_interval", "adaptive_rho_tolerance",
+                 "alpha", "cg_max_iter", "cg_precond", "cg_tol_fraction", "cg_tol_reduction", "check_dualgap",
+                 "check_termination", "delta", "eps_abs", "eps_dual_inf", "eps_prim_inf", "eps_rel",
+                 "linsys_solver", "max_iter", "polish_refine_iter", "polishing", "rho", "scaled_termination",
+                 "scaling", "sigma", "time_limit", "verbose", "warm_starting")
+
+
 class _CvxpyQPSolver(QPSolver):
     BACKEND = ""
     REQUIRED_MODULES = ("cvxpy",)
+    WARM_START = True
 
     def __init__(self, **options) -> None:
-        self.options = dict(self.DEFAULT_OPTIONS)
-        self.options.update(options)
+        self._set_options(options)
         self._cache: dict[tuple[int, int], tuple] = {}
+
+    def prepare(self, n: int, capacity: int) -> None:
+        """Compile the parameterised problem for ``n`` variables and ``capacity`` rows now."""
+        self._compiled(n, _capacity(capacity, capacity))
 
     def _compiled(self, n: int, cap: int):
         key = (n, cap)
@@ -59,7 +77,7 @@ class _CvxpyQPSolver(QPSolver):
         import cvxpy as cp
 
         n, m = qp.n, qp.m
-        cap = _capacity(m)
+        cap = _capacity(m, qp.capacity)
         prob, x, F, q, A, lo, hi, cons = self._compiled(n, cap)
         try:
             L = sla.cholesky(qp.P, lower=True)
@@ -129,6 +147,10 @@ class CvxpyOSQPSolver(_CvxpyQPSolver):
     DEFAULT_OPTIONS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "polishing": True, "max_iter": 10000,
                        "verbose": False}
 
+    @classmethod
+    def valid_options(cls) -> tuple[str, ...]:
+        return OSQP_SETTINGS
+
 
 class CvxpyClarabelSolver(_CvxpyQPSolver):
     """cvxpy + Clarabel (interior point)."""
@@ -139,3 +161,11 @@ class CvxpyClarabelSolver(_CvxpyQPSolver):
     TOLERANCE = 1e-6
     STATUS_MAP = _CVXPY_STATUS_MAP
     DEFAULT_OPTIONS = {"tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10, "verbose": False}
+
+    @classmethod
+    def valid_options(cls) -> tuple[str, ...] | None:
+        try:
+            import clarabel
+        except ImportError:  # pragma: no cover - clarabel is a core dependency
+            return None
+        return tuple(sorted(a for a in dir(clarabel.DefaultSettings()) if not a.startswith("_") and a != "default"))

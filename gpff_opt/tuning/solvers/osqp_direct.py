@@ -16,7 +16,7 @@ from ..qp import QuadraticProgram
 from ..result import SolverOutput
 from ..status import Status
 from .base import QPSolver
-from .cvxpy_qp import _capacity
+from .cvxpy_qp import OSQP_SETTINGS, _capacity
 
 __all__ = ["OSQPDirectSolver"]
 
@@ -26,6 +26,7 @@ class OSQPDirectSolver(QPSolver):
 
     name = "osqp"
     REQUIRED_MODULES = ("osqp",)
+    WARM_START = True
     TOLERANCE = 1e-6
     DEFAULT_OPTIONS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "polishing": True, "max_iter": 10000,
                        "verbose": False}
@@ -35,9 +36,12 @@ class OSQPDirectSolver(QPSolver):
                   7: Status.MAX_ITER, 8: Status.TIME_LIMIT, 9: Status.SOLVER_ERROR,
                   10: Status.SOLVER_ERROR, 11: Status.SOLVER_ERROR}
 
+    @classmethod
+    def valid_options(cls) -> tuple[str, ...]:
+        return OSQP_SETTINGS
+
     def __init__(self, **options) -> None:
-        self.options = dict(self.DEFAULT_OPTIONS)
-        self.options.update(options)
+        self._set_options(options)
         self._model = None
         self._key: tuple[int, int] | None = None
 
@@ -45,7 +49,7 @@ class OSQPDirectSolver(QPSolver):
         import osqp
 
         n, m = qp.n, qp.m
-        cap = _capacity(m)
+        cap = _capacity(m, qp.capacity)
         inf = osqp.constant("OSQP_INFTY")
         Pu = np.triu(qp.P)
         Pu_pattern = np.triu(np.ones((n, n)))
