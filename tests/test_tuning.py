@@ -335,7 +335,7 @@ def test_infeasible_constraints_name_the_limit(setup):
     prob = ILCBFProblem(psi, filter_basis(loop, psi), force_limit=0.5 * M_TRUE * a_max,
                         theta_bounds=([0.0, M_TRUE], [0.0, np.inf]))
     e0 = loop.error(r, np.zeros(N))[:, None]
-    for solver in ["cvxpy-osqp", "osqp", "cvxpy-clarabel"]:
+    for solver in [s for s in available_solvers() if get_solver(s).SUPPORTS_CONSTRAINTS]:
         res = prob.solve(e0, np.zeros(2), solver=solver)
         assert res.status is Status.INFEASIBLE and res.theta is None, (solver, res.status)
         assert "force_limit" in res.message and "acceleration[0]" in res.message
@@ -409,7 +409,7 @@ def test_degenerate_vertex_with_many_near_twin_rows():
     Phi = filter_basis(nom, prob.psi)[:, 0, :]
     G = np.vstack([prob.psi.values, -prob.psi.values])
     x_ref = qp2d_over_polygon(2 * Phi.T @ Phi, -2 * Phi.T @ e[:, 0], G, np.full(G.shape[0], 0.01))
-    for solver in ("cvxpy-osqp", "osqp", "cvxpy-clarabel"):
+    for solver in [s for s in available_solvers() if get_solver(s).SUPPORTS_CONSTRAINTS]:
         prob._warm.clear()
         res = prob.solve(e, np.zeros(2), solver=solver)
         assert res.status is Status.OPTIMAL, (solver, res.message)

@@ -39,7 +39,7 @@ import scipy.linalg as sla
 from .._validation import as_signal, as_vector, check_finite, check_int, check_positive
 from ..errors import InputError, InputTypeError, ShapeError
 from ..reference.basis import Basis, BasisMatrix, as_basis
-from .qp import QuadraticProgram, kkt_residuals, polish_active_set
+from .qp import QuadraticProgram, is_feasible, kkt_residuals, polish_active_set
 from .registry import DEFAULT_SOLVER, get_solver
 from .result import POLISH_CHANGE_FLOOR, ActiveConstraint, RawAccuracy, SolverOutput, TuningResult
 from .solvers.base import QPSolver
@@ -393,6 +393,12 @@ class ILCBFProblem:
             y0 = out.y if out.y is not None and out.y.shape == (qp.m,) and np.all(np.isfinite(out.y)) else None
             x, y, polished, _ = polish_active_set(qp, out.x, np.zeros(qp.m) if y0 is None else y0)
             if not polished:
+                if out.status in (Status.MAX_ITER, Status.TIME_LIMIT) and not is_feasible(qp):
+                    # the solver ran out of iterations without detecting it, but no θ meets the rows
+                    return self._failed(Status.INFEASIBLE, slv.name, self._infeasibility_text() +
+                                        f" (found by gpff_opt's phase-1 check after solver '{slv.name}' stopped "
+                                        f"with {out.raw_status!r})", t_start, iterations=total_it,
+                                        solve_time=solve_time, rounds=n_rounds)
                 if out.status in (Status.MAX_ITER, Status.TIME_LIMIT):
                     return self._failed(out.status, slv.name, f"solver '{slv.name}' stopped with "
                                         f"{out.raw_status!r} and its answer does not satisfy the KKT conditions",

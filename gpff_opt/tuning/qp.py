@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InputError, ShapeError
 
-__all__ = ["QuadraticProgram", "KKTResiduals", "kkt_residuals", "polish_active_set"]
+__all__ = ["QuadraticProgram", "KKTResiduals", "kkt_residuals", "polish_active_set", "is_feasible"]
 
 
 @dataclass(frozen=True)
@@ -152,6 +152,12 @@ def _feasible_start(qp: QuadraticProgram, x: np.ndarray) -> np.ndarray | None:
     t = float(min(1.0, np.min(tu, initial=np.inf), np.min(tl, initial=np.inf)))
     t = max(t, 0.0)
     return anchor + t * (x - anchor)
+
+
+def is_feasible(qp: QuadraticProgram) -> bool:
+    """True when some x satisfies l ≤ Ax ≤ u (a phase-1 LP, scipy's HiGHS) — the solver-independent
+    check behind an ``infeasible`` report when a solver stops without detecting it itself."""
+    return qp.m == 0 or _feasible_start(qp, np.zeros(qp.n)) is not None
 
 
 def _independent(Aw: np.ndarray, a: np.ndarray, tol: float = 1e-9) -> bool:

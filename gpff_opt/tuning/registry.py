@@ -15,7 +15,11 @@ from .solvers.base import QPSolver
 from .solvers.callable import CallableSolver
 from .solvers.closed_form import ClosedFormSolver
 from .solvers.cvxpy_qp import CvxpyClarabelSolver, CvxpyOSQPSolver
+from .solvers.daqp_qp import DAQPSolver
 from .solvers.osqp_direct import OSQPDirectSolver
+from .solvers.piqp_qp import PIQPSolver
+from .solvers.proxqp_qp import ProxQPSolver
+from .solvers.quadprog_qp import QuadprogSolver
 
 __all__ = ["register_solver", "get_solver", "available_solvers", "registered_solvers", "DEFAULT_SOLVER"]
 
@@ -27,6 +31,11 @@ _REGISTRY: "OrderedDict[str, Callable[..., QPSolver]]" = OrderedDict(
         (OSQPDirectSolver.name, OSQPDirectSolver),
         (CvxpyClarabelSolver.name, CvxpyClarabelSolver),
         (ClosedFormSolver.name, ClosedFormSolver),
+        # optional extras (pip install gpff_opt[solvers]); listed by available_solvers() when installed
+        (DAQPSolver.name, DAQPSolver),
+        (QuadprogSolver.name, QuadprogSolver),
+        (ProxQPSolver.name, ProxQPSolver),
+        (PIQPSolver.name, PIQPSolver),
     ]
 )
 
