@@ -39,6 +39,7 @@ import scipy.linalg as sla
 from .._validation import as_signal, as_vector, check_finite, check_int, check_positive
 from ..errors import InputError, InputTypeError, ShapeError
 from ..reference.basis import Basis, BasisMatrix, as_basis
+from .filtered import FilteredBasis, filter_basis, filter_basis_blocks
 from .qp import QuadraticProgram, is_feasible, kkt_residuals, polish_active_set
 from .registry import DEFAULT_SOLVER, get_solver
 from .result import POLISH_CHANGE_FLOOR, ActiveConstraint, RawAccuracy, SolverOutput, TuningResult
@@ -46,7 +47,7 @@ from .solvers.base import QPSolver
 from .status import Status
 from .weights import ILCBFWeights
 
-__all__ = ["ILCBFProblem"]
+__all__ = ["ILCBFProblem", "filter_basis"]
 
 
 def _local_maxima(a: np.ndarray, candidates: np.ndarray) -> np.ndarray:
@@ -68,9 +69,11 @@ class ILCBFProblem:
     basis_matrix : BasisMatrix
         Ψ(r) evaluated on the reference of this position (N × nθ, column c drives input
         ``basis_matrix.column_input[c]``).
-    filtered_basis : ndarray, shape (N, n_outputs, n_theta)
+    filtered_basis : FilteredBasis or ndarray, shape (N, n_outputs, n_theta)
         Φ = S G0 Ψ: the effect of each unit parameter on the error (m per unit θ), from the
-        nominal closed-loop model (eq. (10)). Built by :meth:`from_closed_loop`.
+        nominal closed-loop model (eq. (10)). Built by :meth:`from_closed_loop` as output blocks
+        (:func:`~gpff_opt.tuning.filtered.filter_basis_blocks`); a dense array is reduced to its
+        non-zero blocks, so the stored set-up is N·Σ_o (parameters acting on output o) floats.
     weights : ILCBFWeights, optional
         W_e ≻ 0, W_f, W_Δf ⪰ 0 (diagonal; default W_e = 1, others 0).
     force_limit : float or array_like, shape (n_inputs,), optional
@@ -100,38 +103,54 @@ class ILCBFProblem:
             raise InputTypeError(f"basis_matrix: expected a BasisMatrix, got {type(basis_matrix).__name__}")
         psi = basis_matrix
         N, nth = psi.n_samples, psi.n_theta
-        phi = np.asarray(filtered_basis, dtype=float)
-        if phi.ndim == 2:
-            phi = phi[:, None, :]
-        if phi.ndim != 3 or phi.shape[0] != N or phi.shape[2] != nth:
-            raise ShapeError(
-                f"filtered_basis: expected shape ({N}, n_outputs, {nth}), got {np.shape(filtered_basis)}"
-            )
-        if not np.all(np.isfinite(phi)):
-            raise InputError("filtered_basis: contains NaN/inf (is the closed-loop model stable?)")
+        if isinstance(filtered_basis, FilteredBasis):
+            fb = filtered_basis
+        else:
+            phi = np.asarray(filtered_basis, dtype=float)
+            if phi.ndim == 2:
+                phi = phi[:, None, :]
+            if phi.ndim != 3 or phi.shape[0] != N or phi.shape[2] != nth:
+                raise ShapeError(
+                    f"filtered_basis: expected shape ({N}, n_outputs, {nth}) or a FilteredBasis, got "
+                    f"{np.shape(filtered_basis)}")
+            if not np.all(np.isfinite(phi)):
+                raise InputError("filtered_basis: contains NaN/inf (is the closed-loop model stable?)")
+            fb = FilteredBasis.from_dense(phi)  # keep only the non-zero blocks (eq. (13))
+            del phi
+        if fb.n_samples != N or fb.n_theta != nth:
+            raise ShapeError(f"filtered_basis: expected N = {N} samples and {nth} parameters, got "
+                             f"{fb.n_samples} and {fb.n_theta}")
         self.psi = psi
-        self.n_samples, self.n_outputs, self.n_theta = N, phi.shape[1], nth
+        self.n_samples, self.n_outputs, self.n_theta = N, fb.n_outputs, nth
         self.n_inputs = psi.n_inputs
         self.weights = weights if weights is not None else ILCBFWeights()
         if not isinstance(self.weights, ILCBFWeights):
             raise InputTypeError(f"weights: expected ILCBFWeights, got {type(self.weights).__name__}")
         We, Wf, Wdf = self.weights.resolve(N, self.n_outputs, self.n_inputs)
 
-        # --- Gram matrices, once per position: O(N·nθ²) --------------------------------
-        phi2 = phi.reshape(N * self.n_outputs, nth)
-        w_e = np.broadcast_to(We, (N, self.n_outputs)).reshape(-1)
+        # --- Gram matrices, once per position: O(N·Σ_o n_o²) by output block ---------------
+        # per output o the (n_o, N) block Φ_oᵀ (W_e-weighted when W_e varies over samples) is one
+        # C-contiguous array: the per-trial product Φ_oᵀ W_e e_o is a row-major matrix–vector
+        # product, the fastest layout for this tall, skinny case, and no zero block is stored
         self._we_uniform = bool(np.all(We == We.flat[0]))
-        # (W_e Φ)ᵀ kept as one C-contiguous (nθ, N·n_o) array: the per-trial product (W_e Φ)ᵀ e is
-        # then a row-major matrix–vector product, the fastest layout for this tall, skinny case
+        self._blk_cols = fb.columns
+        self.H_e = np.zeros((nth, nth))
         if self._we_uniform:
             self._we_scalar = float(We.flat[0])
-            self._phi_w_t = np.ascontiguousarray(phi2.T) * self._we_scalar
             self._w_e = None
+            self._blk_t = fb.values_t
+            for c, vt in zip(fb.columns, fb.values_t):
+                self.H_e[np.ix_(c, c)] += self._we_scalar * (vt @ vt.T)
         else:
             self._we_scalar = None
-            self._phi_w_t = np.ascontiguousarray((phi2 * w_e[:, None]).T)
-            self._w_e = np.ascontiguousarray(w_e)
-        self.H_e = self._phi_w_t @ phi2
+            w_e = np.broadcast_to(We, (N, self.n_outputs))
+            self._w_e = np.ascontiguousarray(w_e.reshape(-1))
+            blk = []
+            for o, (c, vt) in enumerate(zip(fb.columns, fb.values_t)):
+                vw = vt * w_e[:, o]
+                self.H_e[np.ix_(c, c)] += vw @ vt.T
+                blk.append(vw)
+            self._blk_t = tuple(blk)
         self.H_f = self._input_gram(Wf)
         self.H_df = self._input_gram(Wdf)
         R = self.H_e + self.H_f + self.H_df  # R of eq. (12)
@@ -200,8 +219,7 @@ class ILCBFProblem:
             Passed to :class:`ILCBFProblem` (weights, force_limit, theta_bounds, …).
         """
         psi = basis if isinstance(basis, BasisMatrix) else as_basis(basis).evaluate(reference, Ts)
-        phi = filter_basis(closed_loop, psi)
-        return cls(psi, phi, **kwargs)
+        return cls(psi, filter_basis_blocks(closed_loop, psi), **kwargs)
 
     def _input_gram(self, W: np.ndarray) -> np.ndarray:
         """Σ_k W[k, i] ψ_c(k) ψ_c'(k) for columns c, c' that drive the same input i."""
@@ -272,7 +290,12 @@ class ILCBFProblem:
 
     def gradient_term(self, e: np.ndarray) -> np.ndarray:
         """b = ΦᵀW_e e_j (shape (n_theta,)): the one O(N·nθ) pass of an update."""
-        return self._phi_w_t @ e.reshape(-1)
+        b = np.zeros(self.n_theta)
+        scalar = self._we_scalar if self._we_uniform else 1.0
+        for o, (c, vt) in enumerate(zip(self._blk_cols, self._blk_t)):
+            if c.size:
+                b[c] += vt @ e[:, o]
+        return b * scalar if scalar != 1.0 else b
 
     def _e_norm2(self, e: np.ndarray) -> float:
         ef = e.reshape(-1)
@@ -411,9 +434,13 @@ class ILCBFProblem:
             viol = float(np.max((np.abs(f) - self.force_limit) / self.force_limit))
             if viol <= self.force_tol:
                 break
-            self._make_room(rows, keys, y, len(bound_rows), qp)
-            if not self._add_violated(f, rows, keys):
+            new = self._violated_rows(f, keys)
+            if not new:
                 break
+            if len(bound_rows) + len(rows) + len(new) > self.row_budget:
+                self._drop_inactive(rows, keys, y, len(bound_rows))
+            for row in new:
+                self._add_row(row, rows, keys)
             warm = SolverOutput(x, None, Status.OPTIMAL)
         else:
             msg = f"constraint generation did not converge in {self.max_rounds} rounds"
@@ -489,22 +516,17 @@ class ILCBFProblem:
                            x_deviation=dev, theta_deviation=th_dev, max_force_violation=float(fviol),
                            within_tolerance=within, certified=certified)
 
-    def _make_room(self, rows: list, keys: set, y: np.ndarray, off: int, qp: QuadraticProgram) -> None:
-        """Keep the QP within :attr:`row_budget`: before new rows are added, drop force rows that
-        are inactive at the current optimum (zero multiplier, not binding). The optimum of the
-        reduced set is the same point, so constraint generation still converges (each round's
-        optimum is the optimum of the rows it keeps, and adding a violated row raises the objective
-        strictly, so no set of rows repeats)."""
-        room = self.row_budget - off - len(rows)
-        if room >= self.n_inputs * self.rows_per_round or not rows:
-            return
-        keep = [i for i in range(len(rows)) if abs(y[off + i]) > 0]
+    def _drop_inactive(self, rows: list, keys: set, y: np.ndarray, off: int) -> None:
+        """Keep the QP within :attr:`row_budget`: when the new rows would not fit, drop the force
+        rows with a zero multiplier at the current optimum. That optimum is also the optimum of the
+        rows kept, and adding a violated row raises the objective strictly, so no set of rows
+        repeats and constraint generation still ends."""
+        keep = [rows[i] for i in range(len(rows)) if abs(y[off + i]) > 0]
         if len(keep) == len(rows):
             return
-        kept_rows = [rows[i] for i in keep]
         rows.clear()
         keys.clear()
-        for row in kept_rows:
+        for row in keep:
             self._add_row(row, rows, keys)
 
     # ------------------------------------------------------------------ helpers
@@ -531,8 +553,10 @@ class ILCBFProblem:
         i, k = row
         cols = self.psi.columns_of_input(i)
         v = self.psi.values[k, cols]
-        nrm = np.max(np.abs(v))
-        return (i,) + tuple(np.round(v / nrm, 12)) if nrm > 0 else (i, "zero")
+        # the row is two-sided (|Ψ_k θ| ≤ f_max): Ψ_k and −Ψ_k are the same constraint (the forward
+        # and the backward move of a back-and-forth reference), so normalise by the signed largest entry
+        piv = v[int(np.argmax(np.abs(v)))] if v.size else 0.0
+        return (i,) + tuple(np.round(v / piv, 12)) if piv != 0 else (i, "zero")
 
     def _add_row(self, row: tuple[int, int], rows: list, keys: set) -> bool:
         i, k = row
@@ -545,9 +569,11 @@ class ILCBFProblem:
         rows.append((int(i), int(k)))
         return True
 
-    def _add_violated(self, f: np.ndarray, rows: list, keys: set) -> int:
-        """Add the force rows at the violated local extrema of |f_i| (largest first); f = Ψθ."""
-        added = 0
+    def _violated_rows(self, f: np.ndarray, keys: set) -> list[tuple[int, int]]:
+        """Force rows at the violated local extrema of |f_i| (largest first, at most
+        ``rows_per_round`` per input) not yet among ``keys``; f = Ψθ."""
+        seen = set(keys)
+        out: list[tuple[int, int]] = []
         for i in range(self.n_inputs):
             lim = self.force_limit[i]
             if not np.isfinite(lim):
@@ -560,12 +586,22 @@ class ILCBFProblem:
             order = cand[np.argsort(-a[cand], kind="stable")]
             n_here = 0
             for k in order:
-                if self._add_row((i, int(k)), rows, keys):
-                    added += 1
-                    n_here += 1
-                    if n_here >= self.rows_per_round:
-                        break
-        return added
+                key = self._row_key((i, int(k)))
+                if key in seen or key[-1] == "zero":
+                    continue
+                seen.add(key)
+                out.append((i, int(k)))
+                n_here += 1
+                if n_here >= self.rows_per_round:
+                    break
+        return out
+
+    def _add_violated(self, f: np.ndarray, rows: list, keys: set) -> int:
+        """Add the rows of :meth:`_violated_rows`; returns how many."""
+        new = self._violated_rows(f, keys)
+        for row in new:
+            self._add_row(row, rows, keys)
+        return len(new)
 
     def _assemble(self, P, q, scale, bound_rows, rows) -> QuadraticProgram:
         """The scaled QP of this round: bound rows, then force rows (within :attr:`row_budget`)."""
@@ -632,33 +668,3 @@ class ILCBFProblem:
                             constraint_rounds=rounds, max_force_violation=float("nan"),
                             kkt_residual=float("nan"), message=message)
 
-
-def filter_basis(closed_loop: Any, psi: BasisMatrix) -> np.ndarray:
-    """Φ = S G0 Ψ: filter each basis column through the process sensitivity, O(N) per column.
-
-    Returns
-    -------
-    ndarray, shape (N, n_outputs, n_theta)
-    """
-    N, nth = psi.n_samples, psi.n_theta
-    if hasattr(closed_loop, "filter_process_sensitivity"):
-        n_out = int(getattr(closed_loop, "n_axes", psi.n_inputs))
-        if n_out < psi.n_inputs:
-            raise ShapeError(f"closed_loop: has {n_out} axes but the basis drives {psi.n_inputs} inputs")
-        phi = np.zeros((N, n_out, nth))
-        for i in range(psi.n_inputs):
-            cols = psi.columns_of_input(i)
-            if cols.size:
-                out = np.asarray(closed_loop.filter_process_sensitivity(psi.values[:, cols], axis=i), float)
-                phi[:, i, cols] = out.reshape(N, cols.size)
-        return phi
-    if callable(closed_loop):
-        cols_out = []
-        for c in range(nth):
-            out = as_signal(closed_loop(psi.values[:, c], int(psi.column_input[c])), "sg0(x, input)",
-                            n_samples=N)
-            cols_out.append(out)
-        return np.stack(cols_out, axis=2)
-    raise InputTypeError(
-        "closed_loop: expected a ClosedLoop (with filter_process_sensitivity) or a callable sg0(x, input)"
-    )
