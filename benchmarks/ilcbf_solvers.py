@@ -1,24 +1,51 @@
-"""Benchmark: cost and accuracy of one ILCBF update per solver, N = 10³ … 10⁶.
+"""ILCBF update per solver: the solver's own (raw) accuracy before gpff_opt's polish, the polished
+accuracy, success rates, time per update and a shifted-geometric-mean ranking.
 
-    python benchmarks/ilcbf_solvers.py [--quick] [--json FILE] [--repeats R]
+Two problem sets
+----------------
+1. *Project problems* (``gpff_opt.plant``): mass–damper axes with PID + low-pass, a periodic
+   back-and-forth reference tiled to N samples (exactly repeated force rows), nominal model
+   20–30 % off. Bases of 1, 2 or 4 axes × {velocity, acceleration} (nθ = 2, 4, 8) and
+   × {velocity, acceleration, jerk, snap} (nθ = 4, 8, 16); force limit 70 % of the peak the
+   unconstrained optimum needs (active). A learning run of ``--trials`` updates per solver and N:
+   median and worst time per update (the worst/median ratio is the latency target, ≤ 3), with the
+   set-up (filtering Φ by block) timed and its memory measured (tracemalloc peak, and the blocks'
+   bytes against the dense (N, n_outputs, nθ) array).
+2. *Random ILCBF QPs*, generated here independently of the library's plant code: 1–4 decoupled
+   axes, each a random mass–damper (m ∈ [0.5, 5] kg, d ∈ [1, 20] N·s/m) with a random PD loop
+   (bandwidth 20–80 Hz), filtered by ``scipy.signal.lfilter``; a random reference per axis (a sum of
+   2–4 smooth point-to-point moves, random strokes, durations and dwells); a random basis per axis
+   (2–4 of velocity, acceleration, jerk, snap, sign(v)·tanh) so nθ = 2 … 16; a random error e_j
+   from a random "true" machine 5–30 % off; force limit U(0.5, 0.9) × the unconstrained peak on
+   every axis (active) and one θ bound per case at U(0.3, 0.8) × its unconstrained value (active).
 
-For every trial length N, the one-axis mass–damper of ``problems/mass_damper`` runs a periodic
-back-and-forth reference tiled to N samples (periodic references give exactly duplicated force
-rows: the hard case for constraint generation). For each solver the same sequence of ILCBF
-updates (e_j, θ_j) is solved, unconstrained and with an active force limit (80 % of the peak
-force the unconstrained optimum needs); the median wall time of an update is reported.
+Reference (KKT-certified, independent of gpff_opt)
+---------------------------------------------------
+The full QP min ‖W^½(e + Φθ_j − Φθ)‖² s.t. |Ψθ| ≤ f_max on every sample and the θ bounds, formed
+here in numpy (Φ by lfilter / by the plant's own filter for set 1) with *all* rows (identical rows
+of periodic references merged — they are the same constraint), columns scaled to a unit-diagonal
+Hessian, solved by Clarabel (interior point, tolerances 1e-12) via cvxpy, then *certified*: its
+KKT residuals on the full problem (stationarity with Clarabel's multipliers, feasibility on all N
+samples, complementarity, multiplier signs) are computed in numpy and reported (``ref_kkt``); a
+case whose certificate exceeds 1e-8 is dropped from the statistics and counted. For nθ = 2
+(set 1) the exact polygon minimiser (``problems.oracles.qp2d_over_polygon``, qhull) is used.
 
-Accuracy is measured against an independent high-accuracy reference:
-- unconstrained: a QR least-squares solve (numpy ``lstsq``) of the stacked weighted system;
-- force-limited (nθ = 2): the exact minimiser over the feasible polygon, whose non-redundant
-  rows are the vertices of the convex hull of ±Ψ_k/f_max (qhull), minimised edge by edge.
+Measures (per solver)
+---------------------
+- raw θ error: ‖θ_raw − θ_ref‖/‖θ_ref‖ of the solver's own answer (``TuningResult.raw.theta``,
+  last constraint-generation round) and its raw force violation on all N samples;
+- polished θ error: the same for the θ gpff_opt returns;
+- success at 1e-6 / 1e-9 raw: the raw θ error and raw force violation ≤ tol and the update
+  succeeded (status optimal or optimal_polished);
+- time per update: wall time of ``ILCBFProblem.solve`` (whole update: Φᵀe pass, rounds, polish,
+  checks), median;
+- ranking: shifted geometric mean of the per-case update time in ms with shift 10 ms (the shift
+  qpbenchmark uses; its times are in seconds — here ms, since updates take ms), a case the solver
+  fails at the accuracy level counting as the time limit ``--time-limit`` (1 s); normalised by the
+  best solver (1.0 = fastest).
 
-The baseline "one pass that forms Φᵀe" is timed side by side in the same run (the best
-layout: a C-contiguous (nθ, N) array times e). For scale, handing all N force rows to
-cvxpy+OSQP (``cvxpy-osqp-all-rows``) is run for N ≤ 10⁴.
-
-Writes ``{"cases": [{"N", "constrained", "solver", "seconds_per_update", "theta_rel_dev",
-"max_force_violation", ...}], "baseline": [...], "machine": ...}`` and prints a Markdown table.
+``--quick``: N ≤ 10⁴ on set 1 and 12 random cases at N = 10³. Writes ``--json`` and prints
+Markdown tables.
 """
 
 from __future__ import annotations
@@ -29,166 +56,459 @@ import os
 import platform
 import sys
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
+import scipy.signal as ss
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from gpff_opt.plant.closed_loop import ClosedLoop, LinearTrial  # noqa: E402
 from gpff_opt.plant.controllers import pid_lowpass  # noqa: E402
 from gpff_opt.plant.lti import mass_damper  # noqa: E402
-from gpff_opt.reference.basis import acceleration, velocity  # noqa: E402
+from gpff_opt.reference.basis import BasisMatrix, acceleration, jerk, snap, velocity  # noqa: E402
 from gpff_opt.reference.trajectory import back_and_forth  # noqa: E402
-from gpff_opt.tuning import ILCBFProblem, Status, available_solvers, get_solver  # noqa: E402
-from gpff_opt.tuning.ilcbf import filter_basis  # noqa: E402
+from gpff_opt.tuning import (  # noqa: E402
+    ILCBF, ILCBFProblem, FilteredBasis, available_solvers, filter_basis_blocks, get_solver)
 from problems.oracles import qp2d_over_polygon  # noqa: E402
 
 TS = 1e-4
-M_TRUE, D_TRUE, M_NOM, D_NOM = 2.0, 10.0, 2.4, 7.0
+TERMS = {"va": (velocity, acceleration), "vajs": (velocity, acceleration, jerk, snap)}
 
 
-def build(N: int, seed: int = 0):
-    period = back_and_forth(5e-3, v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=TS, dwell=0.005)
-    reps = max(1, N // period.n_samples)
-    r = np.tile(period.r[:, 0], reps)[:N]
-    r = np.concatenate([r, np.zeros(N - r.shape[0])])  # whole moves, then rest at the start
-    C = pid_lowpass(100.0, M_NOM, TS)
-    machine = LinearTrial(ClosedLoop(mass_damper(M_TRUE, D_TRUE, TS), C), r, noise_std=1e-8, seed=seed)
-    nominal = ClosedLoop(mass_damper(M_NOM, D_NOM, TS), C)
-    basis = velocity(0) + acceleration(0)
-    psi = basis.evaluate(r[:, None], TS)
-    phi = filter_basis(nominal, psi)
-    return machine, psi, phi
+# ============================================================== independent reference
+def reference_qp(phi_blocks, psi_vals, col_input, e, theta_j, fmax, lower, upper, we=None):
+    """KKT-certified optimum of the full ILCBF QP (all N force rows), by Clarabel on scaled columns.
 
-
-def update_sequence(machine, psi, phi, n: int):
-    """(e_j, θ_j) of n successive trials of unconstrained ILCBF (closed form)."""
-    prob = ILCBFProblem(psi, phi)
-    theta = np.zeros(psi.n_theta)
-    seq = []
-    for _ in range(n):
-        e = machine(psi.force(theta)).e
-        seq.append((e, theta.copy()))
-        theta = prob.closed_form(e, theta)
-    return seq
-
-
-def reference_unconstrained(phi, e, theta_j):
-    A = phi.reshape(-1, phi.shape[2])
-    c = e.reshape(-1) + A @ theta_j  # W_e = 1, W_f = W_Δf = 0: min ‖c − Aθ‖
-    return np.linalg.lstsq(A, c, rcond=None)[0]
-
-
-def reference_force_limited(phi, psi, e, theta_j, fmax):
-    """The exact force-limited update: ½θᵀPθ + qᵀθ over the polygon |Ψθ| ≤ f_max (qhull)."""
-    A = phi.reshape(-1, phi.shape[2])
-    c = e.reshape(-1) + A @ theta_j
-    pts = np.vstack([psi.values, -psi.values])
-    return qp2d_over_polygon(2 * A.T @ A, -2 * A.T @ c, pts, np.full(pts.shape[0], float(fmax)))
-
-
-def rel_dev(theta, ref) -> float:
-    """‖θ − θ_ref‖₂ / ‖θ_ref‖₂."""
-    return float(np.linalg.norm(np.asarray(theta) - ref) / np.linalg.norm(ref))
-
-
-def time_solver(prob, seq, solver_name):
-    slv = get_solver(solver_name)
-    times, res = [], None
-    for e, th in seq:
-        t0 = time.perf_counter()
-        res = prob.solve(e, th, solver=slv)
-        times.append(time.perf_counter() - t0)
-        if res.status is not Status.OPTIMAL:
-            return None, res
-    return float(np.median(times[1:] if len(times) > 1 else times)), res
-
-
-def all_rows_cvxpy(psi, phi, e, theta_j, fmax):
+    phi_blocks: dense Φ (N, n_out, nθ); psi_vals (N, nθ); col_input (nθ,); e (N, n_out).
+    Returns (θ_ref, certificate, J) — certificate = max of the scaled KKT residuals on the full
+    problem; J(θ) = ½θᵀHθ − gᵀθ, the objective (criterion (9) up to a constant).
+    """
     import cvxpy as cp
 
-    A = phi.reshape(-1, phi.shape[2])
+    N, n_out, nth = phi_blocks.shape
+    A = phi_blocks.reshape(N * n_out, nth)
+    w = np.ones(N * n_out) if we is None else np.broadcast_to(we, (N, n_out)).reshape(-1)
     c = e.reshape(-1) + A @ theta_j
-    th = cp.Variable(psi.n_theta)
-    prob = cp.Problem(cp.Minimize(cp.sum_squares(c - A @ th)), [cp.abs(psi.values @ th) <= fmax])
-    t0 = time.perf_counter()
-    prob.solve(solver="OSQP")
-    return time.perf_counter() - t0, np.asarray(th.value), prob.status
+    H = A.T @ (w[:, None] * A)
+    g = A.T @ (w * c)
+    s = np.sqrt(np.diag(H))
+    Hs = H / np.outer(s, s)
+    gs = g / s
+    L = np.linalg.cholesky(0.5 * (Hs + Hs.T))
+    # force rows: one block per input, identical rows merged (same constraint)
+    G_rows, h_rows = [], []
+    for i in range(len(fmax)):
+        cols = np.flatnonzero(col_input == i)
+        if not np.isfinite(fmax[i]) or not cols.size:
+            continue
+        R = np.zeros((N, nth))
+        R[:, cols] = psi_vals[:, cols] / s[cols]
+        Ru = np.unique(np.round(R / fmax[i], 15), axis=0)
+        Ru = Ru[np.any(Ru != 0, axis=1)]
+        G_rows.append(Ru)
+        h_rows.append(np.ones(Ru.shape[0]))
+    G = np.vstack(G_rows) if G_rows else np.zeros((0, nth))
+    x = cp.Variable(nth)
+    cons = []
+    if G.shape[0]:
+        cons += [G @ x <= 1.0, -G @ x <= 1.0]
+    fin_lo, fin_hi = np.isfinite(lower), np.isfinite(upper)
+    if fin_lo.any():
+        cons.append(x[fin_lo] >= lower[fin_lo] * s[fin_lo])
+    if fin_hi.any():
+        cons.append(x[fin_hi] <= upper[fin_hi] * s[fin_hi])
+    prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(L.T @ x) - gs @ x), cons)
+    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=400)
+    if x.value is None:
+        return None, np.inf, None
+    xv = np.asarray(x.value, float)
+    # certificate: stationarity with Clarabel's multipliers, feasibility on all N, complementarity
+    grad = Hs @ xv - gs
+    k = 0
+    lam_terms = np.zeros(nth)
+    comp = 0.0
+    sign_bad = 0.0
+    if G.shape[0]:
+        mu_u = np.asarray(cons[0].dual_value, float)
+        mu_l = np.asarray(cons[1].dual_value, float)
+        lam_terms += G.T @ (mu_u - mu_l)
+        gx = G @ xv
+        comp = max(comp, float(np.max(mu_u * np.abs(1 - gx), initial=0)), float(np.max(mu_l * np.abs(1 + gx), initial=0)))
+        sign_bad = max(sign_bad, float(-min(mu_u.min(), mu_l.min(), 0.0)))
+        k = 2
+    if fin_lo.any():
+        mu = np.asarray(cons[k].dual_value, float)
+        lam_terms[fin_lo] -= mu
+        comp = max(comp, float(np.max(mu * np.abs(xv[fin_lo] - lower[fin_lo] * s[fin_lo]), initial=0)))
+        sign_bad = max(sign_bad, float(-min(mu.min(), 0.0)))
+        k += 1
+    if fin_hi.any():
+        mu = np.asarray(cons[k].dual_value, float)
+        lam_terms[fin_hi] += mu
+        comp = max(comp, float(np.max(mu * np.abs(xv[fin_hi] - upper[fin_hi] * s[fin_hi]), initial=0)))
+        sign_bad = max(sign_bad, float(-min(mu.min(), 0.0)))
+    stat = float(np.max(np.abs(grad + lam_terms)) / (1 + np.max(np.abs(gs))))
+    theta = xv / s
+    f = np.zeros((N, len(fmax)))
+    for cidx in range(nth):
+        f[:, col_input[cidx]] += theta[cidx] * psi_vals[:, cidx]
+    lim = np.where(np.isfinite(fmax), fmax, np.inf)
+    feas = float(max(np.max((np.abs(f) - lim) / lim), 0.0))
+    bviol = float(max(np.max(np.where(fin_lo, lower - theta, -np.inf) / np.maximum(1, np.abs(theta)), initial=0),
+                      np.max(np.where(fin_hi, theta - upper, -np.inf) / np.maximum(1, np.abs(theta)), initial=0), 0.0))
+    return theta, max(stat, feas, bviol, comp, sign_bad), (lambda th: float(0.5 * th @ H @ th - g @ th))
+
+
+def gap(J, theta, ref) -> float:
+    """(J(θ) − J(θ_ref)) / |J(θ_ref)|: ≥ 0 for a feasible θ (up to the reference's accuracy)."""
+    return (J(np.asarray(theta)) - J(ref)) / abs(J(ref))
+
+
+def rel(a, b) -> float:
+    return float(np.linalg.norm(np.asarray(a) - b) / np.linalg.norm(b))
+
+
+def shifted_gmean(times_ms, shift=10.0) -> float:
+    t = np.asarray(times_ms, float)
+    return float(np.exp(np.mean(np.log(t + shift))) - shift)
+
+
+# ============================================================== set 1: project problems
+def build_project(N: int, n_axes: int, terms: str):
+    period = back_and_forth(5e-3, v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=TS, dwell=0.005)
+    reps = max(1, N // period.n_samples)
+    r1 = np.tile(period.r[:, 0], reps)[:N]
+    r1 = np.concatenate([r1, np.zeros(N - r1.shape[0])])
+    r = np.column_stack([np.roll(r1, 37 * a) * (1 + 0.1 * a) for a in range(n_axes)])
+    C = pid_lowpass(100.0, 2.4, TS)
+    machine = LinearTrial(ClosedLoop([mass_damper(2.0 + 0.3 * a, 10.0, TS) for a in range(n_axes)], C), r,
+                          noise_std=1e-8, seed=0)
+    nominal = ClosedLoop([mass_damper(2.4 + 0.3 * a, 7.0, TS) for a in range(n_axes)], C)
+    fns = TERMS[terms]
+    basis = None
+    for a in range(n_axes):
+        for fn in fns:
+            basis = fn(a) if basis is None else basis + fn(a)
+    return machine, nominal, basis.evaluate(r, TS)
+
+
+def project_cases(sizes, configs, solvers, n_trials, do_ref):
+    rows, latency = [], []
+    for N in sizes:
+        for n_axes, terms in configs:
+            machine, nominal, psi = build_project(N, n_axes, terms)
+            nth = psi.n_theta
+            tracemalloc.start()
+            t0 = time.perf_counter()
+            fb = filter_basis_blocks(nominal, psi)
+            prob0 = ILCBFProblem(psi, fb)
+            t_setup = time.perf_counter() - t0
+            peak = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+            dense_bytes = N * fb.n_outputs * nth * 8
+            theta0 = np.zeros(nth)
+            e0 = machine(psi.force(theta0)).e
+            th_u = prob0.closed_form(e0, theta0)
+            fmax = 0.7 * np.max(np.abs(psi.force(th_u)), axis=0)
+            prob = ILCBFProblem(psi, fb, force_limit=fmax)
+            # reference for the first update (θ_j = 0, e_0)
+            ref, cert, J = None, np.nan, None
+            if do_ref and (nth == 2 or N <= 100_000):
+                if nth == 2:
+                    A = fb.dense().reshape(-1, 2)
+                    G = np.vstack([psi.values, -psi.values])
+                    ref = qp2d_over_polygon(2 * A.T @ A, -2 * A.T @ e0.reshape(-1), G, np.full(G.shape[0], fmax[0]))
+                    cert = 0.0
+                    J = (lambda th, A=A, e=e0.reshape(-1): float(0.5 * th @ (A.T @ A) @ th - (A.T @ e) @ th))
+                else:
+                    ref, cert, J = reference_qp(fb.dense(), psi.values, psi.column_input, e0, theta0, fmax,
+                                             np.full(nth, -np.inf), np.full(nth, np.inf))
+            base = {"set": "project", "N": N, "axes": n_axes, "terms": terms, "n_theta": nth,
+                    "setup_s": t_setup, "setup_peak_bytes": peak, "blocks_bytes": fb.nbytes,
+                    "dense_bytes": dense_bytes, "ref_kkt": cert}
+            for name in solvers:
+                slv = get_solver(name)
+                if not slv.SUPPORTS_CONSTRAINTS:
+                    continue
+                tuner = ILCBF(prob, solver=slv)
+                times, statuses, rounds, first = [], [], [], None
+                ok = True
+                for j in range(n_trials):
+                    rec = machine(psi.force(tuner.theta), theta=tuner.theta)
+                    t0 = time.perf_counter()
+                    try:
+                        res = tuner.update(rec)
+                    except Exception as exc:  # a failed update ends this solver's run (reported)
+                        statuses.append(f"error: {type(exc).__name__}")
+                        ok = False
+                        break
+                    times.append(time.perf_counter() - t0)
+                    statuses.append(res.status.value)
+                    rounds.append(res.constraint_rounds)
+                    if j == 0:
+                        first = res
+                row = dict(base, solver=name, statuses=statuses, rounds=rounds, ok=ok,
+                           median_ms=float(np.median(times) * 1e3) if times else None,
+                           worst_ms=float(np.max(times) * 1e3) if times else None)
+                row["worst_over_median"] = (row["worst_ms"] / row["median_ms"]) if times else None
+                if first is not None:
+                    row.update(raw_x_dev=first.raw.x_deviation, raw_status=first.raw.raw_status,
+                               status_first=first.status.value,
+                               raw_force_viol=first.raw.max_force_violation)
+                    row["raw_kkt"] = raw_kkt(first)
+                    if ref is not None:
+                        row.update(raw_theta_err=rel(first.raw.theta, ref), polished_theta_err=rel(first.theta, ref),
+                                   raw_gap=gap(J, first.raw.theta, ref), polished_gap=gap(J, first.theta, ref))
+                rows.append(row)
+                print(f"[project] N={N:>8d} {n_axes}x{terms:4s} nθ={nth:2d} {name:14s} "
+                      f"median {row['median_ms'] or np.nan:8.2f} ms  worst/med {row['worst_over_median'] or np.nan:5.2f} "
+                      f"raw {row.get('raw_theta_err', np.nan):.1e} pol {row.get('polished_theta_err', np.nan):.1e} "
+                      f"{row.get('status_first', statuses[:1])} rounds {rounds}", flush=True)
+            latency.append(base)
+            print(f"[setup]   N={N:>8d} {n_axes}x{terms:4s} {t_setup:.2f} s, peak {peak / 1e6:.1f} MB, blocks "
+                  f"{fb.nbytes / 1e6:.1f} MB vs dense {dense_bytes / 1e6:.1f} MB", flush=True)
+    return rows, latency
+
+
+# ============================================================== set 2: random ILCBF QPs
+class RandomAxes:
+    """Decoupled axes: G = 1/(m δ² + d δ), PD controller, δ-convention, filtered by lfilter."""
+
+    def __init__(self, params, Ts):
+        self.n_axes = len(params)
+        self.polys = []
+        for m, d, kp, kd in params:
+            aG = np.array([m / Ts**2 + d / Ts, -2 * m / Ts**2 - d / Ts, m / Ts**2])
+            bC = np.array([kp + kd / Ts, -kd / Ts])
+            den = aG.copy()
+            den[:2] += bC
+            self.polys.append((aG, den))
+
+    def filter_process_sensitivity(self, x, axis=0):
+        aG, den = self.polys[axis]
+        return ss.lfilter([1.0], den, x, axis=0)
+
+    def error(self, r, f):
+        return np.column_stack([ss.lfilter(aG, den, r[:, i]) - ss.lfilter([1.0], den, f[:, i])
+                                for i, (aG, den) in enumerate(self.polys)])
+
+
+def random_reference(rng, N, Ts):
+    t = np.arange(N) * Ts
+    r = np.zeros(N)
+    n_moves = int(rng.integers(2, 5))
+    starts = np.sort(rng.uniform(0, 0.7, n_moves)) * N * Ts
+    for s0 in starts:
+        dur = rng.uniform(0.05, 0.25) * N * Ts
+        x = np.clip((t - s0) / dur, 0, 1)
+        r += rng.uniform(-0.05, 0.05) * (10 * x**3 - 15 * x**4 + 6 * x**5)
+    return r
+
+
+def random_case(rng, N, Ts=1e-3):
+    n_axes = int(rng.integers(1, 5))
+    params, truth = [], []
+    for _ in range(n_axes):
+        m, d = rng.uniform(0.5, 5.0), rng.uniform(1.0, 20.0)
+        wb = 2 * np.pi * rng.uniform(20, 80)
+        params.append((m, d, m * wb**2, 2 * 0.7 * m * wb))
+        truth.append((m * rng.uniform(0.7, 1.3), d * rng.uniform(0.7, 1.3)))
+    nominal = RandomAxes(params, Ts)
+    true = RandomAxes([(mt, dt, p[2], p[3]) for (mt, dt), p in zip(truth, params)], Ts)
+    for loop in (nominal, true):
+        for _, den in loop.polys:
+            if np.max(np.abs(np.roots(den))) >= 1.0:
+                raise ValueError("unstable random loop")
+    r = np.column_stack([random_reference(rng, N, Ts) for _ in range(n_axes)])
+    cols, col_input, names = [], [], []
+    for a in range(n_axes):
+        v = np.gradient(r[:, a], Ts)
+        acc = np.gradient(v, Ts)
+        jk = np.gradient(acc, Ts)
+        sn = np.gradient(jk, Ts)
+        cands = {"v": v, "a": acc, "j": jk, "s": sn, "c": np.tanh(v / 1e-3)}
+        k = int(rng.integers(2, 5))
+        pick = ["v", "a"] + list(rng.choice(["j", "s", "c"], size=k - 2, replace=False))
+        for p in pick:
+            cols.append(cands[p])
+            col_input.append(a)
+            names.append(f"{p}[{a}]")
+    psi_vals = np.column_stack(cols)
+    col_input = np.array(col_input)
+    psi = BasisMatrix(psi_vals, col_input, n_axes, tuple(names), tuple("-" for _ in names), Ts)
+    fb = filter_basis_blocks(nominal, psi)
+    # error of trial 0 on the "true" machine (no feedforward) plus 1 % noise
+    e = true.error(r, np.zeros((N, n_axes)))
+    e += 0.01 * np.std(e) * rng.standard_normal(e.shape)
+    return psi, fb, e, nominal
+
+
+def random_cases(n_cases, sizes, solvers, seed):
+    rng = np.random.default_rng(seed)
+    rows, dropped = [], 0
+    for case in range(n_cases):
+        N = sizes[case % len(sizes)]
+        try:
+            psi, fb, e, _ = random_case(rng, N)
+            prob_u = ILCBFProblem(psi, fb)
+        except ValueError as exc:  # unstable draw or a basis not identifiable on this reference
+            dropped += 1
+            print(f"[random] case {case}: not drawn ({exc})", flush=True)
+            continue
+        nth = psi.n_theta
+        theta0 = np.zeros(nth)
+        th_u = prob_u.closed_form(e, theta0)
+        fmax = rng.uniform(0.5, 0.9) * np.max(np.abs(psi.force(th_u)), axis=0)
+        lower, upper = np.full(nth, -np.inf), np.full(nth, np.inf)
+        c = int(rng.integers(nth))
+        frac = rng.uniform(0.3, 0.8)
+        if th_u[c] > 0:
+            upper[c] = frac * th_u[c]
+        else:
+            lower[c] = frac * th_u[c]
+        prob = ILCBFProblem(psi, fb, force_limit=fmax, theta_bounds=(lower, upper))
+        ref, cert, J = reference_qp(fb.dense(), psi.values, psi.column_input, e, theta0, fmax, lower, upper)
+        if ref is None or not cert <= 1e-8:
+            dropped += 1
+            print(f"[random] case {case}: reference not certified ({cert:.1e}), dropped", flush=True)
+            continue
+        for name in solvers:
+            slv = get_solver(name)
+            if not slv.SUPPORTS_CONSTRAINTS:
+                continue
+            slv.prepare(nth, prob.row_budget)
+            t0 = time.perf_counter()
+            try:
+                res = prob.solve(e, theta0, solver=slv)
+                err = None
+            except Exception as exc:
+                res, err = None, f"{type(exc).__name__}: {exc}"
+            sec = time.perf_counter() - t0
+            row = {"set": "random", "case": case, "N": N, "n_theta": nth, "axes": psi.n_inputs, "solver": name,
+                   "seconds": sec, "ref_kkt": cert, "status": None if res is None else res.status.value,
+                   "error": err}
+            if res is not None and res.raw is not None and res.raw.theta is not None:
+                row.update(raw_theta_err=rel(res.raw.theta, ref), raw_force_viol=res.raw.max_force_violation,
+                           raw_x_dev=res.raw.x_deviation, raw_claimed=res.raw.solver_status.value,
+                           raw_bound_viol=float(max(np.max(np.maximum(lower - res.raw.theta, res.raw.theta - upper)
+                                                           / np.maximum(1, np.abs(res.raw.theta))), 0.0)),
+                           raw_kkt=raw_kkt(res), raw_gap=gap(J, res.raw.theta, ref))
+            if res is not None and res.theta is not None:
+                row["polished_theta_err"] = rel(res.theta, ref)
+                row["polished_gap"] = gap(J, res.theta, ref)
+                row["cond"] = float(np.linalg.cond(prob._P))
+            rows.append(row)
+        print(f"[random] case {case}: N={N} nθ={nth} axes={psi.n_inputs} ref KKT {cert:.1e}: " + ", ".join(
+            f"{r['solver']} {r.get('raw_theta_err', np.nan):.0e}/{r.get('polished_theta_err', np.nan):.0e}"
+            for r in rows if r["case"] == case), flush=True)
+    return rows, dropped
+
+
+def raw_kkt(res) -> float:
+    """Largest raw residual of the solver's own answer: stationarity, row violation, dual
+    feasibility, complementarity (scaled QP of the last round) and the force violation on all N."""
+    r = res.raw
+    return float(max(r.stationarity, r.primal, r.dual, r.complementarity, max(r.max_force_violation, 0.0)))
+
+
+def raw_ok(r, tol) -> bool:
+    """Success at ``tol`` (qpbenchmark-style, on the solver's own answer): the update succeeded,
+    the solver claimed a solution, and its KKT residuals and its force / bound violations on all N
+    samples are ≤ tol."""
+    return (r.get("status") in ("optimal", "optimal_polished") and r.get("raw_claimed") in ("optimal", "optimal_inaccurate")
+            and r.get("raw_kkt", np.inf) <= tol and r.get("raw_bound_viol", np.inf) <= tol)
+
+
+def summarise_random(rows, solvers, time_limit):
+    out = []
+    names = [s for s in solvers if any(r["solver"] == s for r in rows)]
+    cases = sorted({r["case"] for r in rows})
+    for tol in (1e-6, 1e-9):
+        sgm = {}
+        for s in names:
+            t = []
+            for c in cases:
+                r = next((x for x in rows if x["solver"] == s and x["case"] == c), None)
+                t.append(r["seconds"] * 1e3 if r is not None and raw_ok(r, tol) else time_limit * 1e3)
+            sgm[s] = shifted_gmean(t)
+        best = min(sgm.values())
+        for s in names:
+            mine = [r for r in rows if r["solver"] == s]
+            out.append({"tol": tol, "solver": s, "success_raw": float(np.mean([raw_ok(r, tol) for r in mine])),
+                        "success_polished": float(np.mean([r.get("polished_theta_err", np.inf) <= tol for r in mine])),
+                        "raw_kkt_median": float(np.median([r.get("raw_kkt", np.inf) for r in mine])),
+                        "raw_kkt_max": float(np.max([r.get("raw_kkt", np.inf) for r in mine])),
+                        "raw_gap_max": float(np.max([r.get("raw_gap", np.inf) for r in mine])),
+                        "polished_gap_max": float(np.max([r.get("polished_gap", np.inf) for r in mine])),
+                        "raw_err_median": float(np.median([r.get("raw_theta_err", np.inf) for r in mine])),
+                        "raw_err_max": float(np.max([r.get("raw_theta_err", np.inf) for r in mine])),
+                        "polished_err_max": float(np.max([r.get("polished_theta_err", np.inf) for r in mine])),
+                        "median_ms": float(np.median([r["seconds"] for r in mine]) * 1e3),
+                        "sgm_ms": sgm[s], "sgm_rel": sgm[s] / best})
+    return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="N up to 1e5 only")
+    ap.add_argument("--quick", action="store_true", help="N ≤ 1e4 (project), 12 random cases at N = 1e3")
     ap.add_argument("--json", type=Path, default=None, help="write the results here")
-    ap.add_argument("--repeats", type=int, default=5, help="updates timed per solver and N (median)")
+    ap.add_argument("--trials", type=int, default=8, help="learning trials timed per solver (project set)")
+    ap.add_argument("--cases", type=int, default=None, help="random cases (default 12 quick / 60 full)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--time-limit", type=float, default=1.0, help="seconds charged for a failed case in the ranking")
+    ap.add_argument("--solvers", default=None, help="comma-separated subset")
     args = ap.parse_args(argv)
-    sizes = [1_000, 10_000, 100_000] + ([] if args.quick else [1_000_000])
-    solvers = available_solvers()
-    cases, baseline = [], []
-    for N in sizes:
-        machine, psi, phi = build(N)
-        seq = update_sequence(machine, psi, phi, args.repeats)
-        e_last, th_last = seq[-1]
-        # baseline: one pass forming Φᵀe (best layout), timed in this run
-        phi_t = np.ascontiguousarray(phi.reshape(-1, phi.shape[2]).T)
-        tb = []
-        for _ in range(max(5, args.repeats)):
-            t0 = time.perf_counter()
-            phi_t @ e_last.reshape(-1)
-            tb.append(time.perf_counter() - t0)
-        t_pass = float(np.median(tb))
-        baseline.append({"N": N, "seconds_phiT_e": t_pass})
-        ref_u = reference_unconstrained(phi, e_last, th_last)
-        prob_u = ILCBFProblem(psi, phi)
-        theta_u = prob_u.closed_form(e_last, th_last)
-        fmax = 0.8 * float(np.max(np.abs(psi.force(theta_u))))
-        prob_c = ILCBFProblem(psi, phi, force_limit=fmax)
-        ref_c = reference_force_limited(phi, psi, e_last, th_last, fmax)
-        for constrained, prob, ref in ((False, prob_u, ref_u), (True, prob_c, ref_c)):
-            for name in solvers:
-                if constrained and not get_solver(name).SUPPORTS_CONSTRAINTS:
-                    continue
-                prob._warm.clear()
-                sec, res = time_solver(prob, seq, name)
-                case = {"N": N, "constrained": constrained, "solver": name,
-                        "seconds_per_update": sec, "status": res.status.value,
-                        "theta_rel_dev": None if res.theta is None else rel_dev(res.theta, ref),
-                        "max_force_violation": None if res.theta is None else float(max(res.max_force_violation, 0.0)),
-                        "constraint_rounds": res.constraint_rounds,
-                        "ratio_to_phiT_e": None if sec is None else sec / t_pass}
-                cases.append(case)
-                nan = float("nan")
-                print(f"N={N:>8d} {'limit' if constrained else 'free ':5s} {name:15s} "
-                      f"{(sec or nan) * 1e3:9.3f} ms  dev {case['theta_rel_dev'] or nan:.1e}  "
-                      f"viol {case['max_force_violation'] or 0.0:.1e}  ({case['ratio_to_phiT_e'] or nan:.1f}× Φᵀe)"
-                      f"  {res.status.value}", flush=True)
-            if constrained and N <= 10_000:
-                sec, th, st = all_rows_cvxpy(psi, phi, e_last, th_last, fmax)
-                viol = float(max(np.max((np.abs(psi.force(th)) - fmax) / fmax), 0.0)) if th is not None else None
-                cases.append({"N": N, "constrained": True, "solver": "cvxpy-osqp-all-rows",
-                              "seconds_per_update": sec, "status": st,
-                              "theta_rel_dev": rel_dev(th, ref),
-                              "max_force_violation": viol, "constraint_rounds": 1,
-                              "ratio_to_phiT_e": sec / t_pass})
-                print(f"N={N:>8d} limit cvxpy-osqp-all-rows {sec * 1e3:9.3f} ms  dev {cases[-1]['theta_rel_dev']:.1e}",
-                      flush=True)
-    out = {"cases": cases, "baseline": baseline,
+    solvers = available_solvers() if args.solvers is None else args.solvers.split(",")
+    if args.quick:
+        sizes = [1_000, 10_000]
+        configs = [(1, "va"), (1, "vajs"), (4, "vajs")]
+        n_cases, rsizes = args.cases or 12, [1_000]
+    else:
+        sizes = [1_000, 10_000, 100_000, 1_000_000]
+        configs = [(1, "va"), (1, "vajs"), (2, "vajs"), (4, "vajs")]
+        n_cases, rsizes = args.cases or 60, [1_000, 1_000, 10_000]
+    proj, setup = project_cases(sizes, configs, solvers, args.trials, do_ref=True)
+    rnd, dropped = random_cases(n_cases, rsizes, solvers, args.seed)
+    summary = summarise_random(rnd, solvers, args.time_limit)
+    out = {"project": proj, "setup": setup, "random": rnd, "random_dropped": dropped, "summary": summary,
            "machine": {"python": platform.python_version(), "processor": platform.processor(),
-                       "cpus": os.cpu_count()}, "quick": args.quick}
+                       "cpus": os.cpu_count()}, "quick": args.quick, "seed": args.seed}
     if args.json:
-        args.json.write_text(json.dumps(out, indent=2))
-    print()
-    print("| N | constrained | solver | ms / update | × Φᵀe pass | θ rel. dev. | max force viol. |")
-    print("|---|---|---|---|---|---|---|")
-    def fmt(v, spec):
-        return "—" if v is None else format(v, spec)
+        args.json.write_text(json.dumps(out, indent=1, default=float))
 
-    for c in cases:
-        sec = c["seconds_per_update"]
-        print(f"| {c['N']:.0e} | {'yes' if c['constrained'] else 'no'} | {c['solver']} | "
-              f"{fmt(None if sec is None else sec * 1e3, '.3f')} | {fmt(c['ratio_to_phiT_e'], '.1f')} | "
-              f"{fmt(c['theta_rel_dev'], '.1e')} | {fmt(c['max_force_violation'], '.1e')} |")
+    def f(v, spec):
+        return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+    print("\n### Random ILCBF QPs (raw = solver's own answer, polished = gpff_opt's)\n")
+    print(f"{len({r['case'] for r in rnd})} certified cases ({dropped} dropped), nθ "
+          f"{min(r['n_theta'] for r in rnd)}–{max(r['n_theta'] for r in rnd)}, N ∈ {sorted(set(rsizes))}\n")
+    print("| solver | success raw 1e-6 | success raw 1e-9 | raw KKT median / max | raw obj. gap max | "
+          "polished obj. gap max | raw θ err median / max | polished θ err max | median ms / update | "
+          "SGM rank 1e-6 | SGM rank 1e-9 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for s in dict.fromkeys(x["solver"] for x in summary):
+        a = next(x for x in summary if x["solver"] == s and x["tol"] == 1e-6)
+        b = next(x for x in summary if x["solver"] == s and x["tol"] == 1e-9)
+        print(f"| {s} | {a['success_raw']:.0%} | {b['success_raw']:.0%} | {a['raw_kkt_median']:.0e} / "
+              f"{a['raw_kkt_max']:.0e} | {a['raw_gap_max']:.0e} | {a['polished_gap_max']:.0e} | {a['raw_err_median']:.1e} / "
+              f"{a['raw_err_max']:.1e} | {a['polished_err_max']:.1e} | {a['median_ms']:.2f} | {a['sgm_rel']:.1f} | "
+              f"{b['sgm_rel']:.1f} |")
+    print("\n### Project problems (force limit active; first update vs reference, then a learning run)\n")
+    print("| N | axes × terms | nθ | solver | raw KKT | raw θ err | polished θ err | raw obj. gap | "
+          "median ms | worst ms | worst/median |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in proj:
+        print(f"| {r['N']:.0e} | {r['axes']}×{len(TERMS[r['terms']])} | {r['n_theta']} | {r['solver']} | "
+              f"{f(r.get('raw_kkt'), '.0e')} | {f(r.get('raw_theta_err'), '.1e')} | {f(r.get('polished_theta_err'), '.1e')} | "
+              f"{f(r.get('raw_gap'), '.0e')} | "
+              f"{f(r['median_ms'], '.2f')} | {f(r['worst_ms'], '.2f')} | {f(r['worst_over_median'], '.2f')} |")
+    print("\n| N | axes × terms | set-up s | set-up peak MB | blocks MB | dense Φ MB |")
+    print("|---|---|---|---|---|---|")
+    for r in setup:
+        print(f"| {r['N']:.0e} | {r['axes']}×{len(TERMS[r['terms']])} | {r['setup_s']:.2f} | "
+              f"{r['setup_peak_bytes'] / 1e6:.1f} | {r['blocks_bytes'] / 1e6:.1f} | {r['dense_bytes'] / 1e6:.1f} |")
     return 0
 
 

@@ -121,6 +121,7 @@ class ILCBFProblem:
             raise ShapeError(f"filtered_basis: expected N = {N} samples and {nth} parameters, got "
                              f"{fb.n_samples} and {fb.n_theta}")
         self.psi = psi
+        self._input_cols = [psi.columns_of_input(i) for i in range(psi.n_inputs)]
         self.n_samples, self.n_outputs, self.n_theta = N, fb.n_outputs, nth
         self.n_inputs = psi.n_inputs
         self.weights = weights if weights is not None else ILCBFWeights()
@@ -549,14 +550,22 @@ class ILCBFProblem:
     def _bounds_violated(self, theta: np.ndarray) -> bool:
         return self._bound_violation(theta) > 1e-12
 
+    def _row_keys(self, i: int, ks: np.ndarray) -> np.ndarray:
+        """Keys of force rows (i, k) for samples ``ks``, shape (len(ks), n_cols): Ψ_k of input i's
+        columns divided by its signed largest entry and rounded — equal keys are the same
+        constraint. The rows are two-sided (|Ψ_k θ| ≤ f_max), so Ψ_k and −Ψ_k (the forward and the
+        backward move of a back-and-forth reference) share a key. An all-zero row has NaN keys."""
+        V = self.psi.values[np.asarray(ks)[:, None], self._input_cols[i][None, :]]
+        piv = V[np.arange(V.shape[0]), np.argmax(np.abs(V), axis=1)] if V.shape[1] else np.zeros(V.shape[0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            K = np.round(V / piv[:, None], 12)
+        K[piv == 0] = np.nan
+        return K
+
     def _row_key(self, row: tuple[int, int]) -> tuple:
         i, k = row
-        cols = self.psi.columns_of_input(i)
-        v = self.psi.values[k, cols]
-        # the row is two-sided (|Ψ_k θ| ≤ f_max): Ψ_k and −Ψ_k are the same constraint (the forward
-        # and the backward move of a back-and-forth reference), so normalise by the signed largest entry
-        piv = v[int(np.argmax(np.abs(v)))] if v.size else 0.0
-        return (i,) + tuple(np.round(v / piv, 12)) if piv != 0 else (i, "zero")
+        K = self._row_keys(i, np.array([k]))[0]
+        return (i, "zero") if np.isnan(K).any() else (i,) + tuple(K)
 
     def _add_row(self, row: tuple[int, int], rows: list, keys: set) -> bool:
         i, k = row
@@ -571,7 +580,8 @@ class ILCBFProblem:
 
     def _violated_rows(self, f: np.ndarray, keys: set) -> list[tuple[int, int]]:
         """Force rows at the violated local extrema of |f_i| (largest first, at most
-        ``rows_per_round`` per input) not yet among ``keys``; f = Ψθ."""
+        ``rows_per_round`` per input) not yet among ``keys``; f = Ψθ. Keys of the candidates are
+        formed in one vectorised pass (periodic references repeat each row many times)."""
         seen = set(keys)
         out: list[tuple[int, int]] = []
         for i in range(self.n_inputs):
@@ -584,10 +594,13 @@ class ILCBFProblem:
             if not cand.size:
                 continue
             order = cand[np.argsort(-a[cand], kind="stable")]
+            K = self._row_keys(i, order)
             n_here = 0
-            for k in order:
-                key = self._row_key((i, int(k)))
-                if key in seen or key[-1] == "zero":
+            for k, kr in zip(order, K):
+                if np.isnan(kr[0]):
+                    continue
+                key = (i,) + tuple(kr)
+                if key in seen:
                     continue
                 seen.add(key)
                 out.append((i, int(k)))
@@ -616,7 +629,7 @@ class ILCBFProblem:
             hi[r] = self.upper[c] / scale[c]
         off = len(bound_rows)
         for r, (i, k) in enumerate(rows):
-            cols = self.psi.columns_of_input(i)
+            cols = self._input_cols[i]
             A[off + r, cols] = self.psi.values[k, cols] * scale[cols] / self.force_limit[i]
             lo[off + r] = -1.0
             hi[off + r] = 1.0

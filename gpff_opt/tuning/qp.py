@@ -263,14 +263,22 @@ def _polish_core(
     # working set: (row, side) with side +1 upper, −1 lower; start from rows active at xk
     work: list[tuple[int, int]] = []
     span = 1.0 + np.abs(ax)
+    # independence by incremental Gram–Schmidt on the working rows (Q orthonormal, O(n²) per row)
+    Q = np.zeros((0, n))
+    amax = 0.0
     for i in np.argsort(np.minimum(np.abs(qp.u - ax), np.abs(ax - qp.l))):
         side = 1 if abs(qp.u[i] - ax[i]) <= abs(ax[i] - qp.l[i]) else -1
         gap = abs((qp.u[i] if side > 0 else qp.l[i]) - ax[i])
-        if gap > 1e-12 * span[i]:
+        if gap > 1e-12 * span[i] or len(work) >= n:
             break
-        cand = np.array([qp.A[j] for j, _ in work] + [qp.A[i]])
-        if np.linalg.matrix_rank(cand, tol=1e-10 * max(1.0, np.abs(cand).max())) == len(cand) and len(cand) <= n:
+        a = qp.A[i]
+        amax = max(amax, float(np.max(np.abs(a), initial=0.0)))
+        r = a - Q.T @ (Q @ a)
+        r = r - Q.T @ (Q @ r)  # re-orthogonalise once
+        nr = float(np.linalg.norm(r))
+        if nr > 1e-10 * max(1.0, amax):
             work.append((int(i), side))
+            Q = np.vstack([Q, r / nr])
     for it in range(1, max_iter + 1):
         g = qp.P @ xk + qp.q
         k = len(work)

@@ -54,8 +54,14 @@ class _CvxpyQPSolver(QPSolver):
         self._cache: dict[tuple[int, int], tuple] = {}
 
     def prepare(self, n: int, capacity: int) -> None:
-        """Compile the parameterised problem for ``n`` variables and ``capacity`` rows now."""
-        self._compiled(n, _capacity(capacity, capacity))
+        """Compile the parameterised problem for ``n`` variables and ``capacity`` rows now: cvxpy
+        compiles on the first ``solve``, so one solve of an inert problem (P = I, q = 0, rows
+        −1 ≤ 0 ≤ 1) is run; every later solve only refills the parameters."""
+        cap = _capacity(capacity, capacity)
+        if (n, cap) in self._cache:
+            return
+        inert = QuadraticProgram(np.eye(n), np.zeros(n), np.zeros((0, n)), np.zeros(0), np.zeros(0), capacity=cap)
+        self.solve(inert)
 
     def _compiled(self, n: int, cap: int):
         key = (n, cap)
