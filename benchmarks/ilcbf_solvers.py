@@ -24,10 +24,12 @@ Reference (KKT-certified, independent of gpff_opt)
 The full QP min ‖W^½(e + Φθ_j − Φθ)‖² s.t. |Ψθ| ≤ f_max on every sample and the θ bounds, formed
 here in numpy (Φ by lfilter / by the plant's own filter for set 1) with *all* rows (identical rows
 of periodic references merged — they are the same constraint), columns scaled to a unit-diagonal
-Hessian, solved by Clarabel (interior point, tolerances 1e-12) via cvxpy, then *certified*: its
-KKT residuals on the full problem (stationarity with Clarabel's multipliers, feasibility on all N
-samples, complementarity, multiplier signs) are computed in numpy and reported (``ref_kkt``); a
-case whose certificate exceeds 1e-8 is dropped from the statistics and counted. For nθ = 2
+Hessian, solved by Clarabel (interior point, tolerances 1e-12) via cvxpy, then refined on
+Clarabel's active set (the equality-constrained KKT system, least squares — an interior point
+stays ~1e-9 inside its active rows) and *certified*: the KKT residuals of the refined point on the
+full problem (stationarity, feasibility on all N samples and bounds, complementarity, multiplier
+signs) are computed in numpy and reported (``ref_kkt``, ≤ 1e-11); a case whose refinement does
+not pass (degenerate active sets) is dropped from the statistics and counted. For nθ = 2
 (set 1) the exact polygon minimiser (``problems.oracles.qp2d_over_polygon``, qhull) is used.
 
 Measures (per solver)
@@ -35,10 +37,16 @@ Measures (per solver)
 - raw θ error: ‖θ_raw − θ_ref‖/‖θ_ref‖ of the solver's own answer (``TuningResult.raw.theta``,
   last constraint-generation round) and its raw force violation on all N samples;
 - polished θ error: the same for the θ gpff_opt returns;
-- success at 1e-6 / 1e-9 raw: the raw θ error and raw force violation ≤ tol and the update
-  succeeded (status optimal or optimal_polished);
+- success at 1e-6 / 1e-9 raw (qpbenchmark-style, on the solver's own answer): the solver claimed
+  a solution, the update succeeded, and the raw KKT residuals (stationarity with the solver's
+  multipliers, row violation, dual feasibility, complementarity — scaled QP of the last round),
+  the raw force violation on all N samples and the raw bound violation are all ≤ tol;
+- objective gap (J(θ) − J(θ_ref))/|J(θ_ref)| of the raw and the polished θ (well conditioned where
+  θ errors are not: a flat direction of criterion (9) makes ‖θ − θ_ref‖ large at equal cost);
 - time per update: wall time of ``ILCBFProblem.solve`` (whole update: Φᵀe pass, rounds, polish,
-  checks), median;
+  checks), median; for the learning runs also the worst update and worst/median, in wall time
+  and in CPU time (``time.process_time``: on a shared machine the wall-clock worst is set by
+  preemption);
 - ranking: shifted geometric mean of the per-case update time in ms with shift 10 ms (the shift
   qpbenchmark uses; its times are in seconds — here ms, since updates take ms), a case the solver
   fails at the accuracy level counting as the time limit ``--time-limit`` (1 s); normalised by the
@@ -79,11 +87,19 @@ TERMS = {"va": (velocity, acceleration), "vajs": (velocity, acceleration, jerk, 
 
 # ============================================================== independent reference
 def reference_qp(phi_blocks, psi_vals, col_input, e, theta_j, fmax, lower, upper, we=None):
-    """KKT-certified optimum of the full ILCBF QP (all N force rows), by Clarabel on scaled columns.
+    """KKT-certified optimum of the full ILCBF QP (all N force rows), independent of gpff_opt.
+
+    Columns scaled to a unit-diagonal Hessian; every constraint written Cx ≤ d (force rows ±Ψ_k/f_max
+    with identical rows merged, θ bounds); solved by Clarabel (interior point, tolerances 1e-12) via
+    cvxpy, then refined on Clarabel's active set (multiplier > 1e-9·max): the equality-constrained
+    KKT system solved by least squares, accepted only if feasible on all rows and every multiplier
+    ≥ 0 (an interior-point answer stays ~1e-9 inside the active rows). The certificate is the
+    largest KKT residual of the returned point: stationarity ‖Hx − g + Cᵀλ‖∞/(1 + ‖g‖∞), violation
+    of all N force rows and the bounds, complementarity max λ_i·|d_i − C_i x|, negative multipliers.
 
     phi_blocks: dense Φ (N, n_out, nθ); psi_vals (N, nθ); col_input (nθ,); e (N, n_out).
-    Returns (θ_ref, certificate, J) — certificate = max of the scaled KKT residuals on the full
-    problem; J(θ) = ½θᵀHθ − gᵀθ, the objective (criterion (9) up to a constant).
+    Returns (θ_ref, certificate, J) with J(θ) = ½θᵀHθ − gᵀθ (criterion (9) up to a constant); the
+    certificate is inf when no refinement passed (the case is then left out of the statistics).
     """
     import cvxpy as cp
 
@@ -94,71 +110,74 @@ def reference_qp(phi_blocks, psi_vals, col_input, e, theta_j, fmax, lower, upper
     H = A.T @ (w[:, None] * A)
     g = A.T @ (w * c)
     s = np.sqrt(np.diag(H))
-    Hs = H / np.outer(s, s)
+    Hs = 0.5 * (H + H.T) / np.outer(s, s)
     gs = g / s
-    L = np.linalg.cholesky(0.5 * (Hs + Hs.T))
-    # force rows: one block per input, identical rows merged (same constraint)
-    G_rows, h_rows = [], []
+    rows = []
     for i in range(len(fmax)):
         cols = np.flatnonzero(col_input == i)
         if not np.isfinite(fmax[i]) or not cols.size:
             continue
         R = np.zeros((N, nth))
-        R[:, cols] = psi_vals[:, cols] / s[cols]
-        Ru = np.unique(np.round(R / fmax[i], 15), axis=0)
+        R[:, cols] = psi_vals[:, cols] / s[cols] / fmax[i]
+        Ru = np.unique(R, axis=0)
         Ru = Ru[np.any(Ru != 0, axis=1)]
-        G_rows.append(Ru)
-        h_rows.append(np.ones(Ru.shape[0]))
-    G = np.vstack(G_rows) if G_rows else np.zeros((0, nth))
+        rows += [Ru, -Ru]
+    d_parts = [np.ones(r.shape[0]) for r in rows]
+    for k in range(nth):
+        if np.isfinite(upper[k]):
+            rows.append(np.eye(nth)[k:k + 1])
+            d_parts.append(np.array([upper[k] * s[k]]))
+        if np.isfinite(lower[k]):
+            rows.append(-np.eye(nth)[k:k + 1])
+            d_parts.append(np.array([-lower[k] * s[k]]))
+    Cm = np.vstack(rows) if rows else np.zeros((0, nth))
+    dv = np.concatenate(d_parts) if d_parts else np.zeros(0)
     x = cp.Variable(nth)
-    cons = []
-    if G.shape[0]:
-        cons += [G @ x <= 1.0, -G @ x <= 1.0]
-    fin_lo, fin_hi = np.isfinite(lower), np.isfinite(upper)
-    if fin_lo.any():
-        cons.append(x[fin_lo] >= lower[fin_lo] * s[fin_lo])
-    if fin_hi.any():
-        cons.append(x[fin_hi] <= upper[fin_hi] * s[fin_hi])
+    L = np.linalg.cholesky(Hs)
+    cons = [Cm @ x <= dv] if Cm.shape[0] else []
     prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(L.T @ x) - gs @ x), cons)
-    prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=400)
+    try:
+        prob.solve(solver="CLARABEL", tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12, max_iter=400)
+    except cp.error.SolverError:
+        return None, np.inf, None
     if x.value is None:
         return None, np.inf, None
     xv = np.asarray(x.value, float)
-    # certificate: stationarity with Clarabel's multipliers, feasibility on all N, complementarity
-    grad = Hs @ xv - gs
-    k = 0
-    lam_terms = np.zeros(nth)
-    comp = 0.0
-    sign_bad = 0.0
-    if G.shape[0]:
-        mu_u = np.asarray(cons[0].dual_value, float)
-        mu_l = np.asarray(cons[1].dual_value, float)
-        lam_terms += G.T @ (mu_u - mu_l)
-        gx = G @ xv
-        comp = max(comp, float(np.max(mu_u * np.abs(1 - gx), initial=0)), float(np.max(mu_l * np.abs(1 + gx), initial=0)))
-        sign_bad = max(sign_bad, float(-min(mu_u.min(), mu_l.min(), 0.0)))
-        k = 2
-    if fin_lo.any():
-        mu = np.asarray(cons[k].dual_value, float)
-        lam_terms[fin_lo] -= mu
-        comp = max(comp, float(np.max(mu * np.abs(xv[fin_lo] - lower[fin_lo] * s[fin_lo]), initial=0)))
-        sign_bad = max(sign_bad, float(-min(mu.min(), 0.0)))
-        k += 1
-    if fin_hi.any():
-        mu = np.asarray(cons[k].dual_value, float)
-        lam_terms[fin_hi] += mu
-        comp = max(comp, float(np.max(mu * np.abs(xv[fin_hi] - upper[fin_hi] * s[fin_hi]), initial=0)))
-        sign_bad = max(sign_bad, float(-min(mu.min(), 0.0)))
-    stat = float(np.max(np.abs(grad + lam_terms)) / (1 + np.max(np.abs(gs))))
-    theta = xv / s
-    f = np.zeros((N, len(fmax)))
-    for cidx in range(nth):
-        f[:, col_input[cidx]] += theta[cidx] * psi_vals[:, cidx]
-    lim = np.where(np.isfinite(fmax), fmax, np.inf)
-    feas = float(max(np.max((np.abs(f) - lim) / lim), 0.0))
-    bviol = float(max(np.max(np.where(fin_lo, lower - theta, -np.inf) / np.maximum(1, np.abs(theta)), initial=0),
-                      np.max(np.where(fin_hi, theta - upper, -np.inf) / np.maximum(1, np.abs(theta)), initial=0), 0.0))
-    return theta, max(stat, feas, bviol, comp, sign_bad), (lambda th: float(0.5 * th @ H @ th - g @ th))
+    lam = np.asarray(cons[0].dual_value, float) if cons else np.zeros(0)
+
+    def certificate(xx, ll):
+        stat = np.max(np.abs(Hs @ xx - gs + Cm.T @ ll)) / (1 + np.max(np.abs(gs)))
+        viol = max(float(np.max(Cm @ xx - dv, initial=0.0)), 0.0)
+        comp = float(np.max(np.abs(ll * (dv - Cm @ xx)), initial=0.0))
+        neg = float(-min(np.min(ll, initial=0.0), 0.0))
+        return float(max(stat, viol, comp, neg))
+
+    def obj(xx):
+        return float(0.5 * xx @ Hs @ xx - gs @ xx)
+
+    # Clarabel's point, or the refined point of lowest objective among those whose certificate
+    # (now including exact complementarity on the active rows) is ≤ 1e-11
+    best_x, best_c, refined = xv, certificate(xv, lam), False
+    if lam.size:
+        slack = dv - Cm @ xv
+        cands = []
+        for thr in (1e-9, 1e-7, 1e-5, 1e-3):
+            for stol in (1e-6, 1e-8):
+                act = np.flatnonzero((lam > thr * max(lam.max(), 1e-300)) & (slack <= stol))
+                K = np.block([[Hs, Cm[act].T], [Cm[act], np.zeros((act.size, act.size))]])
+                sol = np.linalg.lstsq(K, np.concatenate([gs, dv[act]]), rcond=None)[0]
+                lr = np.zeros_like(lam)
+                lr[act] = sol[nth:]
+                cr = certificate(sol[:nth], lr)
+                if cr <= 1e-11:
+                    cands.append((obj(sol[:nth]), sol[:nth], cr))
+        if cands:
+            _, best_x, best_c = min(cands, key=lambda t: t[0])
+            refined = True
+    if not refined:  # Clarabel's interior point only: ~1e-9 inside the active rows, not certified
+        best_c = np.inf
+    theta = best_x / s
+    return theta, best_c, (lambda th: float(0.5 * th @ H @ th - g @ th))
 
 
 def gap(J, theta, ref) -> float:
@@ -233,11 +252,11 @@ def project_cases(sizes, configs, solvers, n_trials, do_ref):
                 if not slv.SUPPORTS_CONSTRAINTS:
                     continue
                 tuner = ILCBF(prob, solver=slv)
-                times, statuses, rounds, first = [], [], [], None
+                times, cpu, statuses, rounds, first = [], [], [], [], None
                 ok = True
                 for j in range(n_trials):
                     rec = machine(psi.force(tuner.theta), theta=tuner.theta)
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     try:
                         res = tuner.update(rec)
                     except Exception as exc:  # a failed update ends this solver's run (reported)
@@ -245,6 +264,7 @@ def project_cases(sizes, configs, solvers, n_trials, do_ref):
                         ok = False
                         break
                     times.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
                     statuses.append(res.status.value)
                     rounds.append(res.constraint_rounds)
                     if j == 0:
@@ -253,14 +273,20 @@ def project_cases(sizes, configs, solvers, n_trials, do_ref):
                            median_ms=float(np.median(times) * 1e3) if times else None,
                            worst_ms=float(np.max(times) * 1e3) if times else None)
                 row["worst_over_median"] = (row["worst_ms"] / row["median_ms"]) if times else None
+                # CPU time of the update (process_time): on a shared machine the wall-clock worst case
+                # is set by preemption, the CPU-time worst case by the update itself
+                row["cpu_median_ms"] = float(np.median(cpu) * 1e3) if cpu else None
+                row["cpu_worst_ms"] = float(np.max(cpu) * 1e3) if cpu else None
+                row["cpu_worst_over_median"] = (row["cpu_worst_ms"] / row["cpu_median_ms"]) if cpu else None
                 if first is not None:
                     row.update(raw_x_dev=first.raw.x_deviation, raw_status=first.raw.raw_status,
                                status_first=first.status.value,
                                raw_force_viol=first.raw.max_force_violation)
                     row["raw_kkt"] = raw_kkt(first)
                     if ref is not None:
-                        row.update(raw_theta_err=rel(first.raw.theta, ref), polished_theta_err=rel(first.theta, ref),
-                                   raw_gap=gap(J, first.raw.theta, ref), polished_gap=gap(J, first.theta, ref))
+                        row.update(raw_gap=gap(J, first.raw.theta, ref), polished_gap=gap(J, first.theta, ref))
+                        if np.isfinite(cert):  # θ errors only against a certified reference
+                            row.update(raw_theta_err=rel(first.raw.theta, ref), polished_theta_err=rel(first.theta, ref))
                 rows.append(row)
                 print(f"[project] N={N:>8d} {n_axes}x{terms:4s} nθ={nth:2d} {name:14s} "
                       f"median {row['median_ms'] or np.nan:8.2f} ms  worst/med {row['worst_over_median'] or np.nan:5.2f} "
@@ -370,7 +396,7 @@ def random_cases(n_cases, sizes, solvers, seed):
             lower[c] = frac * th_u[c]
         prob = ILCBFProblem(psi, fb, force_limit=fmax, theta_bounds=(lower, upper))
         ref, cert, J = reference_qp(fb.dense(), psi.values, psi.column_input, e, theta0, fmax, lower, upper)
-        if ref is None or not cert <= 1e-8:
+        if ref is None or not cert <= 1e-11:
             dropped += 1
             print(f"[random] case {case}: reference not certified ({cert:.1e}), dropped", flush=True)
             continue
@@ -497,13 +523,14 @@ def main(argv=None) -> int:
               f"{b['sgm_rel']:.1f} |")
     print("\n### Project problems (force limit active; first update vs reference, then a learning run)\n")
     print("| N | axes × terms | nθ | solver | raw KKT | raw θ err | polished θ err | raw obj. gap | "
-          "median ms | worst ms | worst/median |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "median ms | worst ms | worst/median | CPU worst/median |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in proj:
         print(f"| {r['N']:.0e} | {r['axes']}×{len(TERMS[r['terms']])} | {r['n_theta']} | {r['solver']} | "
               f"{f(r.get('raw_kkt'), '.0e')} | {f(r.get('raw_theta_err'), '.1e')} | {f(r.get('polished_theta_err'), '.1e')} | "
               f"{f(r.get('raw_gap'), '.0e')} | "
-              f"{f(r['median_ms'], '.2f')} | {f(r['worst_ms'], '.2f')} | {f(r['worst_over_median'], '.2f')} |")
+              f"{f(r['median_ms'], '.2f')} | {f(r['worst_ms'], '.2f')} | {f(r['worst_over_median'], '.2f')} | "
+              f"{f(r.get('cpu_worst_over_median'), '.2f')} |")
     print("\n| N | axes × terms | set-up s | set-up peak MB | blocks MB | dense Φ MB |")
     print("|---|---|---|---|---|---|")
     for r in setup:

@@ -119,3 +119,32 @@ def test_registered_solvers_raw_within_their_tolerance_on_the_limited_update(lim
         dev = np.linalg.norm(res.raw.theta - ref) / np.linalg.norm(ref)
         assert dev <= slv.TOLERANCE, (name, dev)
         np.testing.assert_allclose(res.theta, ref, rtol=1e-8, err_msg=name)
+
+
+def test_force_limit_and_one_sided_bound_every_solver(limited):
+    """Force limit and a one-sided θ bound both active (the bound's other side is infinite): every
+    constrained solver's raw answer within its tolerance, θ equal to the exact polygon optimum."""
+    from gpff_opt.tuning import available_solvers, get_solver
+    from gpff_opt.reference.basis import acceleration, velocity
+
+    prob0, e0, ref_free, r, loop, fmax = limited
+    psi = prob0.psi
+    m_cap = 0.9 * ref_free[1]  # mass capped below its force-limited optimum: active
+    prob = ILCBFProblem(psi, filter_basis(loop, psi), force_limit=fmax, theta_bounds=([-np.inf, -np.inf],
+                                                                                       [np.inf, m_cap]))
+    N = psi.n_samples
+    Phi = lifted(loop.bG, loop.den, N) @ psi.values
+    G = np.vstack([psi.values, -psi.values, [[0.0, 1.0]]])
+    h = np.concatenate([np.full(2 * N, fmax), [m_cap]])
+    ref = qp2d_over_polygon(2 * Phi.T @ Phi, -2 * Phi.T @ e0[:, 0], G, h)
+    assert ref[1] == pytest.approx(m_cap, rel=1e-12)
+    for name in available_solvers():
+        slv = get_solver(name)
+        if not slv.SUPPORTS_CONSTRAINTS:
+            continue
+        prob._warm.clear()
+        res = prob.solve(e0, np.zeros(2), solver=slv)
+        assert res.status is Status.OPTIMAL, (name, res.status, res.message)
+        assert {a.kind for a in res.active_constraints} == {"force", "bound"}, name
+        np.testing.assert_allclose(res.theta, ref, rtol=1e-8, err_msg=name)
+        assert np.linalg.norm(res.raw.theta - ref) / np.linalg.norm(ref) <= slv.TOLERANCE, name

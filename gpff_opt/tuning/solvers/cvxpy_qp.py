@@ -46,6 +46,7 @@ OSQP_SETTINGS = ("adaptive_rho", "adaptive_rho_fraction", "adaptive_rho_interval
 
 class _CvxpyQPSolver(QPSolver):
     BACKEND = ""
+    BIG = _BIG  # finite stand-in for a missing side (a parameter cannot be inf)
     REQUIRED_MODULES = ("cvxpy",)
     WARM_START = True
 
@@ -95,8 +96,8 @@ class _CvxpyQPSolver(QPSolver):
         Av[:m] = qp.A
         lv = -np.ones(cap)
         uv = np.ones(cap)
-        lv[:m] = np.clip(qp.l, -_BIG, _BIG)
-        uv[:m] = np.clip(qp.u, -_BIG, _BIG)
+        lv[:m] = np.clip(qp.l, -self.BIG, self.BIG)
+        uv[:m] = np.clip(qp.u, -self.BIG, self.BIG)
         A.value, lo.value, hi.value = Av, lv, uv
         if warm_start is not None and warm_start.x is not None and warm_start.x.shape == (n,):
             x.value = warm_start.x
@@ -163,6 +164,10 @@ class CvxpyClarabelSolver(_CvxpyQPSolver):
 
     name = "cvxpy-clarabel"
     BACKEND = "CLARABEL"
+    # an interior-point method sees a 1e20 bound as a real (badly scaled) constraint and stalls
+    # ("unbounded"/"solver_error" on one-sided θ bounds); in the scaled QP x and Ax are O(1), so
+    # 1e6 is far outside any optimum — and the polish and KKT check use the true ±inf rows
+    BIG = 1e6
     REQUIRED_MODULES = ("cvxpy", "clarabel")
     TOLERANCE = 1e-6
     STATUS_MAP = _CVXPY_STATUS_MAP
