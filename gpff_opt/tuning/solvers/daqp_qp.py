@@ -47,6 +47,10 @@ class DAQPSolver(QPSolver):
         self._model = None
         self._key: tuple[int, int] | None = None
 
+    def prepare(self, n: int, capacity: int) -> None:
+        """Import the extension module now, so that the first update does not pay for it."""
+        import daqp  # noqa: F401
+
     def solve(self, qp: QuadraticProgram, warm_start: SolverOutput | None = None) -> SolverOutput:
         import daqp
 

@@ -45,6 +45,11 @@ class OSQPDirectSolver(QPSolver):
         self._model = None
         self._key: tuple[int, int] | None = None
 
+    def prepare(self, n: int, capacity: int) -> None:
+        """Import osqp now, so that the first update does not pay for it (OSQP's own set-up is
+        per shape and takes well under a millisecond for this QP)."""
+        import osqp  # noqa: F401
+
     def solve(self, qp: QuadraticProgram, warm_start: SolverOutput | None = None) -> SolverOutput:
         import osqp
 

@@ -28,6 +28,10 @@ class QuadprogSolver(QPSolver):
     TOLERANCE = 1e-9
     DEFAULT_OPTIONS: dict = {}
 
+    def prepare(self, n: int, capacity: int) -> None:
+        """Import the extension module now, so that the first update does not pay for it."""
+        import quadprog  # noqa: F401
+
     def solve(self, qp: QuadraticProgram, warm_start: SolverOutput | None = None) -> SolverOutput:
         import quadprog
 
