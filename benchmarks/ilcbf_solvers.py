@@ -485,6 +485,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--time-limit", type=float, default=1.0, help="seconds charged for a failed case in the ranking")
     ap.add_argument("--solvers", default=None, help="comma-separated subset")
+    ap.add_argument("--large-configs", default="1va,4vajs",
+                    help="project configs (axes + terms) run at N = 1e5, 1e6 in the full run (all run below)")
+    ap.add_argument("--sizes", default=None, help="project N values, comma-separated (overrides the defaults)")
+    ap.add_argument("--configs", default=None, help="project configs, e.g. 1va,4vajs (with --sizes)")
+    ap.add_argument("--skip-project", action="store_true")
+    ap.add_argument("--skip-random", action="store_true")
     args = ap.parse_args(argv)
     solvers = available_solvers() if args.solvers is None else args.solvers.split(",")
     if args.quick:
@@ -492,12 +498,19 @@ def main(argv=None) -> int:
         configs = [(1, "va"), (1, "vajs"), (4, "vajs")]
         n_cases, rsizes = args.cases or 12, [1_000]
     else:
-        sizes = [1_000, 10_000, 100_000, 1_000_000]
+        sizes = [1_000, 10_000]
         configs = [(1, "va"), (1, "vajs"), (2, "vajs"), (4, "vajs")]
-        n_cases, rsizes = args.cases or 60, [1_000, 1_000, 10_000]
-    proj, setup = project_cases(sizes, configs, solvers, args.trials, do_ref=True)
-    rnd, dropped = random_cases(n_cases, rsizes, solvers, args.seed)
-    summary = summarise_random(rnd, solvers, args.time_limit)
+        n_cases, rsizes = args.cases or 48, [1_000, 1_000, 1_000, 10_000]
+    if args.sizes:
+        sizes = [int(float(v)) for v in args.sizes.split(",")]
+        configs = [(int(c[0]), c[1:]) for c in (args.configs or "1va,4vajs").split(",")]
+    proj, setup = ([], []) if args.skip_project else project_cases(sizes, configs, solvers, args.trials, do_ref=True)
+    if not args.quick and not args.skip_project and not args.sizes:
+        large = [(int(c[0]), c[1:]) for c in args.large_configs.split(",") if c]
+        p2, s2 = project_cases([100_000, 1_000_000], large, solvers, args.trials, do_ref=True)
+        proj, setup = proj + p2, setup + s2
+    rnd, dropped = ([], 0) if args.skip_random else random_cases(n_cases, rsizes, solvers, args.seed)
+    summary = summarise_random(rnd, solvers, args.time_limit) if rnd else []
     out = {"project": proj, "setup": setup, "random": rnd, "random_dropped": dropped, "summary": summary,
            "machine": {"python": platform.python_version(), "processor": platform.processor(),
                        "cpus": os.cpu_count()}, "quick": args.quick, "seed": args.seed}
@@ -508,19 +521,20 @@ def main(argv=None) -> int:
         return "—" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
     print("\n### Random ILCBF QPs (raw = solver's own answer, polished = gpff_opt's)\n")
-    print(f"{len({r['case'] for r in rnd})} certified cases ({dropped} dropped), nθ "
-          f"{min(r['n_theta'] for r in rnd)}–{max(r['n_theta'] for r in rnd)}, N ∈ {sorted(set(rsizes))}\n")
-    print("| solver | success raw 1e-6 | success raw 1e-9 | raw KKT median / max | raw obj. gap max | "
-          "polished obj. gap max | raw θ err median / max | polished θ err max | median ms / update | "
-          "SGM rank 1e-6 | SGM rank 1e-9 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
-    for s in dict.fromkeys(x["solver"] for x in summary):
-        a = next(x for x in summary if x["solver"] == s and x["tol"] == 1e-6)
-        b = next(x for x in summary if x["solver"] == s and x["tol"] == 1e-9)
-        print(f"| {s} | {a['success_raw']:.0%} | {b['success_raw']:.0%} | {a['raw_kkt_median']:.0e} / "
-              f"{a['raw_kkt_max']:.0e} | {a['raw_gap_max']:.0e} | {a['polished_gap_max']:.0e} | {a['raw_err_median']:.1e} / "
-              f"{a['raw_err_max']:.1e} | {a['polished_err_max']:.1e} | {a['median_ms']:.2f} | {a['sgm_rel']:.1f} | "
-              f"{b['sgm_rel']:.1f} |")
+    if rnd:
+        print(f"{len({r['case'] for r in rnd})} certified cases ({dropped} dropped), nθ "
+              f"{min(r['n_theta'] for r in rnd)}–{max(r['n_theta'] for r in rnd)}, N ∈ {sorted(set(rsizes))}\n")
+        print("| solver | success raw 1e-6 | success raw 1e-9 | raw KKT median / max | raw obj. gap max | "
+              "polished obj. gap max | raw θ err median / max | polished θ err max | median ms / update | "
+              "SGM rank 1e-6 | SGM rank 1e-9 |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for s in dict.fromkeys(x["solver"] for x in summary):
+            a = next(x for x in summary if x["solver"] == s and x["tol"] == 1e-6)
+            b = next(x for x in summary if x["solver"] == s and x["tol"] == 1e-9)
+            print(f"| {s} | {a['success_raw']:.0%} | {b['success_raw']:.0%} | {a['raw_kkt_median']:.0e} / "
+                  f"{a['raw_kkt_max']:.0e} | {a['raw_gap_max']:.0e} | {a['polished_gap_max']:.0e} | {a['raw_err_median']:.1e} / "
+                  f"{a['raw_err_max']:.1e} | {a['polished_err_max']:.1e} | {a['median_ms']:.2f} | {a['sgm_rel']:.1f} | "
+                  f"{b['sgm_rel']:.1f} |")
     print("\n### Project problems (force limit active; first update vs reference, then a learning run)\n")
     print("| N | axes × terms | nθ | solver | raw KKT | raw θ err | polished θ err | raw obj. gap | "
           "median ms | worst ms | worst/median | CPU worst/median |")

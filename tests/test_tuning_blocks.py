@@ -96,3 +96,38 @@ def test_block_update_equals_lifted_eq12(two_axes, weighted):
     df = Psi @ (res.theta - theta_j)
     V = e_next @ (we.T.reshape(-1) * e_next) + df @ (wdf.T.reshape(-1) * df)
     assert res.cost == pytest.approx(V, rel=1e-8)
+
+
+def test_multi_round_updates_reuse_one_compiled_problem():
+    """The row budget is fixed per problem: a learning run whose updates need 1–3 constraint-
+    generation rounds compiles the cvxpy problem once (in ILCBF's set-up), never per round, and
+    the memory of the set-up is N·Σ per-axis terms (4 axes × 4 terms)."""
+    from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
+    from gpff_opt.reference import back_and_forth, snap
+    from gpff_opt.tuning import ILCBF, get_solver, learn
+
+    Ts = 1e-4
+    period = back_and_forth(5e-3, v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=Ts, dwell=0.005)
+    N = 1000
+    r1 = np.tile(period.r[:, 0], N // period.n_samples + 1)[:N]
+    r = np.column_stack([np.roll(r1, 37 * a) * (1 + 0.1 * a) for a in range(4)])
+    C = pid_lowpass(100.0, 2.4, Ts)
+    machine = LinearTrial(ClosedLoop([mass_damper(2.0 + 0.3 * a, 10.0, Ts) for a in range(4)], C), r)
+    nominal = ClosedLoop([mass_damper(2.4 + 0.3 * a, 7.0, Ts) for a in range(4)], C)
+    basis = None
+    for a in range(4):
+        for fn in (velocity, acceleration, jerk, snap):
+            basis = fn(a) if basis is None else basis + fn(a)
+    psi = basis.evaluate(r, Ts)
+    fb = filter_basis_blocks(nominal, psi)
+    assert fb.nbytes == N * 16 * 8 and filter_basis(nominal, psi).nbytes == 4 * fb.nbytes
+    free = ILCBFProblem(psi, fb)
+    e0 = machine(psi.force(np.zeros(16))).e
+    fmax = 0.7 * np.max(np.abs(psi.force(free.closed_form(e0, np.zeros(16)))), axis=0)
+    prob = ILCBFProblem(psi, fb, force_limit=fmax)
+    slv = get_solver("cvxpy-osqp")
+    hist = learn(machine, ILCBF(prob, solver=slv), n_trials=4)
+    rounds = [res.constraint_rounds for res in hist.results]
+    assert max(rounds) >= 2, rounds
+    assert all(res.success and res.max_force_violation <= 1e-9 for res in hist.results)
+    assert list(slv._cache) == [(16, prob.row_budget)]
