@@ -7,9 +7,12 @@ for any registered solver.
 Cost model (item 7 of the foundation issue)
 -------------------------------------------
 Once per position: each basis column is filtered through SG0 (O(N) each) giving
-Φ = S G0 Ψ (N·n_o × nθ), and the Gram matrices ΦᵀW_eΦ, ΨᵀW_fΨ, ΨᵀW_ΔfΨ (O(N·nθ²)). Per trial:
+Φ = S G0 Ψ, stored by output block (:class:`~gpff_opt.tuning.filtered.FilteredBasis`: output o
+keeps only the parameters acting on it, the block structure of eq. (13), so memory is
+N·Σ per-axis terms), and the Gram matrices ΦᵀW_eΦ, ΨᵀW_fΨ, ΨᵀW_ΔfΨ (O(N·nθ²)). Per trial:
 one product ΦᵀW_e e_j (O(N·nθ)), an nθ-dimensional QP, and — with force limits — a check of
-|Ψθ| on all N samples (O(N·nθ)) per constraint-generation round. No N×N matrix exists.
+|Ψθ| on all N samples (O(N·nθ)) per constraint-generation round, plus one for the solver's raw
+answer (``TuningResult.raw``). No N×N matrix exists.
 
 The QP
 ------
@@ -24,8 +27,11 @@ unconstrained solution has unit ∞-norm (unscaled, cond(R) reaches 1e14 and OSQ
 
 Force limits |f_i(k)| ≤ f_max,i on all N samples are solved exactly by constraint generation:
 solve with the rows at the violated extrema of |Ψθ|, check all N samples, add the violated
-extrema, repeat (one or two rounds in practice). The answer is optimal for the full problem
-because it is optimal for a relaxation and feasible for all rows.
+extrema, repeat (one to three rounds in practice). The answer is optimal for the full problem
+because it is optimal for a relaxation and feasible for all rows. Every QP of a problem has at
+most :attr:`ILCBFProblem.row_budget` rows (bounds + nθ + two rounds of new rows per input; rows
+with zero multiplier are dropped when new ones would not fit), so a solver that compiles per shape
+(cvxpy) is set up once, not once per round.
 """
 
 from __future__ import annotations
