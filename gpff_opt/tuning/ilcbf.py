@@ -385,7 +385,7 @@ class ILCBFProblem:
                 for row in prev[1]:
                     self._add_row(row, rows, keys)
             else:
-                self._add_violated(self.psi.force_unchecked(theta_unc), rows, keys)
+                self._add_violated(self._abs_force_rows(theta_unc), rows, keys)
 
         if not slv.SUPPORTS_CONSTRAINTS and self.has_constraints and (
                 rows or self._bounds_violated(theta_unc) or self.max_force_violation(theta_unc) > self.force_tol):
@@ -437,11 +437,11 @@ class ILCBFProblem:
             theta = scale * x
             if self.force_limit is None:
                 break
-            f = self.psi.force_unchecked(theta)  # check all N samples: O(N·nθ)
-            viol = float(np.max((np.abs(f) - self.force_limit) / self.force_limit))
+            a_rows = self._abs_force_rows(theta)  # check all N samples: O(N·nθ), one |f| pass
+            viol = self._violation(a_rows)
             if viol <= self.force_tol:
                 break
-            new = self._violated_rows(f, keys)
+            new = self._violated_rows(a_rows, keys)
             if not new:
                 break
             if len(bound_rows) + len(rows) + len(new) > self.row_budget:
@@ -545,8 +545,15 @@ class ILCBFProblem:
         """max over inputs and samples of (|f| − f_max)/f_max; 0 without a force limit."""
         if self.force_limit is None:
             return 0.0
-        f = self.psi.force_unchecked(np.asarray(theta, dtype=float))
-        return float(np.max((np.abs(f) - self.force_limit) / self.force_limit))
+        return self._violation(self._abs_force_rows(np.asarray(theta, dtype=float)))
+
+    def _abs_force_rows(self, theta: np.ndarray) -> np.ndarray:
+        """|Ψθ| on all N samples as (n_inputs, N), each input's row contiguous (O(N·nθ))."""
+        return np.abs(self.psi.force_unchecked(theta).T)
+
+    def _violation(self, a_rows: np.ndarray) -> float:
+        """max over inputs of (max_k |f_i(k)| − f_max,i)/f_max,i from :meth:`_abs_force_rows`."""
+        return float(np.max((a_rows.max(axis=1) - self.force_limit) / self.force_limit))
 
     def _bound_violation(self, theta: np.ndarray) -> float:
         span = np.maximum(1.0, np.abs(theta))
@@ -584,40 +591,49 @@ class ILCBFProblem:
         rows.append((int(i), int(k)))
         return True
 
-    def _violated_rows(self, f: np.ndarray, keys: set) -> list[tuple[int, int]]:
+    def _violated_rows(self, a_rows: np.ndarray, keys: set) -> list[tuple[int, int]]:
         """Force rows at the violated local extrema of |f_i| (largest first, at most
-        ``rows_per_round`` per input) not yet among ``keys``; f = Ψθ. Keys of the candidates are
-        formed in one vectorised pass (periodic references repeat each row many times)."""
+        ``rows_per_round`` per input) not yet among ``keys``; ``a_rows`` = |Ψθ| as
+        (n_inputs, N) (:meth:`_abs_force_rows`). Cost O(M log M) for M violated extrema; a
+        distinct row that ties another's |f| exactly is picked up in the next round (while it is
+        still violated), or the update ends ``optimal_inaccurate`` naming the violation."""
         seen = set(keys)
         out: list[tuple[int, int]] = []
         for i in range(self.n_inputs):
             lim = self.force_limit[i]
             if not np.isfinite(lim):
                 continue
-            a = np.abs(f[:, i])
+            a = a_rows[i]
             cand = np.flatnonzero(a > lim * (1.0 + self.force_tol))
             cand = _local_maxima(a, cand)
             if not cand.size:
                 continue
-            order = cand[np.argsort(-a[cand], kind="stable")]
-            K = self._row_keys(i, order)
-            n_here = 0
-            for k, kr in zip(order, K):
-                if np.isnan(kr[0]):
-                    continue
-                key = (i,) + tuple(kr)
-                if key in seen:
-                    continue
-                seen.add(key)
-                out.append((i, int(k)))
-                n_here += 1
-                if n_here >= self.rows_per_round:
-                    break
+            # a periodic reference repeats every row once per period, with the same |f|: one
+            # representative per distinct |f| value (a 1-D sort), then keys for the largest ones in
+            # growing chunks until rows_per_round new rows are found (no pass over all candidates)
+            _, first = np.unique(a[cand], return_index=True)
+            reps = cand[first][::-1]  # largest |f| first
+            n_here, pos, chunk = 0, 0, 4 * self.rows_per_round
+            while n_here < self.rows_per_round and pos < reps.size:
+                blk = reps[pos:pos + chunk]
+                pos += chunk
+                chunk *= 2
+                for k, kr in zip(blk, self._row_keys(i, blk)):
+                    if np.isnan(kr[0]):
+                        continue
+                    key = (i,) + tuple(kr)
+                    if key in seen:
+                        continue
+                    seen.add(key)
+                    out.append((i, int(k)))
+                    n_here += 1
+                    if n_here >= self.rows_per_round:
+                        break
         return out
 
-    def _add_violated(self, f: np.ndarray, rows: list, keys: set) -> int:
+    def _add_violated(self, a_rows: np.ndarray, rows: list, keys: set) -> int:
         """Add the rows of :meth:`_violated_rows`; returns how many."""
-        new = self._violated_rows(f, keys)
+        new = self._violated_rows(a_rows, keys)
         for row in new:
             self._add_row(row, rows, keys)
         return len(new)
