@@ -7,9 +7,12 @@ for any registered solver.
 Cost model (item 7 of the foundation issue)
 -------------------------------------------
 Once per position: each basis column is filtered through SG0 (O(N) each) giving
-Φ = S G0 Ψ (N·n_o × nθ), and the Gram matrices ΦᵀW_eΦ, ΨᵀW_fΨ, ΨᵀW_ΔfΨ (O(N·nθ²)). Per trial:
+Φ = S G0 Ψ, stored by output block (:class:`~gpff_opt.tuning.filtered.FilteredBasis`: output o
+keeps only the parameters acting on it, the block structure of eq. (13), so memory is
+N·Σ per-axis terms), and the Gram matrices ΦᵀW_eΦ, ΨᵀW_fΨ, ΨᵀW_ΔfΨ (O(N·nθ²)). Per trial:
 one product ΦᵀW_e e_j (O(N·nθ)), an nθ-dimensional QP, and — with force limits — a check of
-|Ψθ| on all N samples (O(N·nθ)) per constraint-generation round. No N×N matrix exists.
+|Ψθ| on all N samples (O(N·nθ)) per constraint-generation round, plus one for the solver's raw
+answer (``TuningResult.raw``). No N×N matrix exists.
 
 The QP
 ------
@@ -24,8 +27,11 @@ unconstrained solution has unit ∞-norm (unscaled, cond(R) reaches 1e14 and OSQ
 
 Force limits |f_i(k)| ≤ f_max,i on all N samples are solved exactly by constraint generation:
 solve with the rows at the violated extrema of |Ψθ|, check all N samples, add the violated
-extrema, repeat (one or two rounds in practice). The answer is optimal for the full problem
-because it is optimal for a relaxation and feasible for all rows.
+extrema, repeat (one to three rounds in practice). The answer is optimal for the full problem
+because it is optimal for a relaxation and feasible for all rows. Every QP of a problem has at
+most :attr:`ILCBFProblem.row_budget` rows (bounds + nθ + two rounds of new rows per input; rows
+with zero multiplier are dropped when new ones would not fit), so a solver that compiles per shape
+(cvxpy) is set up once, not once per round.
 """
 
 from __future__ import annotations
@@ -36,17 +42,18 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from .._validation import as_signal, as_vector, check_finite, check_positive
+from .._validation import as_signal, as_vector, check_finite, check_int, check_positive
 from ..errors import InputError, InputTypeError, ShapeError
 from ..reference.basis import Basis, BasisMatrix, as_basis
-from .qp import QuadraticProgram, kkt_residuals, polish_active_set
+from .filtered import FilteredBasis, filter_basis, filter_basis_blocks
+from .qp import QuadraticProgram, is_feasible, kkt_residuals, polish_active_set
 from .registry import DEFAULT_SOLVER, get_solver
-from .result import ActiveConstraint, SolverOutput, TuningResult
+from .result import POLISH_CHANGE_FLOOR, ActiveConstraint, RawAccuracy, SolverOutput, TuningResult
 from .solvers.base import QPSolver
 from .status import Status
 from .weights import ILCBFWeights
 
-__all__ = ["ILCBFProblem"]
+__all__ = ["ILCBFProblem", "filter_basis"]
 
 
 def _local_maxima(a: np.ndarray, candidates: np.ndarray) -> np.ndarray:
@@ -68,9 +75,11 @@ class ILCBFProblem:
     basis_matrix : BasisMatrix
         Ψ(r) evaluated on the reference of this position (N × nθ, column c drives input
         ``basis_matrix.column_input[c]``).
-    filtered_basis : ndarray, shape (N, n_outputs, n_theta)
+    filtered_basis : FilteredBasis or ndarray, shape (N, n_outputs, n_theta)
         Φ = S G0 Ψ: the effect of each unit parameter on the error (m per unit θ), from the
-        nominal closed-loop model (eq. (10)). Built by :meth:`from_closed_loop`.
+        nominal closed-loop model (eq. (10)). Built by :meth:`from_closed_loop` as output blocks
+        (:func:`~gpff_opt.tuning.filtered.filter_basis_blocks`); a dense array is reduced to its
+        non-zero blocks, so the stored set-up is N·Σ_o (parameters acting on output o) floats.
     weights : ILCBFWeights, optional
         W_e ≻ 0, W_f, W_Δf ⪰ 0 (diagonal; default W_e = 1, others 0).
     force_limit : float or array_like, shape (n_inputs,), optional
@@ -100,38 +109,55 @@ class ILCBFProblem:
             raise InputTypeError(f"basis_matrix: expected a BasisMatrix, got {type(basis_matrix).__name__}")
         psi = basis_matrix
         N, nth = psi.n_samples, psi.n_theta
-        phi = np.asarray(filtered_basis, dtype=float)
-        if phi.ndim == 2:
-            phi = phi[:, None, :]
-        if phi.ndim != 3 or phi.shape[0] != N or phi.shape[2] != nth:
-            raise ShapeError(
-                f"filtered_basis: expected shape ({N}, n_outputs, {nth}), got {np.shape(filtered_basis)}"
-            )
-        if not np.all(np.isfinite(phi)):
-            raise InputError("filtered_basis: contains NaN/inf (is the closed-loop model stable?)")
+        if isinstance(filtered_basis, FilteredBasis):
+            fb = filtered_basis
+        else:
+            phi = np.asarray(filtered_basis, dtype=float)
+            if phi.ndim == 2:
+                phi = phi[:, None, :]
+            if phi.ndim != 3 or phi.shape[0] != N or phi.shape[2] != nth:
+                raise ShapeError(
+                    f"filtered_basis: expected shape ({N}, n_outputs, {nth}) or a FilteredBasis, got "
+                    f"{np.shape(filtered_basis)}")
+            if not np.all(np.isfinite(phi)):
+                raise InputError("filtered_basis: contains NaN/inf (is the closed-loop model stable?)")
+            fb = FilteredBasis.from_dense(phi)  # keep only the non-zero blocks (eq. (13))
+            del phi
+        if fb.n_samples != N or fb.n_theta != nth:
+            raise ShapeError(f"filtered_basis: expected N = {N} samples and {nth} parameters, got "
+                             f"{fb.n_samples} and {fb.n_theta}")
         self.psi = psi
-        self.n_samples, self.n_outputs, self.n_theta = N, phi.shape[1], nth
+        self._input_cols = [psi.columns_of_input(i) for i in range(psi.n_inputs)]
+        self.n_samples, self.n_outputs, self.n_theta = N, fb.n_outputs, nth
         self.n_inputs = psi.n_inputs
         self.weights = weights if weights is not None else ILCBFWeights()
         if not isinstance(self.weights, ILCBFWeights):
             raise InputTypeError(f"weights: expected ILCBFWeights, got {type(self.weights).__name__}")
         We, Wf, Wdf = self.weights.resolve(N, self.n_outputs, self.n_inputs)
 
-        # --- Gram matrices, once per position: O(N·nθ²) --------------------------------
-        phi2 = phi.reshape(N * self.n_outputs, nth)
-        w_e = np.broadcast_to(We, (N, self.n_outputs)).reshape(-1)
+        # --- Gram matrices, once per position: O(N·Σ_o n_o²) by output block ---------------
+        # per output o the (n_o, N) block Φ_oᵀ (W_e-weighted when W_e varies over samples) is one
+        # C-contiguous array: the per-trial product Φ_oᵀ W_e e_o is a row-major matrix–vector
+        # product, the fastest layout for this tall, skinny case, and no zero block is stored
         self._we_uniform = bool(np.all(We == We.flat[0]))
-        # (W_e Φ)ᵀ kept as one C-contiguous (nθ, N·n_o) array: the per-trial product (W_e Φ)ᵀ e is
-        # then a row-major matrix–vector product, the fastest layout for this tall, skinny case
+        self._blk_cols = fb.columns
+        self.H_e = np.zeros((nth, nth))
         if self._we_uniform:
             self._we_scalar = float(We.flat[0])
-            self._phi_w_t = np.ascontiguousarray(phi2.T) * self._we_scalar
             self._w_e = None
+            self._blk_t = fb.values_t
+            for c, vt in zip(fb.columns, fb.values_t):
+                self.H_e[np.ix_(c, c)] += self._we_scalar * (vt @ vt.T)
         else:
             self._we_scalar = None
-            self._phi_w_t = np.ascontiguousarray((phi2 * w_e[:, None]).T)
-            self._w_e = np.ascontiguousarray(w_e)
-        self.H_e = self._phi_w_t @ phi2
+            w_e = np.broadcast_to(We, (N, self.n_outputs))
+            self._w_e = np.ascontiguousarray(w_e.reshape(-1))
+            blk = []
+            for o, (c, vt) in enumerate(zip(fb.columns, fb.values_t)):
+                vw = vt * w_e[:, o]
+                self.H_e[np.ix_(c, c)] += vw @ vt.T
+                blk.append(vw)
+            self._blk_t = tuple(blk)
         self.H_f = self._input_gram(Wf)
         self.H_df = self._input_gram(Wdf)
         R = self.H_e + self.H_f + self.H_df  # R of eq. (12)
@@ -165,8 +191,15 @@ class ILCBFProblem:
         self.force_limit = self._check_force_limit(force_limit)
         self.lower, self.upper = self._check_bounds(theta_bounds)
         self.force_tol = check_positive(force_tol, "force_tol")
-        self.max_rounds = int(max_rounds)
-        self.rows_per_round = int(rows_per_round)
+        self.max_rounds = check_int(max_rounds, "max_rounds", minimum=1)
+        self.rows_per_round = check_int(rows_per_round, "rows_per_round", minimum=1)
+        # fixed row budget of every QP of this problem (bound rows + force rows): the rows active at
+        # an optimum (≤ nθ independent ones) plus two rounds of new rows per limited input (most
+        # updates need ≤ 2 rounds; later rounds first drop inactive rows); solvers that compile per
+        # shape (cvxpy) are set up once for it, whatever the number of rounds
+        n_lim = 0 if self.force_limit is None else int(np.sum(np.isfinite(self.force_limit)))
+        self.row_budget = int(np.sum(np.isfinite(self.lower) | np.isfinite(self.upper))) + (
+            nth + 2 * n_lim * self.rows_per_round if n_lim else 0)
         self._warm: dict[int, tuple[SolverOutput, list[tuple[int, int]], float]] = {}
 
     # ------------------------------------------------------------------ construction
@@ -193,8 +226,7 @@ class ILCBFProblem:
             Passed to :class:`ILCBFProblem` (weights, force_limit, theta_bounds, …).
         """
         psi = basis if isinstance(basis, BasisMatrix) else as_basis(basis).evaluate(reference, Ts)
-        phi = filter_basis(closed_loop, psi)
-        return cls(psi, phi, **kwargs)
+        return cls(psi, filter_basis_blocks(closed_loop, psi), **kwargs)
 
     def _input_gram(self, W: np.ndarray) -> np.ndarray:
         """Σ_k W[k, i] ψ_c(k) ψ_c'(k) for columns c, c' that drive the same input i."""
@@ -239,6 +271,15 @@ class ILCBFProblem:
             raise ShapeError(f"theta_bounds: expected length {n} (one bound per parameter {list(self.psi.names)})")
         if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
             raise InputError("theta_bounds: NaN bound")
+        # ±inf on the wrong side leaves no finite θ (lower = +inf, upper = −inf): meaningless, refused;
+        # −inf ≤ θ ≤ +inf is the meaningful "unbounded" and is simply no bound
+        for side, arr, bad_val, want in (("lower", lo, np.inf, "-inf"), ("upper", hi, -np.inf, "+inf")):
+            bad = np.flatnonzero(arr == bad_val)
+            if bad.size:
+                c = int(bad[0])
+                raise InputError(
+                    f"theta_bounds: {side} bound {arr[c]} for parameter '{self.psi.names[c]}' admits no finite θ; "
+                    f"use {want} for no {side} bound")
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             c = int(bad[0])
@@ -256,7 +297,12 @@ class ILCBFProblem:
 
     def gradient_term(self, e: np.ndarray) -> np.ndarray:
         """b = ΦᵀW_e e_j (shape (n_theta,)): the one O(N·nθ) pass of an update."""
-        return self._phi_w_t @ e.reshape(-1)
+        b = np.zeros(self.n_theta)
+        scalar = self._we_scalar if self._we_uniform else 1.0
+        for o, (c, vt) in enumerate(zip(self._blk_cols, self._blk_t)):
+            if c.size:
+                b[c] += vt @ e[:, o]
+        return b * scalar if scalar != 1.0 else b
 
     def _e_norm2(self, e: np.ndarray) -> float:
         ef = e.reshape(-1)
@@ -339,7 +385,7 @@ class ILCBFProblem:
                 for row in prev[1]:
                     self._add_row(row, rows, keys)
             else:
-                self._add_violated(self.psi.force_unchecked(theta_unc), rows, keys)
+                self._add_violated(self._abs_force_rows(theta_unc), rows, keys)
 
         if not slv.SUPPORTS_CONSTRAINTS and self.has_constraints and (
                 rows or self._bounds_violated(theta_unc) or self.max_force_violation(theta_unc) > self.force_tol):
@@ -360,8 +406,13 @@ class ILCBFProblem:
             out = slv.solve(qp, warm)
             total_it += out.iterations
             solve_time += out.seconds
+            if out.x is not None and (out.x.shape != (qp.n,) or not np.all(np.isfinite(out.x))):
+                return self._failed(Status.SOLVER_ERROR, slv.name,
+                                    f"solver '{slv.name}' returned a non-finite or wrongly shaped x "
+                                    f"(shape {out.x.shape}, claimed {out.status.value!r}); expected {qp.n} finite values",
+                                    t_start, iterations=total_it, solve_time=solve_time, rounds=n_rounds)
             # an answer from max_iter / time_limit is still polished: if the KKT conditions then
-            # hold to tight tolerance it *is* the optimum, whatever the solver's own status
+            # hold to tight tolerance it *is* the optimum — reported as optimal_polished
             if out.status in (Status.INFEASIBLE, Status.UNBOUNDED, Status.SOLVER_ERROR) or out.x is None:
                 status = out.status if out.x is None or out.status is not Status.OPTIMAL else Status.SOLVER_ERROR
                 msg = f"solver '{slv.name}' returned {out.raw_status!r}"
@@ -369,21 +420,34 @@ class ILCBFProblem:
                     msg = self._infeasibility_text()
                 return self._failed(status, slv.name, msg, t_start, iterations=total_it,
                                     solve_time=solve_time, rounds=n_rounds)
-            y0 = out.y if out.y is not None and out.y.shape == (qp.m,) else np.zeros(qp.m)
-            x, y, polished, _ = polish_active_set(qp, out.x, y0)
+            y0 = out.y if out.y is not None and out.y.shape == (qp.m,) and np.all(np.isfinite(out.y)) else None
+            x, y, polished, _ = polish_active_set(qp, out.x, np.zeros(qp.m) if y0 is None else y0)
             if not polished:
+                if out.status in (Status.MAX_ITER, Status.TIME_LIMIT) and not is_feasible(qp):
+                    # the solver ran out of iterations without detecting it, but no θ meets the rows
+                    return self._failed(Status.INFEASIBLE, slv.name, self._infeasibility_text() +
+                                        f" (found by gpff_opt's phase-1 check after solver '{slv.name}' stopped "
+                                        f"with {out.raw_status!r})", t_start, iterations=total_it,
+                                        solve_time=solve_time, rounds=n_rounds)
                 if out.status in (Status.MAX_ITER, Status.TIME_LIMIT):
                     return self._failed(out.status, slv.name, f"solver '{slv.name}' stopped with "
                                         f"{out.raw_status!r} and its answer does not satisfy the KKT conditions",
                                         t_start, iterations=total_it, solve_time=solve_time, rounds=n_rounds)
-                x, y = out.x, y0
+                x, y = out.x, (np.zeros(qp.m) if y0 is None else y0)
             theta = scale * x
             if self.force_limit is None:
                 break
-            f = self.psi.force_unchecked(theta)  # check all N samples: O(N·nθ)
-            viol = float(np.max((np.abs(f) - self.force_limit) / self.force_limit))
-            if viol <= self.force_tol or not self._add_violated(f, rows, keys):
+            a_rows = self._abs_force_rows(theta)  # check all N samples: O(N·nθ), one |f| pass
+            viol = self._violation(a_rows)
+            if viol <= self.force_tol:
                 break
+            new = self._violated_rows(a_rows, keys)
+            if not new:
+                break
+            if len(bound_rows) + len(rows) + len(new) > self.row_budget:
+                self._drop_inactive(rows, keys, y, len(bound_rows))
+            for row in new:
+                self._add_row(row, rows, keys)
             warm = SolverOutput(x, None, Status.OPTIMAL)
         else:
             msg = f"constraint generation did not converge in {self.max_rounds} rounds"
@@ -394,13 +458,24 @@ class ILCBFProblem:
         if self.force_limit is None:
             viol = 0.0
         kkt = kkt_residuals(qp, x, y).worst
-        status = Status.OPTIMAL if (polished or (out.status is Status.OPTIMAL and kkt <= 1e-9)) else Status.OPTIMAL_INACCURATE
+        raw = self._raw_accuracy(slv, out, qp, x, polished, scale)
+        if raw.certified:
+            status = Status.OPTIMAL if raw.within_tolerance else Status.OPTIMAL_POLISHED
+        else:
+            status = Status.OPTIMAL_INACCURATE
         bviol = self._bound_violation(theta)
         if viol > self.force_tol or bviol > 1e-9:
             status = Status.OPTIMAL_INACCURATE
-        message = "" if status is Status.OPTIMAL else (
-            f"KKT residual {kkt:.2e} after solver '{slv.name}' (raw status {out.raw_status!r}); "
-            f"force violation {viol:.2e}")
+        if status is Status.OPTIMAL:
+            message = ""
+        elif status is Status.OPTIMAL_POLISHED:
+            message = (f"the optimum was reached by gpff_opt's polish, not by solver '{slv.name}' itself: its own "
+                       f"answer (claimed {raw.solver_status.value!r}, raw status {raw.raw_status!r}) was "
+                       f"{raw.x_deviation:.2e} from the certified optimum (θ deviation {raw.theta_deviation:.2e}, "
+                       f"row violation {raw.primal:.2e}; promised {raw.tolerance:.0e})")
+        else:
+            message = (f"KKT residual {kkt:.2e} after solver '{slv.name}' (raw status {out.raw_status!r}); "
+                       f"force violation {viol:.2e}")
         active = self._active(qp, y, bound_rows, rows)
         # keep the active force rows and the solution to warm-start the next trial
         act_rows = [rows[i] for i in range(len(rows)) if abs(y[len(bound_rows) + i]) > 0]
@@ -409,9 +484,57 @@ class ILCBFProblem:
             theta=theta, cost=self._cost(theta, thj, ee, b), status=status, solver=slv.name,
             iterations=total_it, solve_time=solve_time, total_time=time.perf_counter() - t_start,
             active_constraints=active, constraint_rounds=n_rounds, max_force_violation=float(viol),
-            kkt_residual=float(kkt), message=message,
+            kkt_residual=float(kkt), raw=raw,
+            polish_changed=bool(not raw.certified or raw.x_deviation > POLISH_CHANGE_FLOOR), message=message,
             info={"polished": polished, "raw_status": out.raw_status, **out.info},
         )
+
+    def _raw_accuracy(self, slv: QPSolver, out: SolverOutput, qp: QuadraticProgram, x: np.ndarray,
+                      polished: bool, scale: np.ndarray) -> RawAccuracy:
+        """Accuracy of the solver's own answer ``out`` against the certified optimum ``x`` (scaled)."""
+        x_raw = out.x
+        has_y = out.y is not None and out.y.shape == (qp.m,) and bool(np.all(np.isfinite(out.y)))
+        y_raw = out.y if has_y else np.zeros(qp.m)
+        r = kkt_residuals(qp, x_raw, y_raw)
+        # certified: the polish verified the KKT conditions, or the solver's own (x, y) satisfy them
+        # to the polish's tolerance (then x* = x_raw)
+        certified = bool(polished) or (has_y and r.worst <= 1e-9)
+        x_star = x if polished else x_raw
+        theta_raw = scale * x_raw
+        fviol = max(self.max_force_violation(theta_raw), 0.0) if self.force_limit is not None else 0.0
+        if certified:
+            dev = float(np.max(np.abs(x_raw - x_star), initial=0.0) / max(1.0, float(np.max(np.abs(x_star), initial=0.0))))
+            j_star = qp.objective(x_star)
+            gap = (qp.objective(x_raw) - j_star) / max(1.0, abs(j_star))
+            th_star = scale * x_star
+            nrm = float(np.linalg.norm(th_star))
+            d = float(np.linalg.norm(theta_raw - th_star))
+            th_dev = d / nrm if nrm > 0 else (0.0 if d == 0 else float("inf"))
+        else:
+            dev = gap = th_dev = float("nan")
+        tol = float(slv.TOLERANCE)
+        # the solver claimed a solution (optimal, or optimal_inaccurate — e.g. OSQP whose own polish
+        # failed) and its point is within its promised tolerance; max_iter / time_limit never are
+        claimed = out.status in (Status.OPTIMAL, Status.OPTIMAL_INACCURATE)
+        within = bool(certified and claimed and dev <= tol and r.primal <= tol)
+        return RawAccuracy(theta=theta_raw, solver_status=out.status, raw_status=str(out.raw_status), tolerance=tol,
+                           stationarity=r.stationarity, primal=r.primal, dual=r.dual,
+                           complementarity=r.complementarity, has_multipliers=has_y, objective_gap=float(gap),
+                           x_deviation=dev, theta_deviation=th_dev, max_force_violation=float(fviol),
+                           within_tolerance=within, certified=certified)
+
+    def _drop_inactive(self, rows: list, keys: set, y: np.ndarray, off: int) -> None:
+        """Keep the QP within :attr:`row_budget`: when the new rows would not fit, drop the force
+        rows with a zero multiplier at the current optimum. That optimum is also the optimum of the
+        rows kept, and adding a violated row raises the objective strictly, so no set of rows
+        repeats and constraint generation still ends."""
+        keep = [rows[i] for i in range(len(rows)) if abs(y[off + i]) > 0]
+        if len(keep) == len(rows):
+            return
+        rows.clear()
+        keys.clear()
+        for row in keep:
+            self._add_row(row, rows, keys)
 
     # ------------------------------------------------------------------ helpers
     def force(self, theta: Any) -> np.ndarray:
@@ -422,8 +545,15 @@ class ILCBFProblem:
         """max over inputs and samples of (|f| − f_max)/f_max; 0 without a force limit."""
         if self.force_limit is None:
             return 0.0
-        f = self.psi.force_unchecked(np.asarray(theta, dtype=float))
-        return float(np.max((np.abs(f) - self.force_limit) / self.force_limit))
+        return self._violation(self._abs_force_rows(np.asarray(theta, dtype=float)))
+
+    def _abs_force_rows(self, theta: np.ndarray) -> np.ndarray:
+        """|Ψθ| on all N samples as (n_inputs, N), each input's row contiguous (O(N·nθ))."""
+        return np.abs(self.psi.force_unchecked(theta).T)
+
+    def _violation(self, a_rows: np.ndarray) -> float:
+        """max over inputs of (max_k |f_i(k)| − f_max,i)/f_max,i from :meth:`_abs_force_rows`."""
+        return float(np.max((a_rows.max(axis=1) - self.force_limit) / self.force_limit))
 
     def _bound_violation(self, theta: np.ndarray) -> float:
         span = np.maximum(1.0, np.abs(theta))
@@ -433,12 +563,22 @@ class ILCBFProblem:
     def _bounds_violated(self, theta: np.ndarray) -> bool:
         return self._bound_violation(theta) > 1e-12
 
+    def _row_keys(self, i: int, ks: np.ndarray) -> np.ndarray:
+        """Keys of force rows (i, k) for samples ``ks``, shape (len(ks), n_cols): Ψ_k of input i's
+        columns divided by its signed largest entry and rounded — equal keys are the same
+        constraint. The rows are two-sided (|Ψ_k θ| ≤ f_max), so Ψ_k and −Ψ_k (the forward and the
+        backward move of a back-and-forth reference) share a key. An all-zero row has NaN keys."""
+        V = self.psi.values[np.asarray(ks)[:, None], self._input_cols[i][None, :]]
+        piv = V[np.arange(V.shape[0]), np.argmax(np.abs(V), axis=1)] if V.shape[1] else np.zeros(V.shape[0])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            K = np.round(V / piv[:, None], 12)
+        K[piv == 0] = np.nan
+        return K
+
     def _row_key(self, row: tuple[int, int]) -> tuple:
         i, k = row
-        cols = self.psi.columns_of_input(i)
-        v = self.psi.values[k, cols]
-        nrm = np.max(np.abs(v))
-        return (i,) + tuple(np.round(v / nrm, 12)) if nrm > 0 else (i, "zero")
+        K = self._row_keys(i, np.array([k]))[0]
+        return (i, "zero") if np.isnan(K).any() else (i,) + tuple(K)
 
     def _add_row(self, row: tuple[int, int], rows: list, keys: set) -> bool:
         i, k = row
@@ -451,29 +591,55 @@ class ILCBFProblem:
         rows.append((int(i), int(k)))
         return True
 
-    def _add_violated(self, f: np.ndarray, rows: list, keys: set) -> int:
-        """Add the force rows at the violated local extrema of |f_i| (largest first); f = Ψθ."""
-        added = 0
+    def _violated_rows(self, a_rows: np.ndarray, keys: set) -> list[tuple[int, int]]:
+        """Force rows at the violated local extrema of |f_i| (largest first, at most
+        ``rows_per_round`` per input) not yet among ``keys``; ``a_rows`` = |Ψθ| as
+        (n_inputs, N) (:meth:`_abs_force_rows`). Cost O(M log M) for M violated extrema; a
+        distinct row that ties another's |f| exactly is picked up in the next round (while it is
+        still violated), or the update ends ``optimal_inaccurate`` naming the violation."""
+        seen = set(keys)
+        out: list[tuple[int, int]] = []
         for i in range(self.n_inputs):
             lim = self.force_limit[i]
             if not np.isfinite(lim):
                 continue
-            a = np.abs(f[:, i])
+            a = a_rows[i]
             cand = np.flatnonzero(a > lim * (1.0 + self.force_tol))
             cand = _local_maxima(a, cand)
             if not cand.size:
                 continue
-            order = cand[np.argsort(-a[cand], kind="stable")]
-            n_here = 0
-            for k in order:
-                if self._add_row((i, int(k)), rows, keys):
-                    added += 1
+            # a periodic reference repeats every row once per period, with the same |f|: one
+            # representative per distinct |f| value (a 1-D sort), then keys for the largest ones in
+            # growing chunks until rows_per_round new rows are found (no pass over all candidates)
+            _, first = np.unique(a[cand], return_index=True)
+            reps = cand[first][::-1]  # largest |f| first
+            n_here, pos, chunk = 0, 0, 4 * self.rows_per_round
+            while n_here < self.rows_per_round and pos < reps.size:
+                blk = reps[pos:pos + chunk]
+                pos += chunk
+                chunk *= 2
+                for k, kr in zip(blk, self._row_keys(i, blk)):
+                    if np.isnan(kr[0]):
+                        continue
+                    key = (i,) + tuple(kr)
+                    if key in seen:
+                        continue
+                    seen.add(key)
+                    out.append((i, int(k)))
                     n_here += 1
                     if n_here >= self.rows_per_round:
                         break
-        return added
+        return out
+
+    def _add_violated(self, a_rows: np.ndarray, rows: list, keys: set) -> int:
+        """Add the rows of :meth:`_violated_rows`; returns how many."""
+        new = self._violated_rows(a_rows, keys)
+        for row in new:
+            self._add_row(row, rows, keys)
+        return len(new)
 
     def _assemble(self, P, q, scale, bound_rows, rows) -> QuadraticProgram:
+        """The scaled QP of this round: bound rows, then force rows (within :attr:`row_budget`)."""
         nth = self.n_theta
         m = len(bound_rows) + len(rows)
         A = np.zeros((m, nth))
@@ -485,11 +651,11 @@ class ILCBFProblem:
             hi[r] = self.upper[c] / scale[c]
         off = len(bound_rows)
         for r, (i, k) in enumerate(rows):
-            cols = self.psi.columns_of_input(i)
+            cols = self._input_cols[i]
             A[off + r, cols] = self.psi.values[k, cols] * scale[cols] / self.force_limit[i]
             lo[off + r] = -1.0
             hi[off + r] = 1.0
-        return QuadraticProgram(P=P, q=q, A=A, l=lo, u=hi)
+        return QuadraticProgram(P=P, q=q, A=A, l=lo, u=hi, capacity=self.row_budget)
 
     def _active(self, qp, y, bound_rows, rows) -> tuple[ActiveConstraint, ...]:
         if qp.m == 0:
@@ -537,33 +703,3 @@ class ILCBFProblem:
                             constraint_rounds=rounds, max_force_violation=float("nan"),
                             kkt_residual=float("nan"), message=message)
 
-
-def filter_basis(closed_loop: Any, psi: BasisMatrix) -> np.ndarray:
-    """Φ = S G0 Ψ: filter each basis column through the process sensitivity, O(N) per column.
-
-    Returns
-    -------
-    ndarray, shape (N, n_outputs, n_theta)
-    """
-    N, nth = psi.n_samples, psi.n_theta
-    if hasattr(closed_loop, "filter_process_sensitivity"):
-        n_out = int(getattr(closed_loop, "n_axes", psi.n_inputs))
-        if n_out < psi.n_inputs:
-            raise ShapeError(f"closed_loop: has {n_out} axes but the basis drives {psi.n_inputs} inputs")
-        phi = np.zeros((N, n_out, nth))
-        for i in range(psi.n_inputs):
-            cols = psi.columns_of_input(i)
-            if cols.size:
-                out = np.asarray(closed_loop.filter_process_sensitivity(psi.values[:, cols], axis=i), float)
-                phi[:, i, cols] = out.reshape(N, cols.size)
-        return phi
-    if callable(closed_loop):
-        cols_out = []
-        for c in range(nth):
-            out = as_signal(closed_loop(psi.values[:, c], int(psi.column_input[c])), "sg0(x, input)",
-                            n_samples=N)
-            cols_out.append(out)
-        return np.stack(cols_out, axis=2)
-    raise InputTypeError(
-        "closed_loop: expected a ClosedLoop (with filter_process_sensitivity) or a callable sg0(x, input)"
-    )

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import InputError, ShapeError
 
-__all__ = ["QuadraticProgram", "KKTResiduals", "kkt_residuals", "polish_active_set"]
+__all__ = ["QuadraticProgram", "KKTResiduals", "kkt_residuals", "polish_active_set", "is_feasible"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +40,10 @@ class QuadraticProgram:
         Constraint rows (m may be 0).
     l, u : ndarray, shape (m,)
         Lower and upper bounds; ±inf for a missing side.
+    capacity : int
+        Row budget of the sequence of QPs this one belongs to (0: none): an adapter that
+        compiles or allocates per number of rows pads to ``max(capacity, m)`` rows so that the
+        rows of later constraint-generation rounds fit without a rebuild.
     """
 
     P: np.ndarray
@@ -47,6 +51,7 @@ class QuadraticProgram:
     A: np.ndarray
     l: np.ndarray
     u: np.ndarray
+    capacity: int = 0
 
     def __post_init__(self) -> None:
         n = self.q.shape[0]
@@ -75,15 +80,21 @@ class QuadraticProgram:
 
 @dataclass(frozen=True)
 class KKTResiduals:
-    """Scaled KKT residuals; ``worst`` is the largest of the three."""
+    """Scaled KKT residuals; ``worst`` is the largest of the four.
+
+    stationarity ‖Px + q + Aᵀy‖∞/(1 + ‖q‖∞); primal max(Ax − u, l − Ax, 0); dual: the largest
+    multiplier pushing on a missing (infinite) side; complementarity max |y_i|·gap_i over the
+    finite sides.
+    """
 
     stationarity: float
     primal: float
     complementarity: float
+    dual: float = 0.0
 
     @property
     def worst(self) -> float:
-        return max(self.stationarity, self.primal, self.complementarity)
+        return max(self.stationarity, self.primal, self.complementarity, self.dual)
 
 
 def kkt_residuals(qp: QuadraticProgram, x: np.ndarray, y: np.ndarray) -> KKTResiduals:
@@ -92,7 +103,8 @@ def kkt_residuals(qp: QuadraticProgram, x: np.ndarray, y: np.ndarray) -> KKTResi
     stationarity ‖Px + q + Aᵀy‖∞ relative to 1 + ‖q‖∞; primal infeasibility
     max(Ax − u, l − Ax, 0); complementarity: a positive multiplier on a row whose upper bound is
     not attained (or a negative one on a row whose lower bound is not attained), measured as
-    |y_i|·gap_i, plus any multiplier on a missing side.
+    |y_i|·gap_i; dual infeasibility: a multiplier on a missing side (y_i > 0 with u_i = +inf or
+    y_i < 0 with l_i = −inf).
     """
     ax = qp.A @ x if qp.m else np.zeros(0)
     stat = np.max(np.abs(qp.P @ x + qp.q + (qp.A.T @ y if qp.m else 0.0)), initial=0.0)
@@ -101,15 +113,16 @@ def kkt_residuals(qp: QuadraticProgram, x: np.ndarray, y: np.ndarray) -> KKTResi
         return KKTResiduals(float(stat), 0.0, 0.0)
     primal = float(np.max(np.maximum(ax - qp.u, qp.l - ax), initial=0.0))
     primal = max(primal, 0.0)
-    comp = 0.0
     pos, neg = y > 0, y < 0
-    gap_u = np.where(np.isfinite(qp.u), qp.u - ax, np.inf)
-    gap_l = np.where(np.isfinite(qp.l), ax - qp.l, np.inf)
-    with np.errstate(invalid="ignore"):
-        cu = np.where(pos, y * np.minimum(np.abs(gap_u), 1e300), 0.0)
-        cl = np.where(neg, -y * np.minimum(np.abs(gap_l), 1e300), 0.0)
+    fu, fl = np.isfinite(qp.u), np.isfinite(qp.l)
+    gap_u = np.where(fu, qp.u - ax, 0.0)
+    gap_l = np.where(fl, ax - qp.l, 0.0)
+    cu = np.where(pos & fu, y * np.abs(gap_u), 0.0)
+    cl = np.where(neg & fl, -y * np.abs(gap_l), 0.0)
     comp = float(max(np.max(cu, initial=0.0), np.max(cl, initial=0.0)))
-    return KKTResiduals(float(stat), primal, comp)
+    dual = float(max(np.max(np.where(pos & ~fu, y, 0.0), initial=0.0),
+                     np.max(np.where(neg & ~fl, -y, 0.0), initial=0.0)))
+    return KKTResiduals(float(stat), primal, comp, dual)
 
 
 def _feasible_start(qp: QuadraticProgram, x: np.ndarray) -> np.ndarray | None:
@@ -139,6 +152,12 @@ def _feasible_start(qp: QuadraticProgram, x: np.ndarray) -> np.ndarray | None:
     t = float(min(1.0, np.min(tu, initial=np.inf), np.min(tl, initial=np.inf)))
     t = max(t, 0.0)
     return anchor + t * (x - anchor)
+
+
+def is_feasible(qp: QuadraticProgram) -> bool:
+    """True when some x satisfies l ≤ Ax ≤ u (a phase-1 LP, scipy's HiGHS) — the solver-independent
+    check behind an ``infeasible`` report when a solver stops without detecting it itself."""
+    return qp.m == 0 or _feasible_start(qp, np.zeros(qp.n)) is not None
 
 
 def _independent(Aw: np.ndarray, a: np.ndarray, tol: float = 1e-9) -> bool:
@@ -244,14 +263,22 @@ def _polish_core(
     # working set: (row, side) with side +1 upper, −1 lower; start from rows active at xk
     work: list[tuple[int, int]] = []
     span = 1.0 + np.abs(ax)
+    # independence by incremental Gram–Schmidt on the working rows (Q orthonormal, O(n²) per row)
+    Q = np.zeros((0, n))
+    amax = 0.0
     for i in np.argsort(np.minimum(np.abs(qp.u - ax), np.abs(ax - qp.l))):
         side = 1 if abs(qp.u[i] - ax[i]) <= abs(ax[i] - qp.l[i]) else -1
         gap = abs((qp.u[i] if side > 0 else qp.l[i]) - ax[i])
-        if gap > 1e-12 * span[i]:
+        if gap > 1e-12 * span[i] or len(work) >= n:
             break
-        cand = np.array([qp.A[j] for j, _ in work] + [qp.A[i]])
-        if np.linalg.matrix_rank(cand, tol=1e-10 * max(1.0, np.abs(cand).max())) == len(cand) and len(cand) <= n:
+        a = qp.A[i]
+        amax = max(amax, float(np.max(np.abs(a), initial=0.0)))
+        r = a - Q.T @ (Q @ a)
+        r = r - Q.T @ (Q @ r)  # re-orthogonalise once
+        nr = float(np.linalg.norm(r))
+        if nr > 1e-10 * max(1.0, amax):
             work.append((int(i), side))
+            Q = np.vstack([Q, r / nr])
     for it in range(1, max_iter + 1):
         g = qp.P @ xk + qp.q
         k = len(work)

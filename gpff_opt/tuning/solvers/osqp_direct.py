@@ -16,7 +16,7 @@ from ..qp import QuadraticProgram
 from ..result import SolverOutput
 from ..status import Status
 from .base import QPSolver
-from .cvxpy_qp import _capacity
+from .cvxpy_qp import OSQP_SETTINGS, _capacity
 
 __all__ = ["OSQPDirectSolver"]
 
@@ -26,6 +26,7 @@ class OSQPDirectSolver(QPSolver):
 
     name = "osqp"
     REQUIRED_MODULES = ("osqp",)
+    WARM_START = True
     TOLERANCE = 1e-6
     DEFAULT_OPTIONS = {"eps_abs": 1e-8, "eps_rel": 1e-8, "polishing": True, "max_iter": 10000,
                        "verbose": False}
@@ -35,17 +36,25 @@ class OSQPDirectSolver(QPSolver):
                   7: Status.MAX_ITER, 8: Status.TIME_LIMIT, 9: Status.SOLVER_ERROR,
                   10: Status.SOLVER_ERROR, 11: Status.SOLVER_ERROR}
 
+    @classmethod
+    def valid_options(cls) -> tuple[str, ...]:
+        return OSQP_SETTINGS
+
     def __init__(self, **options) -> None:
-        self.options = dict(self.DEFAULT_OPTIONS)
-        self.options.update(options)
+        self._set_options(options)
         self._model = None
         self._key: tuple[int, int] | None = None
+
+    def prepare(self, n: int, capacity: int) -> None:
+        """Import osqp now, so that the first update does not pay for it (OSQP's own set-up is
+        per shape and takes well under a millisecond for this QP)."""
+        import osqp  # noqa: F401
 
     def solve(self, qp: QuadraticProgram, warm_start: SolverOutput | None = None) -> SolverOutput:
         import osqp
 
         n, m = qp.n, qp.m
-        cap = _capacity(m)
+        cap = _capacity(m, qp.capacity)
         inf = osqp.constant("OSQP_INFTY")
         Pu = np.triu(qp.P)
         Pu_pattern = np.triu(np.ones((n, n)))
