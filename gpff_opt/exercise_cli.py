@@ -7,10 +7,19 @@
     gpff exercise start N DIR [--force]        DIR/exerciseN.py, DIR/exerciseN.ipynb, DIR/exerciseN.md
                  [--student-id ID] [--secret S]   (exercise 6: also your measured data)
     gpff exercise check N FILE [--seed S] [--timeout T] [--json OUT] [--student-id ID] [--secret S]
-                                               run FILE (.py or .ipynb) against the checker: pass/fail
-                                               per step, measured vs target, a hint on failure
+                 [--lecturer]                  run FILE (.py or .ipynb) against the checker: pass/fail
+                                               per step, measured vs target, a hint on failure; every
+                                               step also on a second, unseen instance; --lecturer
+                                               (needs the secret) adds the hidden values
+    gpff exercise hint N STEP [--level 1|2|3]  tiered hints for one step (3 is the closest to code)
+    gpff exercise rubric N [--reveal] [--student-id ID] [--secret S]
+                                               the graded questions; --reveal: answer sheet and rubric
     gpff exercise solution N --reveal [--out DIR]
                                                the reference solution (only with --reveal)
+
+The inputs of a check are drawn from a seed derived from the student id (the file's ``STUDENT_ID``
+or ``--student-id``) and the lecturer's secret: a student practising without the secret gets other
+instances than the ones the lecturer grades with.
 
 ``check`` exits with 0 when every step passed and 1 otherwise (2 for usage errors), so a lecturer can
 grade a folder of submissions with a shell loop; ``--json`` writes the per-step results for a
@@ -36,6 +45,9 @@ _EPILOG = """examples:
   gpff exercise check 1 my_course/exercise1.ipynb --json grade.json
   for f in submissions/*/exercise2.py; do gpff exercise check 2 "$f" --seed 7 --json "${f%.py}.json"; done
   gpff exercise start 6 my_course/ --student-id s1234567       (your own hidden machine)
+  gpff exercise hint 2 1 --level 2
+  gpff exercise check 2 sub/exercise2.py --secret "$S" --lecturer   (lecturers: hidden values shown)
+  gpff exercise rubric 2 --reveal --student-id s1234567
 """
 
 
@@ -64,7 +76,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     check.add_argument("--json", type=Path, default=None, metavar="OUT", help="also write the results as JSON")
     check.add_argument("--in-process", action="store_true",
                        help="run the check in this process (no time limit; for debugging)")
+    check.add_argument("--lecturer", action="store_true",
+                       help="lecturer mode: also show the hidden values and which answers are right (needs --secret)")
     _id_options(check)
+    hint = sub.add_parser("hint", help="tiered hints for one step of an exercise")
+    hint.add_argument("number", metavar="N", help="exercise number")
+    hint.add_argument("step", metavar="STEP", help="step number (as in the check's report)")
+    hint.add_argument("--level", type=int, default=1, choices=(1, 2, 3),
+                      help="1: the idea, 2: the equation and shapes, 3: the closest to code (default 1)")
+    rub = sub.add_parser("rubric", help="the graded questions; --reveal: answer sheet and rubric for lecturers")
+    rub.add_argument("number", metavar="N", help="exercise number")
+    rub.add_argument("--reveal", action="store_true", help="show the answers and the rubric (lecturers)")
+    _id_options(rub)
     sol = sub.add_parser("solution", help="the reference solution (needs --reveal)")
     sol.add_argument("number", metavar="N", help="exercise number")
     sol.add_argument("--reveal", action="store_true", help="really show the solution")
@@ -114,9 +137,10 @@ def _check(args) -> int:
     if args.file.suffix not in (".py", ".ipynb"):
         return _err(f"FILE: expected a .py script or a .ipynb notebook, got '{args.file.name}'")
     if args.in_process:
-        rep = ex.check(e.number, args.file, seed=args.seed, extra=_extra(args))
+        rep = ex.check(e.number, args.file, seed=args.seed, extra=_extra(args), lecturer=args.lecturer)
     else:
-        rep = ex.check_in_subprocess(e.number, args.file, seed=args.seed, timeout=args.timeout, extra=_extra(args))
+        rep = ex.check_in_subprocess(e.number, args.file, seed=args.seed, timeout=args.timeout, extra=_extra(args),
+                                     lecturer=args.lecturer)
     print(rep.format())
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
@@ -169,6 +193,22 @@ def run(args) -> int:
             return _check(args)
         if cmd == "solution":
             return _solution(args)
+        if cmd == "hint":
+            e = ex.get(args.number)
+            name = ex.checker(e.number).STEPS[int(args.step) - 1].name if str(args.step).isdigit() and \
+                1 <= int(args.step) <= len(ex.checker(e.number).STEPS) else ""
+            hs = ex.hints(e.number, args.step, args.level)
+            print(f"Exercise {e.number}, step {args.step} — {name}")
+            for i, h in enumerate(hs, start=1):
+                print(f"  level {i}: {h}")
+            if len(hs) == args.level and args.level < 3:
+                print(f"  (more: --level {args.level + 1})")
+            return 0
+        if cmd == "rubric":
+            e = ex.get(args.number)
+            print(ex.rubric(e.number, reveal=args.reveal, student_id=args.student_id or "anonymous",
+                            secret=ex.secret_of(_extra(args))))
+            return 0
     except (ValueError, FileExistsError, FileNotFoundError) as exc:
         return _err(str(exc))
     parser = getattr(args, "_exercise_parser", None)

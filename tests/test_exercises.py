@@ -44,7 +44,7 @@ def test_the_course_is_numbered_and_complete():
             assert section in text, (n, section)
         assert re.search(r"eq(s)?\. \(\d+\)|Example 1|Section", text), n
         chk = ex.checker(n)
-        assert chk.STEPS and isinstance(chk.DEFAULT_SEED, int)
+        assert chk.STEPS and not hasattr(chk, "DEFAULT_SEED")    # seeds come from the student id
 
 
 def test_templates_are_generated_from_the_solutions():
@@ -141,7 +141,8 @@ def _variant(tmp_path, n, old, new, step, name="variant.py"):
     p = tmp_path / name
     p.write_text(src.replace(old, new), encoding="utf-8")
     chk = ex.checker(n)
-    return fw.run_steps([chk.STEPS[step - 1]], fw.load_student(p), fw.Context(seed=chk.DEFAULT_SEED, path=str(p)))[0]
+    seed = fw.seeds_for(n, "anonymous")[0]
+    return fw.run_steps([chk.STEPS[step - 1]], fw.load_student(p), fw.Context(seed=seed, path=str(p)))[0]
 
 
 def test_wrong_rest_convention_fails_exercise1_with_numbers(tmp_path):
@@ -150,7 +151,7 @@ def test_wrong_rest_convention_fails_exercise1_with_numbers(tmp_path):
     assert not s.passed
     val = float(re.search(r"= ([0-9.e+-]+)", s.measured).group(1))
     assert val > 1e-3                                           # measured number far above the target
-    assert "δr(k)" in s.hint
+    assert "rests at r(0)" in s.hint                             # the concept, not the code
 
 
 def test_update_without_wdf_in_q_fails_exercise2(tmp_path):
@@ -258,13 +259,14 @@ def test_cli_check_grades_in_a_subprocess(tmp_path, capsys):
     out_json = tmp_path / "grade.json"
     assert _cli(["check", "1", str(tmp_path / "exercise1.py"), "--json", str(out_json)]) == 1
     text = capsys.readouterr().out
-    assert "[FAIL]" in text and "hint:" in text and "0 of 4 steps passed" in text
+    n1 = len(ex.checker(1).STEPS)
+    assert "[FAIL]" in text and "hint:" in text and f"0 of {n1} steps passed" in text
     grade = json.loads(out_json.read_text())
-    assert grade["passed"] is False and grade["n_passed"] == 0 and len(grade["steps"]) == 4
+    assert grade["passed"] is False and grade["n_passed"] == 0 and len(grade["steps"]) == n1
     sol = tmp_path / "solution1.py"
     sol.write_text(ex.solution_source(1), encoding="utf-8")
     assert _cli(["check", "1", str(sol), "--seed", "77"]) == 0                # another seed: still passes
-    assert "4 of 4 steps passed" in capsys.readouterr().out
+    assert f"{n1} of {n1} steps passed" in capsys.readouterr().out
 
 
 def test_subprocess_check_reports_a_timeout_and_an_early_exit(tmp_path):
@@ -278,7 +280,7 @@ def test_subprocess_check_reports_a_timeout_and_an_early_exit(tmp_path):
     quits.write_text(ex.solution_source(1).replace("    m_hat, d_hat = 0.5 * sum(m_range), 0.0",
                                                    "    import os; os._exit(0)"), encoding="utf-8")
     rep = ex.check_in_subprocess(1, quits, timeout=60.0)
-    assert [s.passed for s in rep.steps[:3]] == [True, True, True]
+    assert [s.passed for s in rep.steps[:3]] == [True, True, True]   # reported before the process ended
     assert rep.steps[-1].name == "the check ran to the end" and not rep.passed
 
 

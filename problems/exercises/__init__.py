@@ -7,11 +7,17 @@ Each exercise is a sub-package ``problems.exercises.exN_<slug>`` holding
 * ``solution.py`` — the reference solution, gaps marked ``### BEGIN/END SOLUTION``;
 * ``template.py`` — the student template generated from it (``raise NotImplementedError`` in
   every gap, see :func:`problems.exercises.framework.make_template`);
-* ``checker.py`` — ``STEPS``, a list of :class:`~problems.exercises.framework.Step`, and
-  ``DEFAULT_SEED``.
+* ``checker.py`` — ``STEPS``, a list of :class:`~problems.exercises.framework.Step` (each with
+  tiered hints), and ``QUESTIONS``, the graded interpretation questions.
 
-``gpff exercise list | show N | start N DIR | check N FILE | solution N --reveal`` is the command
-line (:mod:`gpff_opt.exercise_cli`); the functions here are its library form.
+Every check draws its inputs from a seed derived from the student id (the file's ``STUDENT_ID``
+or ``--student-id``) and the lecturer's secret, and runs every step a second time on an unseen
+instance; hidden values appear only in lecturer mode (:func:`check` with ``lecturer=True``, which
+needs the secret).
+
+``gpff exercise list | show N | start N DIR | check N FILE | hint N STEP | rubric N | solution N
+--reveal`` is the command line (:mod:`gpff_opt.exercise_cli`); the functions here are its library
+form.
 """
 
 from __future__ import annotations
@@ -29,10 +35,19 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, Callable
 
-from .framework import CheckReport, Context, StepResult, load_student, make_notebook, run_steps
+from .framework import CheckReport, Context, StepResult, load_student, make_notebook, run_steps, seeds_for
 
 __all__ = ["Exercise", "EXERCISES", "get", "text", "template_source", "solution_source", "solution_path",
-           "template_path", "checker", "notebook", "check", "check_in_subprocess", "start"]
+           "template_path", "checker", "notebook", "check", "check_in_subprocess", "start", "hints", "rubric",
+           "secret_of", "STUDENT_ID_LINE"]
+
+#: the line of every template that names the student (``gpff exercise start --student-id`` rewrites it)
+STUDENT_ID_LINE = 'STUDENT_ID = "anonymous"'
+
+
+def secret_of(extra: dict | None) -> str:
+    """The lecturer's secret: ``extra["secret"]`` or ``$GPFF_EXERCISE_SECRET`` (empty if neither)."""
+    return str((extra or {}).get("secret") or os.environ.get("GPFF_EXERCISE_SECRET", ""))
 
 
 @dataclass(frozen=True)
@@ -110,7 +125,7 @@ def solution_source(number: Any) -> str:
 
 
 def checker(number: Any) -> ModuleType:
-    """The checker module of an exercise (``STEPS``, ``DEFAULT_SEED``)."""
+    """The checker module of an exercise (``STEPS``, ``QUESTIONS``)."""
     return importlib.import_module(get(number).package + ".checker")
 
 
@@ -137,6 +152,11 @@ def start(number: Any, directory: str | os.PathLike, force: bool = False, extra:
         raise FileExistsError(
             "DIR: would overwrite " + ", ".join(str(p) for p in existing) + " (pass --force to overwrite your work)")
     d.mkdir(parents=True, exist_ok=True)
+    sid = (extra or {}).get("student_id")
+    if sid:
+        if STUDENT_ID_LINE not in src:  # pragma: no cover - a template without the line is a build error
+            raise RuntimeError(f"template of exercise {ex.number} has no line {STUDENT_ID_LINE!r}")
+        src = src.replace(STUDENT_ID_LINE, f"STUDENT_ID = {str(sid)!r}", 1)
     prepare = getattr(checker(ex.number), "prepare", None)
     data_files: list[Path] = []
     if prepare is not None:
@@ -149,7 +169,8 @@ def start(number: Any, directory: str | os.PathLike, force: bool = False, extra:
 
 
 def check(number: Any, path: str | os.PathLike, seed: int | None = None, extra: dict | None = None,
-          on_result: Callable[[StepResult], None] | None = None) -> CheckReport:
+          on_result: Callable[[StepResult], None] | None = None, lecturer: bool = False,
+          report: CheckReport | None = None) -> CheckReport:
     """Check a student's file in this process (the CLI runs this in a subprocess with a timeout).
 
     Parameters
@@ -158,48 +179,108 @@ def check(number: Any, path: str | os.PathLike, seed: int | None = None, extra: 
     path : str or Path
         The student's ``.py`` or ``.ipynb``.
     seed : int, optional
-        Seed of the checker's inputs (default: the exercise's ``DEFAULT_SEED``); a lecturer can
-        vary it so that hard-coded answers fail.
+        Seed of the instance shown; default derived from the student id and the secret.
     extra : dict, optional
-        Exercise-specific inputs.
+        ``student_id`` (default: the file's ``STUDENT_ID``), ``secret`` (default
+        ``$GPFF_EXERCISE_SECRET``), exercise-specific inputs.
     on_result : callable, optional
         Called with each :class:`StepResult` as soon as it is known.
+    lecturer : bool
+        Lecturer mode: the report also shows hidden values (the targets of the hidden machine, the
+        unseen instance's numbers, which answer is right). Needs the secret, and reveals only the
+        instances drawn with that secret.
+    report : CheckReport, optional
+        Filled in place (the runner writes it after every step).
     """
     ex = get(number)
     chk = checker(ex.number)
-    seed = int(chk.DEFAULT_SEED if seed is None else seed)
-    rep = CheckReport(ex.number, ex.title, str(path), seed)
-    ctx = Context(seed=seed, path=str(path), extra=dict(extra or {}))
+    extra = dict(extra or {})
+    secret = secret_of(extra)
+    if lecturer and not secret:
+        raise ValueError("--lecturer: lecturer mode needs the lecturer's secret (--secret S or $GPFF_EXERCISE_SECRET)")
+    rep = report if report is not None else CheckReport(ex.number, ex.title, str(path), -1)
+    rep.lecturer = bool(lecturer)
+
+    def emit(res: StepResult) -> None:
+        if not lecturer:
+            res.lecturer = ""
+        rep.steps.append(res)
+        if on_result is not None:
+            on_result(res)
+
     try:
         student = load_student(path)
     except (Exception, SystemExit) as exc:  # the file does not even run: one failed step that says why
         tb = traceback.extract_tb(exc.__traceback__)
         line = next((f"line {f.lineno}" for f in reversed(tb) if Path(f.filename).name == Path(path).name), "")
-        res = StepResult(1, "load the file", False, f"{type(exc).__name__}: {exc}" + (f" ({line})" if line else ""),
-                         "the file runs top to bottom without errors (functions defined, main() not called)",
-                         "fix the error shown; run `python FILE` to see the full traceback", 0.0)
-        rep.steps = [res]
-        if on_result is not None:
-            on_result(res)
+        rep.student_id = str(extra.get("student_id") or "anonymous")
+        rep.seed = seeds_for(ex.number, rep.student_id, secret, seed)[0]
+        emit(StepResult(1, "load the file", False, f"{type(exc).__name__}: {exc}" + (f" ({line})" if line else ""),
+                        "the file runs top to bottom without errors (functions defined, main() not called)",
+                        "fix the error shown; run `python FILE` to see the full traceback", 0.0))
         return rep
-    rep.steps = run_steps(chk.STEPS, student, ctx, on_result)
+    sid = str(extra.get("student_id") or getattr(student, "STUDENT_ID", None) or "anonymous")
+    shown, unseen = seeds_for(ex.number, sid, secret, seed)
+    rep.student_id, rep.seed = sid, shown
+    ctx = Context(seed=shown, path=str(path), extra=extra, student_id=sid, secret=secret)
+    run_steps(chk.STEPS, student, ctx, emit, unseen=ctx.other(unseen))
     return rep
 
 
+def hints(number: Any, step: Any, level: int = 1) -> list[str]:
+    """The hints of step ``step`` (1-based) of exercise ``number`` up to ``level`` (1–3)."""
+    steps = checker(get(number).number).STEPS
+    try:
+        k = int(step)
+    except (TypeError, ValueError):
+        k = 0
+    if not 1 <= k <= len(steps):
+        raise ValueError(f"STEP: exercise {number} has steps 1–{len(steps)}, got {step!r}")
+    if int(level) not in (1, 2, 3):
+        raise ValueError(f"--level: expected 1, 2 or 3, got {level!r}")
+    hs = list(steps[k - 1].hints) or [steps[k - 1].hint]
+    return hs[: int(level)]
+
+
+def rubric(number: Any, reveal: bool = False, student_id: str = "anonymous", secret: str = "") -> str:
+    """The graded questions of an exercise with their scoring; with ``reveal`` (lecturers) also
+    the answer sheet for this student (numeric answers depend on the student's machine) and the
+    rubric of every question."""
+    ex = get(number)
+    qs = getattr(checker(ex.number), "QUESTIONS", ())
+    lines = [f"Exercise {ex.number} — {ex.title}: graded questions (answered in predictions())"]
+    ctx = Context(seed=seeds_for(ex.number, student_id, secret)[0], student_id=student_id, secret=secret)
+    for i, q in enumerate(qs, start=1):
+        lines.append(f" Q{i}. {q.describe()}")
+        if reveal:
+            want = q.answer(ctx)
+            shown = f"({want}) {q.choices[want]}" if q.choices else f"{float(want):.4g}"
+            lines.append(f"     answer (student id {student_id!r}): {shown}")
+            if q.rubric:
+                lines.append(f"     rubric: {q.rubric}")
+    if not reveal:
+        lines.append("(the answer sheet and rubric are shown to lecturers with --reveal)")
+    return "\n".join(lines)
+
+
 def check_in_subprocess(number: Any, path: str | os.PathLike, seed: int | None = None, timeout: float = 180.0,
-                        extra: dict | None = None) -> CheckReport:
+                        extra: dict | None = None, lecturer: bool = False) -> CheckReport:
     """:func:`check` in a child Python process with a wall-clock ``timeout`` (s).
 
     Steps finished before a timeout are kept; the timeout is reported as a failed step.
     """
     ex = get(number)
     path = Path(path)
+    if lecturer and not secret_of(extra):
+        raise ValueError("--lecturer: lecturer mode needs the lecturer's secret (--secret S or $GPFF_EXERCISE_SECRET)")
     with tempfile.TemporaryDirectory(prefix="gpff_check_") as tmp:
         out = Path(tmp) / "result.json"
         cmd = [sys.executable, "-m", "problems.exercises.runner", str(ex.number), str(path.resolve()),
                "--out", str(out)]
         if seed is not None:
             cmd += ["--seed", str(int(seed))]
+        if lecturer:
+            cmd += ["--lecturer"]
         env = dict(os.environ)
         if extra:  # through the environment, not argv: a lecturer's secret stays out of the process list
             env["GPFF_EXERCISE_EXTRA"] = json.dumps(extra)
@@ -224,8 +305,7 @@ def check_in_subprocess(number: Any, path: str | os.PathLike, seed: int | None =
         if out.exists():
             rep = CheckReport.from_dict(json.loads(out.read_text(encoding="utf-8")))
         else:
-            rep = CheckReport(ex.number, ex.title, str(path),
-                              int(seed if seed is not None else checker(ex.number).DEFAULT_SEED))
+            rep = CheckReport(ex.number, ex.title, str(path), int(seed if seed is not None else -1))
             if failure is None:
                 failure = ("the check ran to the end", "the checking process ended before any step was reported",
                            "every step run", "run `python FILE` to see whether it ends the process early")

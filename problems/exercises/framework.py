@@ -54,6 +54,7 @@ __all__ = [
     "Outcome", "Step", "StepResult", "CheckReport", "Context", "StudentOutputError", "run_steps",
     "student_source", "load_student", "make_template", "percent_cells", "make_notebook",
     "notebook_code", "execute_notebook", "call", "as_array", "rel_diff", "fmt", "random_mass_damper",
+    "derive_seed", "seeds_for", "Question", "questions_step", "closest", "UNSEEN_HINT",
 ]
 
 BEGIN = "### BEGIN SOLUTION"
@@ -74,13 +75,18 @@ class Outcome:
     target : str
         What they were compared against (``"≤ 1e-8 (lifted S·G0 computed by the checker)"``).
     hint : str
-        Replaces the step's default hint when given (only shown on failure).
+        Replaces the step's default hint when given (only shown on failure). Names the concept
+        that is wrong ("Φ has the wrong sign"), never code and never a hidden value.
+    lecturer : str
+        What only a lecturer sees (``--lecturer``): hidden values, targets of the machine, which
+        answer was wrong. Never part of ``measured``/``target``/``hint``.
     """
 
     passed: bool
     measured: str
     target: str
     hint: str = ""
+    lecturer: str = ""
 
 
 @dataclass(frozen=True)
@@ -88,13 +94,18 @@ class Step:
     """One checked step of an exercise.
 
     ``run(student, ctx)`` returns an :class:`Outcome`; ``target`` describes the target for
-    reports of a step that raised before it could measure anything; ``hint`` is shown on failure.
+    reports of a step that raised before it could measure anything; ``hint`` is shown on failure
+    (the concept, no code). ``hints`` are the tiered hints of ``gpff exercise hint N STEP
+    --level L`` (level 1 the idea, 2 the equation and shapes, 3 the closest to code). With
+    ``second`` the step is also run on a second, unseen instance (:func:`run_steps`).
     """
 
     name: str
     run: Callable[[types.ModuleType, "Context"], Outcome]
     target: str
     hint: str
+    hints: tuple = ()
+    second: bool = True
 
 
 @dataclass
@@ -108,6 +119,7 @@ class StepResult:
     target: str
     hint: str
     seconds: float
+    lecturer: str = ""
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -123,6 +135,8 @@ class CheckReport:
     seed: int
     steps: list = field(default_factory=list)
     note: str = ""
+    student_id: str = ""
+    lecturer: bool = False
 
     @property
     def n_passed(self) -> int:
@@ -134,18 +148,22 @@ class CheckReport:
 
     def to_dict(self) -> dict:
         return {"exercise": self.exercise, "title": self.title, "file": self.file, "seed": self.seed,
+                "student_id": self.student_id, "lecturer": self.lecturer,
                 "passed": self.passed, "n_passed": self.n_passed, "n_steps": len(self.steps),
                 "note": self.note, "steps": [s.to_dict() for s in self.steps]}
 
     @classmethod
     def from_dict(cls, d: dict) -> "CheckReport":
-        rep = cls(d["exercise"], d["title"], d["file"], d["seed"], note=d.get("note", ""))
+        rep = cls(d["exercise"], d["title"], d["file"], d["seed"], note=d.get("note", ""),
+                  student_id=d.get("student_id", ""), lecturer=bool(d.get("lecturer", False)))
         rep.steps = [StepResult(**s) for s in d["steps"]]
         return rep
 
     def format(self) -> str:
         """Human-readable report: one block per step, failures with target and hint."""
-        lines = [f"Exercise {self.exercise} — {self.title}: checking {self.file} (seed {self.seed})"]
+        who = f"student id {self.student_id!r}, " if self.student_id else ""
+        lines = [f"Exercise {self.exercise} — {self.title}: checking {self.file} ({who}seed {self.seed}"
+                 + (", LECTURER MODE" if self.lecturer else "") + ")"]
         for s in self.steps:
             tag = "PASS" if s.passed else "FAIL"
             lines.append(f" {s.number}. [{tag}] {s.name}  ({s.seconds:.2f} s)")
@@ -153,6 +171,8 @@ class CheckReport:
             lines.append(f"      target:   {s.target}")
             if not s.passed and s.hint:
                 lines.append(f"      hint:     {s.hint}")
+            if self.lecturer and s.lecturer:
+                lines.append(f"      lecturer: {s.lecturer}")
         if self.note:
             lines.append(f" note: {self.note}")
         lines.append(f"{self.n_passed} of {len(self.steps)} steps passed"
@@ -169,10 +189,33 @@ class Context:
     path: str = ""
     extra: dict = field(default_factory=dict)
     cache: dict = field(default_factory=dict)
+    student_id: str = "anonymous"
+    secret: str = ""
+    unseen: bool = False
+
+    def other(self, seed: int) -> "Context":
+        """The context of the second, unseen instance: another seed, its own cache."""
+        return Context(seed=seed, path=self.path, extra=self.extra, student_id=self.student_id,
+                       secret=self.secret, unseen=True)
 
     def rng(self, stream: int) -> np.random.Generator:
         """An independent generator per step (``stream``), so steps do not depend on their order."""
         return np.random.default_rng([self.seed, stream])
+
+
+def derive_seed(*parts: Any) -> int:
+    """A 31-bit seed from text parts (exercise number, student id, the lecturer's secret, …):
+    the first 8 hex digits of their SHA-256, so every student gets their own instances and only
+    someone who knows the secret can recompute the instances a lecturer grades with."""
+    h = hashlib.sha256("\x00".join(str(p) for p in ("gpff-exercise",) + parts).encode()).hexdigest()
+    return int(h[:8], 16) & 0x7FFFFFFF
+
+
+def seeds_for(number: int, student_id: str, secret: str = "", seed: int | None = None) -> tuple[int, int]:
+    """The seed of the instance a check shows (``seed`` if given, else from the student id and
+    the secret) and the seed of the second, unseen instance (never printed)."""
+    shown = derive_seed(number, student_id, secret) if seed is None else int(seed)
+    return shown, derive_seed("unseen", number, student_id, secret, shown)
 
 
 class StudentOutputError(Exception):
@@ -188,32 +231,57 @@ def _student_frame(tb, path: str) -> str:
     return where
 
 
+def _run_one(step: Step, student: types.ModuleType, ctx: Context) -> Outcome:
+    """One step on one instance; exceptions become failed outcomes."""
+    try:
+        oc = step.run(student, ctx)
+        if not isinstance(oc, Outcome):  # a checker bug, not the student's
+            raise TypeError(f"checker step returned {type(oc).__name__}, expected Outcome")
+    except NotImplementedError as exc:
+        msg = str(exc) or "a function still raises NotImplementedError"
+        oc = Outcome(False, f"not implemented yet — {msg}", step.target)
+    except StudentOutputError as exc:
+        oc = Outcome(False, f"wrong output: {exc}", step.target)
+    except SystemExit as exc:  # the student's code called sys.exit(): a failed step, not the end of the check
+        oc = Outcome(False, f"called sys.exit({exc.code!r})", step.target,
+                     hint="remove sys.exit()/exit() from your functions")
+    except Exception as exc:  # the student's code raised: report it, go on with the next step
+        where = _student_frame(exc.__traceback__, ctx.path)
+        text = f"{type(exc).__name__}: {exc}".strip()
+        if len(text) > 400:
+            text = text[:400] + " …"
+        oc = Outcome(False, f"raised {text}" + (f" ({where})" if where else ""), step.target)
+    return oc
+
+
+UNSEEN_HINT = ("your result fits the instance shown but not a second, unseen one (another seed, another "
+               "machine): compute it from the function's inputs, do not paste numbers printed for one instance")
+
+
 def run_steps(steps: Sequence[Step], student: types.ModuleType, ctx: Context,
-              on_result: Callable[[StepResult], None] | None = None) -> list[StepResult]:
-    """Run every step; exceptions become failed results (the next step still runs)."""
+              on_result: Callable[[StepResult], None] | None = None,
+              unseen: Context | None = None) -> list[StepResult]:
+    """Run every step; exceptions become failed results (the next step still runs).
+
+    With ``unseen`` (the context of a second instance) every step with ``second`` that passes on
+    ``ctx`` is run again on it; it passes only if both pass. What the unseen instance measured
+    goes to the lecturer's field only.
+    """
     out = []
     for i, step in enumerate(steps, start=1):
         t0 = time.perf_counter()
-        try:
-            oc = step.run(student, ctx)
-            if not isinstance(oc, Outcome):  # a checker bug, not the student's
-                raise TypeError(f"checker step returned {type(oc).__name__}, expected Outcome")
-        except NotImplementedError as exc:
-            msg = str(exc) or "a function still raises NotImplementedError"
-            oc = Outcome(False, f"not implemented yet — {msg}", step.target)
-        except StudentOutputError as exc:
-            oc = Outcome(False, f"wrong output: {exc}", step.target)
-        except SystemExit as exc:  # the student's code called sys.exit(): a failed step, not the end of the check
-            oc = Outcome(False, f"called sys.exit({exc.code!r})", step.target,
-                         hint="remove sys.exit()/exit() from your functions")
-        except Exception as exc:  # the student's code raised: report it, go on with the next step
-            where = _student_frame(exc.__traceback__, ctx.path)
-            text = f"{type(exc).__name__}: {exc}".strip()
-            if len(text) > 400:
-                text = text[:400] + " …"
-            oc = Outcome(False, f"raised {text}" + (f" ({where})" if where else ""), step.target)
+        oc = _run_one(step, student, ctx)
+        lecturer = oc.lecturer
+        if oc.passed and unseen is not None and step.second:
+            oc2 = _run_one(step, student, unseen)
+            lecturer = "; ".join(x for x in (lecturer, f"unseen instance (seed {unseen.seed}): "
+                                             f"{'passed' if oc2.passed else 'FAILED'} — {oc2.measured}"
+                                             + (f" [{oc2.lecturer}]" if oc2.lecturer else "")) if x)
+            if not oc2.passed:
+                oc = Outcome(False, oc.measured + " — but the same step FAILS on a second, unseen instance",
+                             oc.target + "; and the same on an unseen instance", hint=UNSEEN_HINT)
         res = StepResult(i, step.name, bool(oc.passed), oc.measured, oc.target,
-                         "" if oc.passed else (oc.hint or step.hint), time.perf_counter() - t0)
+                         "" if oc.passed else (oc.hint or step.hint), time.perf_counter() - t0, lecturer)
         out.append(res)
         if on_result is not None:
             on_result(res)
@@ -489,3 +557,105 @@ def execute_notebook(nb: dict, name: str = "__main__") -> dict:
         except Exception as exc:
             raise RuntimeError(f"notebook cell {n} failed: {type(exc).__name__}: {exc}") from exc
     return ns
+
+
+# ---------------------------------------------------------------------------------- typical mistakes
+def closest(got: Any, variants: dict, tol: float = 1e-6) -> str | None:
+    """The name of the typical mistake ``got`` reproduces (relative difference ≤ ``tol`` to one of
+    ``variants``, name → what that mistake returns), or None. Checkers use it to name the wrong
+    concept in their hint ("Φ has the wrong sign") instead of showing code."""
+    best, best_d = None, tol
+    for name, v in variants.items():
+        try:
+            d = rel_diff(np.asarray(got, float).reshape(np.shape(v)), v)
+        except (ValueError, TypeError):
+            continue
+        if d <= best_d:
+            best, best_d = name, d
+    return best
+
+
+# ---------------------------------------------------------------------------------- graded questions
+@dataclass(frozen=True)
+class Question:
+    """One interpretation question, answered in the student's ``predictions()`` as a number or
+    a choice and scored by the checker.
+
+    Attributes
+    ----------
+    key : str
+        The key of the answer in the dict ``predictions()`` returns.
+    text : str
+        The question (also in the exercise text).
+    answer : callable
+        ``answer(ctx)`` → the right answer for this student (a float, or a choice letter).
+    choices : dict, optional
+        Letter → text for a multiple-choice question; empty for a number.
+    rtol : float
+        Relative tolerance of a numeric answer.
+    rubric : str
+        Why the answer is what it is, and what to accept in discussion (lecturers only).
+    """
+
+    key: str
+    text: str
+    answer: Callable[["Context"], Any]
+    choices: dict = field(default_factory=dict)
+    rtol: float = 0.1
+    rubric: str = ""
+
+    def grade(self, given: Any, ctx: "Context") -> tuple[bool | None, Any]:
+        """(right?, the right answer); right is None when ``given`` is not an answer at all."""
+        want = self.answer(ctx)
+        if self.choices:
+            g = str(given).strip().lower() if isinstance(given, str) else None
+            if g not in {c.lower() for c in self.choices}:
+                return None, want
+            return g == str(want).lower(), want
+        try:
+            g = float(given)
+        except (TypeError, ValueError):
+            return None, want
+        if not np.isfinite(g):
+            return None, want
+        return bool(abs(g - float(want)) <= self.rtol * abs(float(want))), want
+
+    def describe(self) -> str:
+        if self.choices:
+            opts = "; ".join(f"({k}) {v}" for k, v in self.choices.items())
+            return f"{self.key!r}: {self.text} — answer one of {', '.join(repr(k) for k in self.choices)}: {opts}"
+        return f"{self.key!r}: {self.text} — a number (scored within {100 * self.rtol:g} %)"
+
+
+def questions_step(questions: Sequence[Question], name: str = "interpretation questions") -> Step:
+    """A step that scores the answers ``student.predictions()`` returns (a dict key → answer).
+
+    The student sees how many answers are right and which are missing or malformed, never which
+    answer is wrong nor the right one; the lecturer's field has both."""
+
+    def run(student: types.ModuleType, ctx: Context) -> Outcome:
+        got = call(student, "predictions")
+        if not isinstance(got, dict):
+            raise StudentOutputError(f"predictions() must return a dict of answers, got {type(got).__name__}")
+        right, bad, notes = 0, [], []
+        for q in questions:
+            ok, want = q.grade(got.get(q.key), ctx)
+            if ok is None:
+                bad.append(q.key)
+            right += bool(ok)
+            notes.append(f"{q.key}: given {got.get(q.key)!r}, answer {want if q.choices else fmt(want)} "
+                         f"→ {'right' if ok else 'wrong'}")
+        n = len(questions)
+        measured = f"{right} of {n} answers right"
+        if bad:
+            measured += " (missing or not an answer: " + ", ".join(bad) + ")"
+        return Outcome(right == n, measured, f"all {n} answers right (numbers within their tolerance)",
+                       hint="" if right == n else
+                       ("answer every key: " + ", ".join(bad) if bad else
+                        "reconsider your predictions: run the experiment main() makes and compare with what you "
+                        "expected; the checker does not say which answer is wrong"),
+                       lecturer="; ".join(notes))
+
+    return Step(name, run, "all answers right", "answer every question in predictions()",
+                hints=("each question is answered by one experiment of main(): predict first, then run it",),
+                second=False)

@@ -20,6 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("file")
     ap.add_argument("--out", required=True)
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--lecturer", action="store_true")
     ap.add_argument("--extra", default=None,
                     help="JSON object of exercise-specific inputs (default: $GPFF_EXERCISE_EXTRA)")
     args = ap.parse_args(argv)
@@ -27,12 +28,11 @@ def main(argv: list[str] | None = None) -> int:
     # the student's folder first on the path: their own helper modules import as in their script
     sys.path.insert(0, str(Path(args.file).resolve().parent))
 
-    from . import CheckReport, check, checker, get
+    from . import CheckReport, check, get
 
     ex = get(args.number)
-    seed = args.seed if args.seed is not None else checker(ex.number).DEFAULT_SEED
     out = Path(args.out)
-    partial = CheckReport(ex.number, ex.title, args.file, int(seed))
+    partial = CheckReport(ex.number, ex.title, args.file, -1 if args.seed is None else int(args.seed))
 
     def write(rep: CheckReport) -> None:
         tmp = out.with_suffix(".tmp")
@@ -40,12 +40,12 @@ def main(argv: list[str] | None = None) -> int:
         tmp.replace(out)
 
     def on_result(res) -> None:
-        partial.steps.append(res)
-        write(partial)
+        write(partial)            # check() appended res to the partial report already
 
     raw = args.extra or os.environ.get("GPFF_EXERCISE_EXTRA")
     extra = json.loads(raw) if raw else None
-    rep = check(ex.number, args.file, seed=seed, extra=extra, on_result=on_result)
+    rep = check(ex.number, args.file, seed=args.seed, extra=extra, on_result=on_result, lecturer=args.lecturer,
+                report=partial)
     write(rep)
     return 0 if rep.passed else 1
 

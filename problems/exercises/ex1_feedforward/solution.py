@@ -16,6 +16,7 @@ from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
 from gpff_opt.reference import back_and_forth
 from problems.exercises.helpers import finish_figure, show_figures
 
+STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 1 DIR --student-id ID` writes it)
 TS = 1e-4                      # s: 10 kHz servo rate
 M_TRUE, D_TRUE = 2.0, 10.0     # kg, N·s/m: the machine of main() — pretend you do not know them
 BANDWIDTH_HZ = 100.0           # feedback bandwidth
@@ -56,8 +57,9 @@ def feedforward(r, Ts, m_hat, d_hat):
     ndarray, shape (N,)
         f (N).
     """
-    # TODO(student): velocity δr(k) = (r(k) − r(k−1))/Ts with r(−1) = r(0), acceleration
-    # δ²r = δ(δr) with δr(−1) = 0; return m̂·δ²r + d̂·δr as an array of shape (N,).
+    # TODO(student): goal — the force the motion needs, f = F(q⁻¹) r with F = m̂·δ² + d̂·δ and
+    # the backward difference δ = (1 − q⁻¹)/Ts of Section II-A (the one the plant is built from).
+    # Before k = 0 the machine rests at r(0). In: r of shape (N,); out: f of shape (N,), in N.
     ### BEGIN SOLUTION
     r = np.asarray(r, dtype=float).reshape(-1)
     v = np.diff(r, prepend=r[0]) / Ts      # δr, zero at k = 0 (at rest before)
@@ -87,8 +89,8 @@ def error_2norm(trial, Ts, m_hat, d_hat):
     float
         ‖e‖₂ (m).
     """
-    # TODO(student): build f from trial.r[:, 0] with feedforward(), run rec = trial(f[:, None])
-    # and return the 2-norm of rec.e as a float.
+    # TODO(student): goal — the size of the error of one experiment: apply the feedforward of
+    # step 1 for this trial's reference, measure e (N, 1) and return ‖e‖₂ (a float, in m).
     ### BEGIN SOLUTION
     f = feedforward(trial.r[:, 0], Ts, m_hat, d_hat)
     rec = trial(f[:, None])
@@ -122,8 +124,9 @@ def error_from_mismatch(loop, r, Ts, dm, dd):
     ndarray, shape (N,)
         Predicted error (m).
     """
-    # TODO(student): feed the mismatch (dm, dd) through feedforward() and filter the result with
-    # loop.filter_process_sensitivity(); return an array of shape (N,).
+    # TODO(student): goal — the error predicted from eq. (10) alone, without running a trial:
+    # e = S·G0·(F − F̂) r, the feedforward of the mismatch (Δm, Δd) filtered by the process
+    # sensitivity S·G0 of the loop. Out: shape (N,), in m.
     ### BEGIN SOLUTION
     return np.asarray(loop.filter_process_sensitivity(feedforward(r, Ts, dm, dd)), dtype=float).reshape(-1)
     ### END SOLUTION
@@ -152,9 +155,9 @@ def tune_by_hand(trial, Ts, m_range=(0.5, 5.0), d_range=(0.0, 30.0)):
     (float, float)
         m̂ (kg), d̂ (N·s/m).
     """
-    # TODO(student): alternate 1-D minimisations of error_2norm(trial, Ts, m, d) over m (d fixed)
-    # and over d (m fixed), e.g. scipy.optimize.minimize_scalar(..., bounds=..., method="bounded",
-    # options={"xatol": ...}); two rounds are enough. Return (m_hat, d_hat).
+    # TODO(student): goal — (m̂, d̂) that minimise ‖e‖₂, seen only through trials (step 2), as an
+    # engineer tunes at the machine: one parameter at a time within its range, mass first, then
+    # repeat. Accuracy asked: m̂ within 0.5 %, d̂ within 5 %; at most 200 trials. Out: two floats.
     ### BEGIN SOLUTION
     m_hat, d_hat = 0.5 * sum(m_range), 0.0
     for _ in range(2):
@@ -163,6 +166,32 @@ def tune_by_hand(trial, Ts, m_range=(0.5, 5.0), d_range=(0.0, 30.0)):
         d_hat = minimize_scalar(lambda d: error_2norm(trial, Ts, m_hat, d), bounds=d_range,
                                 method="bounded", options={"xatol": 1e-4}).x
     return float(m_hat), float(d_hat)
+    ### END SOLUTION
+
+
+# %% [markdown]
+# ## Step 5 — predict, then run (graded)
+#
+# Answer before you run `main()`, then check your answers against its figures. Numbers are scored
+# within 5 %, choices are a letter.
+#
+# * `"linearity"` — with d̂ = d, how many times larger is ‖e‖₂ for m̂ = m − 0.2 kg than for
+#   m̂ = m − 0.1 kg? (a number)
+# * `"mass_error_when"` — where in time does a wrong m̂ show up in the error?
+#   (a) while the machine accelerates or decelerates, (b) mostly at constant velocity, (c) only at
+#   rest after the move.
+# * `"damping_error_when"` — and a wrong d̂? (a) only while it accelerates, (b) wherever it moves,
+#   largest at constant velocity, (c) only at rest after the move.
+# * `"why_damping_is_harder"` — why is d̂ found less accurately than m̂? (a) the damping force
+#   d·v is a few N while m·a is ~100 N for this move, so ‖e‖₂ is flat in d̂; (b) the damping is
+#   nonlinear; (c) the trial budget is too small for two parameters.
+
+# %%
+def predictions():
+    """Your answers: a dict with the keys above."""
+    # TODO(student): replace with your predictions (a number or a letter per key).
+    ### BEGIN SOLUTION
+    return {"linearity": 2.0, "mass_error_when": "a", "damping_error_when": "b", "why_damping_is_harder": "a"}
     ### END SOLUTION
 
 

@@ -12,7 +12,6 @@ from gpff_opt.tuning import ILCBF, ILCBFProblem, ILCBFWeights, filter_basis, lea
 
 from ..framework import Outcome, Step, as_array, call, fmt, random_mass_damper, rel_diff
 
-DEFAULT_SEED = 2002
 
 
 def _sg0_by_simulation(G, C, f):

@@ -17,6 +17,7 @@ from gpff_opt.reference import acceleration, back_and_forth, velocity
 from gpff_opt.tuning import ILCBFProblem, ILCBFWeights
 from problems.exercises.helpers import finish_figure, show_figures
 
+STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 2 DIR --student-id ID` writes it)
 TS = 1e-4
 M_TRUE, D_TRUE = 2.0, 10.0      # the machine (kg, N·s/m)
 M_NOM, D_NOM = 2.4, 7.0         # the nominal model G0 used by ILCBF: deliberately wrong

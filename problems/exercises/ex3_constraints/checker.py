@@ -16,7 +16,6 @@ from gpff_opt.tuning import ILCBFProblem, QuadraticProgram, Status, available_so
 from ...oracles import qp2d_over_polygon
 from ..framework import Outcome, Step, as_array, call, fmt, random_mass_damper, rel_diff
 
-DEFAULT_SEED = 3003
 
 
 def _force_limited_oracle(Phi, Psi, e, th, f_max):

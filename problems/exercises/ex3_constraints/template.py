@@ -21,6 +21,7 @@ from gpff_opt.reference import acceleration, back_and_forth, velocity
 from gpff_opt.tuning import ILCBF, ILCBFProblem, available_solvers, filter_basis, get_solver, learn
 from problems.exercises.helpers import finish_figure, show_figures
 
+STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 3 DIR --student-id ID` writes it)
 TS = 1e-4
 M_TRUE, D_TRUE = 2.0, 10.0
 M_NOM, D_NOM = 2.4, 7.0

@@ -17,7 +17,6 @@ from gpff_opt.tuning import ILCBFProblem
 
 from ..framework import Outcome, Step, as_array, call, fmt, rel_diff
 
-DEFAULT_SEED = 4004
 
 
 def _k(a, b, sf2, ell):

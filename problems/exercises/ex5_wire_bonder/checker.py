@@ -19,7 +19,6 @@ from problems import wire_bonder as wb
 
 from ..framework import Outcome, Step, as_array, call, rel_diff
 
-DEFAULT_SEED = 5005
 MM = 1e-3
 
 

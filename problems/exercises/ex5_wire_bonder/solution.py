@@ -19,6 +19,7 @@ from gpff_opt.tuning import ILCBF, ILCBFProblem, filter_basis, learn
 from problems import wire_bonder as wb
 from problems.exercises.helpers import finish_figure, show_figures
 
+STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 5 DIR --student-id ID` writes it)
 MM = 1e-3
 PITCH = 24 * MM                  # magnet pitch of y1's linear motor (from the datasheet)
 LO, HI = -30 * MM, 30 * MM       # operating range of ρ1 (ρ2 = 0 throughout this exercise)

@@ -19,7 +19,6 @@ from gpff_opt.plant import ClosedLoop, mass_damper
 from ..framework import Outcome, Step, as_array, call, fmt, rel_diff
 from . import machine as mc
 
-DEFAULT_SEED = 6006
 
 
 def _ids(student, ctx):
@@ -199,12 +198,10 @@ def step_shrink(student, ctx):
 
 
 def prepare(directory, source: str, extra: dict) -> tuple[str, list]:
-    """For ``gpff exercise start 6``: put the student id into the template and write the data."""
+    """For ``gpff exercise start 6``: write the student's data (``start`` has put the id into the
+    template already)."""
     sid = str(extra.get("student_id") or "anonymous")
     secret = str(extra.get("secret") or os.environ.get("GPFF_EXERCISE_SECRET", ""))
-    source, n = re.subn(r'^STUDENT_ID = "anonymous"', f"STUDENT_ID = {sid!r}", source, count=1, flags=re.M)
-    if n != 1:  # pragma: no cover - the template always has the line
-        raise RuntimeError("exercise 6 template: no STUDENT_ID line")
     return source, mc.write_data(Path(directory), sid, secret)
 
 

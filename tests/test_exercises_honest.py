@@ -1,0 +1,288 @@
+"""Exercises that grade honestly (issue 14): the reference solution passes for 20 student ids, the
+untouched template fails, a catalogue of cheats fails (each asserted), the TODOs share no code
+with the solutions, checker messages hold no hidden value outside lecturer mode, typical mistakes
+are named, and the tiered hints and the rubric are there.
+
+The cheats are built from the reference solution itself, so they return exactly the right values
+for the instance the student is shown: a *replay* records what every function of the solution
+returned during a check of the shown instance and returns the same values again (the strongest
+form of "paste the printed numbers" / "hard-code the default seed"); it passes the shown instance
+— asserted — and must fail the unseen one.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import tokenize
+import types
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+
+import problems.exercises as ex
+from problems.exercises import framework as fw
+
+#: the exercises reworked for issue 14 (the others keep their previous checkers)
+DONE = [1]
+IDS = [f"student{i}" for i in range(20)]
+#: steps a replay fails even on the shown instance, by another defence (ex 1 step 4: no trials run)
+CAUGHT_OTHERWISE = {1: {4}}
+
+
+# ---------------------------------------------------------------------------------- helpers
+def _ctx(n, sid="anonymous", secret=""):
+    shown, unseen = fw.seeds_for(n, sid, secret)
+    c = fw.Context(seed=shown, student_id=sid, secret=secret)
+    return c, c.other(unseen)
+
+
+def _module(n, edit=None):
+    src = ex.solution_source(n)
+    return src if edit is None else edit(src)
+
+
+def _load(tmp_path, src, name="student.py"):
+    p = tmp_path / name
+    p.write_text(src, encoding="utf-8")
+    return p
+
+
+def _replay(n, ctx):
+    """A module whose functions return, call after call, what the reference solution returned at
+    the top level during the check of ``ctx``'s instance (inner calls not recorded)."""
+    sol = fw.load_student(ex.solution_path(n))
+    rec: dict[str, list] = {}
+    depth = [0]
+    for name, fn in list(vars(sol).items()):
+        if isinstance(fn, types.FunctionType) and fn.__module__ == sol.__name__ and not name.startswith("_"):
+            def wrap(*a, _fn=fn, _name=name, **k):
+                depth[0] += 1
+                try:
+                    out = _fn(*a, **k)
+                finally:
+                    depth[0] -= 1
+                if depth[0] == 0:
+                    rec.setdefault(_name, []).append(out)
+                return out
+            setattr(sol, name, wrap)
+    for step in ex.checker(n).STEPS:
+        step.run(sol, ctx)
+    cheat = types.ModuleType("replay_cheat")
+    for name, outs in rec.items():
+        def play(*a, _outs=list(outs), _i=[0], **k):
+            out = _outs[_i[0] % len(_outs)]
+            _i[0] += 1
+            return out
+        setattr(cheat, name, play)
+    return cheat
+
+
+def _code_windows(code: str, width: int = 20) -> set[str]:
+    """Every shortest run of consecutive tokens of ``code`` (whitespace dropped) of ≥ ``width`` chars."""
+    toks = [t.string for t in tokenize.generate_tokens(io.StringIO(code).readline)
+            if t.type not in (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT,
+                              tokenize.ENDMARKER) and t.string.strip()]
+    out = set()
+    for i in range(len(toks)):
+        s, j = "", i
+        while j < len(toks) and len(s) < width:
+            s += toks[j]
+            j += 1
+        if len(s) >= width:
+            out.add(s)
+    return out
+
+
+def _gaps(n):
+    """(TODO text, solution code) of every gap of exercise n's solution."""
+    lines = ex.solution_source(n).splitlines()
+    out = []
+    for i, line in enumerate(lines):
+        if line.strip() == fw.BEGIN:
+            j = i - 1
+            todo = []
+            while lines[j].strip().startswith("#"):
+                todo.insert(0, lines[j].strip().lstrip("#"))
+                if lines[j].strip().startswith(fw.TODO):
+                    break
+                j -= 1
+            k = lines.index(next(l for l in lines[i:] if l.strip() == fw.END), i)
+            code = "\n".join(l[len(line) - len(line.lstrip()):] for l in lines[i + 1:k])
+            out.append((" ".join(todo), code))
+    return out
+
+
+# ---------------------------------------------------------------------------------- (a), (b)
+@pytest.mark.parametrize("n", DONE)
+def test_reference_solution_passes_for_20_student_ids(n):
+    for sid in IDS:
+        rep = ex.check(n, ex.solution_path(n), extra={"student_id": sid})
+        assert rep.passed, (sid, [(s.name, s.measured) for s in rep.steps if not s.passed])
+        assert rep.student_id == sid and rep.seed == fw.seeds_for(n, sid, "")[0]
+    seeds = {fw.seeds_for(n, sid, "")[0] for sid in IDS}
+    assert len(seeds) == len(IDS)                               # every student their own instances
+
+
+@pytest.mark.parametrize("n", DONE)
+def test_untouched_template_fails_every_step(n):
+    rep = ex.check(n, ex.template_path(n))
+    assert rep.n_passed == 0 and len(rep.steps) == len(ex.checker(n).STEPS)
+
+
+# ---------------------------------------------------------------------------------- (c) cheats
+@pytest.mark.parametrize("n", DONE)
+def test_replaying_the_shown_instance_fails_on_the_unseen_one(n):
+    ctx, unseen = _ctx(n, "student3")
+    cheat = _replay(n, ctx)
+    steps = ex.checker(n).STEPS
+    alone = fw.run_steps(steps, cheat, _ctx(n, "student3")[0])            # without the unseen instance …
+    assert all(r.passed for k, (r, s) in enumerate(zip(alone, steps), 1)  # … the hard-code would pass
+               if s.second and k not in CAUGHT_OTHERWISE.get(n, ()))
+    graded = fw.run_steps(steps, cheat, _ctx(n, "student3")[0], unseen=unseen)
+    for k, (r, s) in enumerate(zip(graded, steps), 1):
+        if s.second:
+            assert not r.passed, r.name
+            assert r.hint == fw.UNSEEN_HINT or k in CAUGHT_OTHERWISE.get(n, ()), r.name
+
+
+def test_ex1_pasting_the_hidden_machine_fails_and_is_never_printed(tmp_path):
+    from problems.exercises.ex1_feedforward import checker as c1
+
+    ctx, _ = _ctx(1)
+    _, _, m, d, _ = c1._machine(ctx.rng(4))
+    rep = ex.check(1, ex.solution_path(1))
+    text = json.dumps(rep.to_dict())
+    for v in (m, d):
+        for digits in (3, 4, 5, 6):
+            assert f"{v:.{digits}f}" not in text and f"{v:.{digits}g}" not in text
+    assert all(s.lecturer == "" for s in rep.steps)
+    # the lecturer sees it (and only with the secret)
+    with pytest.raises(ValueError, match="secret"):
+        ex.check(1, ex.solution_path(1), lecturer=True)
+    lect = ex.check(1, ex.solution_path(1), extra={"secret": "k"}, lecturer=True)
+    _, _, m_k, _, _ = c1._machine(_ctx(1, secret="k")[0].rng(4))
+    assert f"{m_k:.5f}" in lect.steps[3].lecturer and lect.seed != rep.seed
+    # pasting the hidden values of the shown instance: no trials run, and wrong on the unseen machine
+    src = ex.solution_source(1).replace("def tune_by_hand(", f"def tune_by_hand(*a, **k):\n    return {m!r}, {d!r}\n\n\n"
+                                        "def _old_tune(", 1)
+    r = ex.check(1, _load(tmp_path, src))
+    assert not r.steps[3].passed and "trials" in r.steps[3].hint
+
+
+def test_ex1_default_seed_hard_code_fails_for_another_student(tmp_path):
+    """Values hard-coded for the anonymous student's instance fail the checks of student 'bob'."""
+    cheat = _replay(1, _ctx(1, "anonymous")[0])
+    res = fw.run_steps(ex.checker(1).STEPS[:4], cheat, _ctx(1, "bob")[0])
+    assert not any(r.passed for r in res)
+
+
+# ---------------------------------------------------------------------------------- TODOs share no code
+@pytest.mark.parametrize("n", DONE)
+def test_todos_and_failure_hints_share_no_code_with_the_solution(n):
+    gaps = _gaps(n)
+    assert len(gaps) == len(ex.checker(n).STEPS)
+    # the answers of predictions() are not code (their keys are the questions); what the template
+    # itself shows outside the gaps (signatures, imports) is no leak
+    code = "\n".join(c for _, c in gaps if "def predictions" not in c and not c.lstrip().startswith("return {"))
+    public = "\n".join(l for l in ex.template_source(n).splitlines() if "raise NotImplementedError(" not in l)
+    windows = _code_windows(code) - _code_windows(public)
+    assert len(windows) > 10
+    texts = [t for t, _ in gaps] + [s.hint for s in ex.checker(n).STEPS] + [ex.text(n)]
+    for t in texts:
+        flat = "".join(t.split())
+        shared = sorted(w for w in windows if w in flat)
+        assert not shared, (t[:60], shared)
+
+
+def test_the_code_window_check_catches_a_dictated_todo():
+    code = "return np.column_stack([loop.filter_process_sensitivity(P[:, c]) for c in range(2)])"
+    todo = "np.column_stack([loop.filter_process_sensitivity(Psi[:, c]) ...])"
+    assert any(w in "".join(todo.split()) for w in _code_windows(code))
+
+
+# ---------------------------------------------------------------------------------- hints, rubric, lecturer
+@pytest.mark.parametrize("n", DONE)
+def test_three_tiers_of_hints_per_step_and_a_rubric(n):
+    for k, step in enumerate(ex.checker(n).STEPS, start=1):
+        if step.name.startswith("predictions"):
+            continue
+        hs = ex.hints(n, k, 3)
+        assert len(hs) == 3 and len(set(hs)) == 3 and ex.hints(n, k, 1) == hs[:1]
+    qs = ex.checker(n).QUESTIONS
+    assert len(qs) >= 3
+    plain, sheet = ex.rubric(n), ex.rubric(n, reveal=True)
+    ctx = _ctx(n)[0]
+    for q in qs:
+        assert q.key in plain and q.key in sheet and q.rubric and q.rubric not in plain and q.rubric in sheet
+        want = q.answer(ctx)
+        assert (f"({want})" if q.choices else f"{float(want):.4g}") in sheet
+    with pytest.raises(ValueError, match="STEP"):
+        ex.hints(n, 99)
+
+
+def test_predictions_are_scored_without_saying_which_is_wrong(tmp_path):
+    src = ex.solution_source(1).replace('"mass_error_when": "a"', '"mass_error_when": "b"')
+    rep = ex.check(1, _load(tmp_path, src))
+    s = rep.steps[4]
+    assert not s.passed and s.measured == "3 of 4 answers right" and "mass_error_when" not in s.measured + s.hint
+    src = ex.solution_source(1).replace('"linearity": 2.0', '"linearity": "twice"')
+    s = ex.check(1, _load(tmp_path, src, "b.py")).steps[4]
+    assert not s.passed and "not an answer: linearity" in s.measured
+
+
+# ---------------------------------------------------------------------------------- typical mistakes named
+@pytest.mark.parametrize("old,new,step,concept", [
+    ("v = np.diff(r, prepend=r[0]) / Ts", "v = np.diff(r, prepend=0.0) / Ts", 1, "rests at r(0)"),
+    ("return m_hat * a + d_hat * v", "return d_hat * a + m_hat * v", 1, "swapped"),
+    ("v = np.diff(r, prepend=r[0]) / Ts      # δr, zero at k = 0 (at rest before)\n"
+     "    a = np.diff(v, prepend=0.0) / Ts", "v = np.diff(r, prepend=r[0])\n    a = np.diff(v, prepend=0.0)", 1,
+     "divides by Ts"),
+    ("return float(np.linalg.norm(rec.e))", "return float(np.linalg.norm(rec.e) ** 2)", 2, "squared"),
+    ("feedforward(r, Ts, dm, dd)), dtype=float)", "feedforward(r, Ts, -dm, -dd)), dtype=float)", 3, "wrong sign"),
+    ("loop.filter_process_sensitivity(feedforward(r, Ts, dm, dd))", "loop.filter_sensitivity(feedforward(r, Ts, dm, dd))",
+     3, "process sensitivity"),
+])
+def test_ex1_typical_mistakes_are_named(tmp_path, old, new, step, concept):
+    src = ex.solution_source(1)
+    assert old in src
+    rep = ex.check(1, _load(tmp_path, src.replace(old, new)))
+    s = rep.steps[step - 1]
+    assert not s.passed and concept in s.hint, s.hint
+
+
+# ---------------------------------------------------------------------------------- command line
+def test_cli_hint_rubric_and_lecturer_mode(tmp_path, capsys):
+    import argparse
+
+    from gpff_opt import exercise_cli
+
+    def cli(*argv):
+        p = argparse.ArgumentParser(prog="gpff")
+        exercise_cli.add_parser(p.add_subparsers(dest="command"))
+        return exercise_cli.run(p.parse_args(["exercise", *argv]))
+
+    assert cli("hint", "1", "3", "--level", "2") == 0
+    out = capsys.readouterr().out
+    assert "level 1:" in out and "level 2:" in out and "level 3:" not in out and "--level 3" in out
+    assert cli("hint", "1", "9") == 2 and "STEP" in capsys.readouterr().err
+    assert cli("rubric", "1") == 0 and "answer (" not in capsys.readouterr().out
+    assert cli("rubric", "1", "--reveal") == 0 and "answer (student id 'anonymous'): (a)" in capsys.readouterr().out
+    ex.start(1, tmp_path, extra={"student_id": "carol"})
+    assert "STUDENT_ID = 'carol'" in (tmp_path / "exercise1.py").read_text()
+    sol = tmp_path / "sol.py"
+    sol.write_text(ex.solution_source(1).replace('STUDENT_ID = "anonymous"', "STUDENT_ID = 'carol'"))
+    assert cli("check", "1", str(sol), "--lecturer") == 2 and "secret" in capsys.readouterr().err
+    out_json = tmp_path / "g.json"
+    assert cli("check", "1", str(sol), "--secret", "S", "--lecturer", "--json", str(out_json)) == 0
+    text = capsys.readouterr().out
+    grade = json.loads(out_json.read_text())
+    assert "LECTURER MODE" in text and "lecturer: hidden m" in text
+    assert grade["student_id"] == "carol" and grade["seed"] == fw.seeds_for(1, "carol", "S")[0]
+    assert cli("check", "1", str(sol), "--json", str(out_json)) == 0
+    assert "lecturer" not in capsys.readouterr().out.replace("LECTURER", "")
+    assert all(s["lecturer"] == "" for s in json.loads(out_json.read_text())["steps"])
