@@ -28,7 +28,7 @@ import problems.exercises as ex
 from problems.exercises import framework as fw
 
 #: the exercises reworked for issue 14 (the others keep their previous checkers)
-DONE = [1]
+DONE = [1, 2]
 IDS = [f"student{i}" for i in range(20)]
 #: steps a replay fails even on the shown instance, by another defence (ex 1 step 4: no trials run)
 CAUGHT_OTHERWISE = {1: {4}}
@@ -286,3 +286,34 @@ def test_cli_hint_rubric_and_lecturer_mode(tmp_path, capsys):
     assert cli("check", "1", str(sol), "--json", str(out_json)) == 0
     assert "lecturer" not in capsys.readouterr().out.replace("LECTURER", "")
     assert all(s["lecturer"] == "" for s in json.loads(out_json.read_text())["steps"])
+
+
+@pytest.mark.parametrize("old,new,step,concept", [
+    ("np.column_stack([loop.filter_process_sensitivity(Psi[:, c])", "-np.column_stack([loop.filter_process_sensitivity(Psi[:, c])",
+     1, "wrong sign"),
+    ("np.column_stack([loop.filter_process_sensitivity(Psi[:, c])", "np.column_stack([loop.filter_sensitivity(Psi[:, c])",
+     1, "process sensitivity"),
+    ("(H_e + Wdf * G) @ theta_j", "H_e @ theta_j", 2, "W_Δf is missing in Q"),
+    ("(H_e + Wdf * G) @ theta_j", "(H_e + (Wf + Wdf) * G) @ theta_j", 2, "W_f belongs to R only"),
+    ("We * Phi.T @ e_j + (H_e", "-We * Phi.T @ e_j + (H_e", 2, "wrong sign"),
+    ("theta = np.zeros(Psi.shape[1])", "theta = np.ones(Psi.shape[1])", 4, "θ_0 = 0"),
+    ("- np.linalg.solve(R, We * Phi0.T @ Phi_true)", "- np.linalg.solve(R, We * Phi0.T @ Phi0)", 5, "Φ_true"),
+])
+def test_ex2_typical_mistakes_are_named(tmp_path, old, new, step, concept):
+    src = ex.solution_source(2)
+    assert old in src
+    rep = ex.check(2, _load(tmp_path, src.replace(old, new)))
+    s = rep.steps[step - 1]
+    assert not s.passed and concept in s.hint, s.hint
+
+
+def test_ex2_robustness_plot_reaches_divergence_and_shows_wdf():
+    """The predictions' own numbers (computed by the checker, independently of the solution): a model
+    3× too heavy diverges without weights, W_f rescues it with bias, W_Δf without."""
+    from problems.exercises.ex2_ilcbf import checker as c2
+
+    r = c2._three_times_heavy()
+    assert r["none"][0] > 1.1 and r["wf"][0] < 1 and r["wdf"][0] < 1
+    assert r["wf"][1] > 1e-3 and r["wdf"][1] < 1e-6
+    src = ex.solution_source(2)
+    assert "geomspace(0.5, 8.0" in src and "(0.0, w0, \"--\")" in src

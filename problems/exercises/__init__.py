@@ -35,7 +35,8 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, Callable
 
-from .framework import CheckReport, Context, StepResult, load_student, make_notebook, run_steps, seeds_for
+from .framework import CheckReport, Context, StepResult, blas_one_thread, load_student, make_notebook, run_steps, \
+    seeds_for
 
 __all__ = ["Exercise", "EXERCISES", "get", "text", "template_source", "solution_source", "solution_path",
            "template_path", "checker", "notebook", "check", "check_in_subprocess", "start", "hints", "rubric",
@@ -223,7 +224,8 @@ def check(number: Any, path: str | os.PathLike, seed: int | None = None, extra: 
     shown, unseen = seeds_for(ex.number, sid, secret, seed)
     rep.student_id, rep.seed = sid, shown
     ctx = Context(seed=shown, path=str(path), extra=extra, student_id=sid, secret=secret)
-    run_steps(chk.STEPS, student, ctx, emit, unseen=ctx.other(unseen))
+    with blas_one_thread():
+        run_steps(chk.STEPS, student, ctx, emit, unseen=ctx.other(unseen))
     return rep
 
 

@@ -203,6 +203,20 @@ class Context:
         return np.random.default_rng([self.seed, stream])
 
 
+def blas_one_thread():
+    """A context in which BLAS runs on one thread (threadpoolctl, if installed): a check multiplies
+    small matrices, which threads only slow down on a loaded machine (6.8 s → 1.3 s measured for
+    exercise 2's check on 2 busy cores)."""
+    try:
+        from threadpoolctl import threadpool_limits
+
+        return threadpool_limits(1)
+    except Exception:  # pragma: no cover - threadpoolctl missing
+        import contextlib
+
+        return contextlib.nullcontext()
+
+
 def derive_seed(*parts: Any) -> int:
     """A 31-bit seed from text parts (exercise number, student id, the lecturer's secret, …):
     the first 8 hex digits of their SHA-256, so every student gets their own instances and only

@@ -1,8 +1,12 @@
 """Checker of exercise 2. Targets: a per-sample simulation of the feedback loop (for Φ = S·G0·Ψ),
 eq. (12) written literally with lifted N×N matrices on small problems, and the library's learning
-loop (for the trial-to-trial iteration and its limit)."""
+loop (for the trial-to-trial iteration and its limit). Hidden machines' θ appear only in lecturer
+mode; typical mistakes (Φ's sign, S instead of S·G0, W_Δf missing in Q, W_f in Q, the error's
+sign, θ_0 ≠ 0, A from the nominal model only) are named in the hint."""
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 
@@ -10,7 +14,8 @@ from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
 from gpff_opt.reference import acceleration, back_and_forth, velocity
 from gpff_opt.tuning import ILCBF, ILCBFProblem, ILCBFWeights, filter_basis, learn
 
-from ..framework import Outcome, Step, as_array, call, fmt, random_mass_damper, rel_diff
+from ..framework import Outcome, Question, Step, as_array, call, closest, fmt, questions_step, random_mass_damper, \
+    rel_diff
 
 
 
@@ -71,13 +76,20 @@ def step_filtered_basis(student, ctx):
     Phi_ref = np.column_stack([_sg0_by_simulation(G, C, Psi[:, c]) for c in range(2)])
     err = max(rel_diff(Phi[:, c], Phi_ref[:, c]) for c in range(2))
     tol = 1e-6
+    mistake = closest(Phi, {
+        "Φ has the wrong sign: Φ = +S·G0·Ψ (the minus sign is in e_{j+1} = e_j − Φ Δθ)": -Phi_ref,
+        "Φ is filtered by the sensitivity S only; the force acts through the process sensitivity S·G0":
+            np.column_stack([loop.filter_sensitivity(Psi[:, c]) for c in range(2)]),
+        "the columns of Φ are swapped: column c belongs to column c of Ψ": Phi_ref[:, ::-1],
+    }, 1e-6)
     return Outcome(err <= tol, f"largest column-wise ‖Φ − Φ_ref‖/‖Φ_ref‖ = {err:.2e} (N = {Psi.shape[0]})",
-                   f"≤ {tol:g}; Φ_ref from a sample-by-sample simulation of the loop with f = each column of Ψ")
+                   f"≤ {tol:g}; Φ_ref from a sample-by-sample simulation of the loop with f = each column of Ψ",
+                   hint=mistake or "")
 
 
 def step_update(student, ctx):
     rng = ctx.rng(2)
-    worst, cases = 0.0, []
+    worst, cases, mistake = 0.0, [], None
     for case in ("We only", "We, Wf", "We, Wf, Wdf"):
         N, n = 120, int(rng.integers(2, 4))
         J = _lifted(rng, N)
@@ -96,9 +108,22 @@ def step_update(student, ctx):
         d = rel_diff(got, want)
         worst = max(worst, d)
         cases.append(f"{case}: {d:.1e}")
+        if d > 1e-8 and mistake is None:
+            H, Gm = We * Phi.T @ Phi, Psi.T @ Psi
+            R = H + (Wf + Wdf) * Gm
+            mistake = closest(got, {
+                "W_Δf is missing in Q: the change penalty keeps θ_{j+1} close to θ_j": np.linalg.solve(
+                    R, We * Phi.T @ e + H @ th),
+                "W_f belongs to R only: it pulls f towards zero, not towards f_j": np.linalg.solve(
+                    R, We * Phi.T @ e + (H + (Wf + Wdf) * Gm) @ th),
+                "W_f is missing in R": np.linalg.solve(H + Wdf * Gm, We * Phi.T @ e + (H + Wdf * Gm) @ th),
+                "the measured error enters with the wrong sign: a positive error asks for more force":
+                    np.linalg.solve(R, -We * Phi.T @ e + (H + Wdf * Gm) @ th),
+            }, 1e-6)
     tol = 1e-8
     return Outcome(worst <= tol, "‖θ − θ_ref‖/‖θ_ref‖ — " + "; ".join(cases),
-                   f"≤ {tol:g}; θ_ref = L e_j + Q θ_j of eq. (12) with lifted N×N matrices (N = 120)")
+                   f"≤ {tol:g}; θ_ref = L e_j + Q θ_j of eq. (12) with lifted N×N matrices (N = 120)",
+                   hint=mistake or "")
 
 
 def step_library(student, ctx):
@@ -117,8 +142,9 @@ def step_library(student, ctx):
                    "library_update(...)", (2,))
     d = rel_diff(got, want)
     tol = 1e-6
-    return Outcome(d <= tol, f"θ_(j+1) = {fmt(got, 7)}, relative difference {d:.1e}",
-                   f"{fmt(want, 7)} within {tol:g} (eq. (12) with Φ from a sample-by-sample loop simulation)")
+    return Outcome(d <= tol, f"relative difference to the checker's θ_(j+1): {d:.1e}",
+                   f"≤ {tol:g} (eq. (12) with Φ from a sample-by-sample loop simulation)",
+                   lecturer=f"student θ = {fmt(got, 7)}, reference {fmt(want, 7)}")
 
 
 def _machine(rng, noise_std=0.0):
@@ -147,10 +173,13 @@ def step_run(student, ctx):
     hint = ""
     if d_theta > tol and float(np.linalg.norm(thetas[0])) > 0:
         hint = "thetas[0] must be θ_0 = 0 (the first trial runs without feedforward)"
+    elif d_norm > tol and rel_diff(norms[1:], hist.error_2norm[:-1, 0]) <= tol:
+        hint = "norms are shifted by one trial: ‖e_j‖₂ belongs to the trial that ran with θ_j"
     return Outcome(ok, f"largest trial-by-trial difference to gpff_opt.tuning.learn: θ {d_theta:.1e}, ‖e‖₂ {d_norm:.1e}; "
-                       f"θ_{n} = {fmt(thetas[-1], 7)}",
-                   f"≤ {tol:g}, and θ_{n} within {tol_true:g} of the hidden machine's θ = {fmt(theta_true, 7)} "
-                   "(noise-free, nominal model 20–40 % off)", hint=hint)
+                       f"θ_{n} off the hidden machine's θ by {d_true:.1e} (relative)",
+                   f"≤ {tol:g}, and θ_{n} within {tol_true:g} of the hidden machine's θ "
+                   "(noise-free, nominal model 20–40 % off)", hint=hint,
+                   lecturer=f"hidden θ = {fmt(theta_true, 7)}, student θ_{n} = {fmt(thetas[-1], 7)}")
 
 
 def step_iteration(student, ctx):
@@ -169,8 +198,14 @@ def step_iteration(student, ctx):
     d = rel_diff(got, want)
     tol = 1e-8
     rho = float(np.max(np.abs(np.linalg.eigvals(want))))
-    return Outcome(d <= tol, f"‖A − A_ref‖/‖A_ref‖ = {d:.1e} (ρ(A_ref) = {rho:.3f})",
-                   f"≤ {tol:g}; A_ref = Q − L·S·G·Ψ with L, Q of eq. (12) in lifted form")
+    mistake = closest(got, {
+        "A uses the nominal Φ0 twice: L and Q come from the model, but the error comes from the true machine "
+        "(Φ_true)": Q - L @ J0 @ Psi,
+        "A has the wrong sign of its L·Φ_true part": Q + L @ Jt @ Psi,
+    }, 1e-6)
+    return Outcome(d <= tol, f"‖A − A_ref‖/‖A_ref‖ = {d:.1e}",
+                   f"≤ {tol:g}; A_ref = Q − L·S·G·Ψ with L, Q of eq. (12) in lifted form", hint=mistake or "",
+                   lecturer=f"ρ(A_ref) = {rho:.3f}")
 
 
 def step_fixed_point(student, ctx):
@@ -189,31 +224,113 @@ def step_fixed_point(student, ctx):
     d = rel_diff(got, want)
     tol = 1e-6
     bias = want / theta_true - 1
-    return Outcome(d <= tol, f"θ_∞ = {fmt(got, 7)}, relative difference {d:.1e}",
-                   f"{fmt(want, 7)} within {tol:g}: θ after 80 trials of gpff_opt's ILCBF with W_f = 0.02·w0, "
-                   f"W_Δf = 0.2·w0 (bias from W_f: {100 * bias[0]:.2f} %, {100 * bias[1]:.2f} %)")
+    hint = ""
+    if rel_diff(got, theta_true) <= 1e-6:
+        hint = "that is the machine's θ: with W_f > 0 the limit is biased towards 0 — compute the fixed point"
+    return Outcome(d <= tol, f"relative difference to θ after 80 trials: {d:.1e}",
+                   f"≤ {tol:g}: θ after 80 trials of gpff_opt's ILCBF with W_f = 0.02·w0, W_Δf = 0.2·w0", hint=hint,
+                   lecturer=f"θ_∞ = {fmt(want, 7)}, student {fmt(got, 7)}; bias from W_f: {100 * bias[0]:.2f} %, "
+                            f"{100 * bias[1]:.2f} %")
 
+
+@lru_cache(maxsize=1)
+def _three_times_heavy():
+    """The machine of the exercise's main() (15 Hz PID on 2 kg, 10 N·s/m, a 5 mm move) with a
+    nominal model 3× too heavy: ρ(A) and θ_∞ for (W_f, W_Δf) = (0, 0), (w0, 0), (0, w0)."""
+    Ts = 1e-4
+    ref = back_and_forth(5e-3, v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=Ts, dwell=0.02)
+    C = pid_lowpass(15.0, 2.0, Ts)
+    true, nom = ClosedLoop(mass_damper(2.0, 10.0, Ts), C), ClosedLoop(mass_damper(6.0, 10.0, Ts), C)
+    psi = (velocity(0) + acceleration(0)).evaluate(ref)
+    Psi = psi.values
+    P0, Pt = filter_basis(nom, psi)[:, 0, :], filter_basis(true, psi)[:, 0, :]
+    e0 = true.error(ref.r)[:, 0]
+    G, H0 = Psi.T @ Psi, P0.T @ P0
+    w0 = np.trace(H0) / np.trace(G)
+    out = {}
+    for key, (wf, wdf) in {"none": (0.0, 0.0), "wf": (w0, 0.0), "wdf": (0.0, w0)}.items():
+        R = H0 + (wf + wdf) * G
+        A = np.linalg.solve(R, H0 + wdf * G - P0.T @ Pt)
+        th = np.linalg.solve(np.eye(2) - A, np.linalg.solve(R, P0.T @ e0))
+        out[key] = (float(np.max(np.abs(np.linalg.eigvals(A)))), float(rel_diff(th, [10.0, 2.0])))
+    return out
+
+
+def _behaviour(key):
+    rho, bias = _three_times_heavy()[key]
+    if rho >= 1:
+        return "diverges"
+    return "unbiased" if bias < 1e-6 else "biased"
+
+
+QUESTIONS = [
+    Question("rho_3x", "ρ(A) with W_f = W_Δf = 0 when the nominal mass is 3× the true mass",
+             lambda ctx: _three_times_heavy()["none"][0], rtol=0.1,
+             rubric="A = I − (Φ0ᵀΦ0)⁻¹Φ0ᵀΦ_true; above the 15 Hz bandwidth Φ ∝ 1/m, so the step is ~1/3 of the "
+                    "needed one at low and the ratio m0/m = 3 at high frequencies: an eigenvalue near 1 − 3·(share), "
+                    "≈ −1.27. Accept answers from the formula or from ex2_robustness.png (within 10 %)."),
+    Question("converges_3x", "ILCBF with that model and W_f = W_Δf = 0",
+             lambda ctx: {"unbiased": "a", "biased": "b", "diverges": "c"}[_behaviour("none")],
+             choices={"a": "converges to the true θ", "b": "converges, but to a biased θ", "c": "diverges"},
+             rubric="ρ(A) > 1: the error grows trial after trial (ex2_divergence.png), the model's overestimated "
+                    "mass makes every update overshoot."),
+    Question("with_wf", "the same with W_f = w0",
+             lambda ctx: {"diverges": "a", "biased": "b", "unbiased": "c"}[_behaviour("wf")],
+             choices={"a": "still diverges", "b": "converges, θ_∞ biased towards 0", "c": "converges to the true θ"},
+             rubric="W_f enlarges R only, shortening every step: ρ(A) < 1, but the fixed point solves "
+                    "(Φ0ᵀΦ + W_f ΨᵀΨ)θ = Φ0ᵀe0, pulled towards 0 — robustness costs bias (paper, Section III-C)."),
+    Question("with_wdf", "the same with W_Δf = w0 (W_f = 0)",
+             lambda ctx: {"diverges": "a", "unbiased": "b", "biased": "c"}[_behaviour("wdf")],
+             choices={"a": "still diverges", "b": "converges to the true θ", "c": "converges, θ_∞ biased towards 0"},
+             rubric="W_Δf appears in R and in Q: it damps the steps (here enough for ρ < 1) but leaves the fixed "
+                    "point unchanged, (I − A) = R⁻¹Φ0ᵀΦ_true ⇒ θ_∞ = θ_true. Slower, unbiased, averages noise."),
+]
 
 STEPS = [
     Step("Φ = S·G0·Ψ, column by column", step_filtered_basis,
          "Φ equal to a sample-by-sample loop simulation within 1e-6",
-         "np.column_stack([loop.filter_process_sensitivity(Psi[:, c]) for c in range(Psi.shape[1])])"),
+         "each column of Φ is the response of the error-free loop to one column of Ψ through S·G0",
+         hints=("Φ says how much one unit of each parameter changes the error",
+                "Φ[:, c] = S·G0 Ψ[:, c] for every column c; shape (N, n_theta), filtered signal by signal, "
+                "never a lifted N×N matrix",
+                "the loop object filters one signal of shape (N,) through S·G0 (see the 'loop' docstring); "
+                "do it per column and stack the results as columns")),
     Step("the ILCBF update, eq. (12)", step_update,
          "θ_(j+1) equal to L e_j + Q θ_j of eq. (12) (lifted) within 1e-8",
-         "R = We·ΦᵀΦ + (Wf + Wdf)·ΨᵀΨ; θ = solve(R, We·Φᵀe_j + (We·ΦᵀΦ + Wdf·ΨᵀΨ) θ_j) — W_f enters R only, "
-         "W_Δf both R and Q"),
+         "with scalar weights every matrix of (12) reduces to Gram matrices of Φ and Ψ; W_f enters R only, "
+         "W_Δf both R and Q",
+         hints=("(12) is the minimiser of the quadratic (9): set its gradient in θ_{j+1} to zero",
+                "R = W_e ΦᵀΦ + (W_f + W_Δf) ΨᵀΨ, L e_j = R⁻¹ W_e Φᵀ e_j, Q θ_j = R⁻¹ (W_e ΦᵀΦ + W_Δf ΨᵀΨ) θ_j; "
+                "all n_theta × n_theta",
+                "one call of numpy.linalg.solve with R and the sum W_e Φᵀe_j + (W_e ΦᵀΦ + W_Δf ΨᵀΨ) θ_j")),
     Step("the same update with gpff_opt's ILCBFProblem", step_library,
          "θ_(j+1) equal to eq. (12) within 1e-6",
-         "ILCBFProblem.from_closed_loop(loop, basis, ref, weights=ILCBFWeights(We=We, Wf=Wf, Wdf=Wdf))"
-         ".solve(e_j.reshape(-1, 1), theta_j).theta"),
+         "the library holds criterion (9) of one position; build it from the loop, the basis and the reference",
+         hints=("the library's criterion object for one position is ILCBFProblem; its weights are ILCBFWeights",
+                "build it from the closed loop, the basis and the reference (a class method does it), then solve "
+                "it for e_j of shape (N, 1) and θ_j",
+                "ILCBFProblem.from_closed_loop(...) with weights=ILCBFWeights(We=…, Wf=…, Wdf=…); the result of "
+                ".solve(e, θ) has .theta")),
     Step("learning trial after trial", step_run,
          "θ_j and ‖e_j‖₂ equal to gpff_opt's learning loop; θ converged to the hidden machine",
-         "start from θ_0 = 0; in trial j apply f = Ψθ_j, measure e_j, then θ_(j+1) = ilcbf_update(e_j, θ_j, …); "
-         "thetas has n_trials + 1 rows"),
+         "θ_0 = 0; trial j runs with f_j = Ψθ_j, its error gives θ_(j+1) by your update of step 2",
+         hints=("measure, update, repeat: the learning of Section III-C",
+                "for j = 0 … n−1: f_j = Ψ θ_j (N,), e_j = the trial's error (N,), store ‖e_j‖₂ and θ_{j+1}; "
+                "thetas has n + 1 rows",
+                "the trial takes f as a column f[:, None] and its record's .e is (N, 1); call your ilcbf_update "
+                "with the error's only column")),
     Step("the iteration matrix A = Q − L·Φ_true", step_iteration,
          "A equal to the lifted Q − L·S·G·Ψ within 1e-8",
-         "with R as in eq. (12) built from Φ0: L = R⁻¹·We·Φ0ᵀ, Q = R⁻¹(We·Φ0ᵀΦ0 + Wdf·ΨᵀΨ); A = Q − L·Φ_true"),
+         "on a noise-free machine e_j = e_0 − Φ_true θ_j; insert it into (12)",
+         hints=("the update uses the model, the error comes from the machine",
+                "θ_{j+1} = L(e_0 − Φ_true θ_j) + Q θ_j ⇒ A = Q − L Φ_true, with L = R⁻¹W_e Φ0ᵀ (n_theta × N) and "
+                "Q = R⁻¹(W_e Φ0ᵀΦ0 + W_Δf ΨᵀΨ)",
+                "never form L explicitly: R⁻¹(W_e Φ0ᵀ Φ_true) is one solve with R")),
     Step("the limit θ_∞ = (I − A)⁻¹ L e_0", step_fixed_point,
          "θ_∞ equal to θ after 80 trials of the library's ILCBF within 1e-6",
-         "θ_∞ solves θ = L e_0 + A θ: np.linalg.solve(np.eye(n) − A, L @ e0)"),
+         "the limit is the fixed point of θ = L e_0 + A θ",
+         hints=("a converging linear iteration ends where it stops moving",
+                "(I − A) θ_∞ = L e_0 with L e_0 = R⁻¹ W_e Φ0ᵀ e_0 and A from step 5; shape (n_theta,)",
+                "two solves: one with R for L e_0, one with I − A")),
+    questions_step(QUESTIONS, "predictions: a model 3× too heavy"),
 ]

@@ -21,13 +21,14 @@ STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 2 DIR --s
 TS = 1e-4
 M_TRUE, D_TRUE = 2.0, 10.0      # the machine (kg, N·s/m)
 M_NOM, D_NOM = 2.4, 7.0         # the nominal model G0 used by ILCBF: deliberately wrong
+BANDWIDTH_HZ = 15.0             # a soft machine: its feedback bandwidth is low
 BASIS = velocity(0) + acceleration(0)   # θ = [d̂, m̂], f = Ψθ = d̂·δr + m̂·δ²r
 
 
 def setup(noise_std=1e-8, seed=0, m_nominal=M_NOM, d_nominal=D_NOM):
     """Reference, machine (a trial), nominal loop and Ψ of the exercise."""
     ref = back_and_forth(5e-3, v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=TS, dwell=0.02)
-    C = pid_lowpass(100.0, 2.0, TS)
+    C = pid_lowpass(BANDWIDTH_HZ, M_TRUE, TS)
     machine = LinearTrial(ClosedLoop(mass_damper(M_TRUE, D_TRUE, TS), C), ref.r, noise_std=noise_std, seed=seed)
     nominal = ClosedLoop(mass_damper(m_nominal, d_nominal, TS), C)
     Psi = BASIS.evaluate(ref).values            # (N, 2): columns δr, δ²r
@@ -55,8 +56,9 @@ def filtered_basis(loop, Psi):
     ndarray, shape (N, n_theta)
         Φ (m per unit of each parameter).
     """
-    # TODO(student): filter every column of Psi through loop.filter_process_sensitivity and stack
-    # the results as the columns of an (N, n_theta) array.
+    # TODO(student): goal — Φ = S·G0·Ψ of eq. (10): what a unit change of each parameter does to
+    # the error (with a minus sign, e_{j+1} = e_j − Φ Δθ). Every column of Ψ is filtered through the
+    # process sensitivity S·G0 of this loop, once; never an N×N matrix. Out: shape (N, n_theta).
     ### BEGIN SOLUTION
     Psi = np.asarray(Psi, dtype=float)
     return np.column_stack([loop.filter_process_sensitivity(Psi[:, c]) for c in range(Psi.shape[1])])
@@ -90,8 +92,9 @@ def ilcbf_update(e_j, theta_j, Phi, Psi, We=1.0, Wf=0.0, Wdf=0.0):
     ndarray, shape (n_theta,)
         θ_{j+1}.
     """
-    # TODO(student): form R = We·ΦᵀΦ + (Wf + Wdf)·ΨᵀΨ, then θ_{j+1} = R⁻¹(We·Φᵀe_j + (We·ΦᵀΦ +
-    # Wdf·ΨᵀΨ)θ_j) — that is L e_j + Q θ_j of eq. (12). Use np.linalg.solve, not an inverse.
+    # TODO(student): goal — θ_{j+1} = L e_j + Q θ_j of eq. (12), the minimiser of criterion (9)
+    # with scalar weights. Write R, L, Q of (12) in terms of the n_theta × n_theta Gram matrices of
+    # Φ and Ψ (Φ = S G0 Ψ); solve with R rather than inverting it. Out: shape (n_theta,).
     ### BEGIN SOLUTION
     e_j = np.asarray(e_j, dtype=float).reshape(-1)
     theta_j = np.asarray(theta_j, dtype=float).reshape(-1)
@@ -116,15 +119,12 @@ def library_update(loop, basis, ref, e_j, theta_j, We=1.0, Wf=0.0, Wdf=0.0):
     -------
     ndarray, shape (n_theta,)
     """
-    # TODO(student): build problem = ILCBFProblem.from_closed_loop(loop, basis, ref,
-    # weights=ILCBFWeights(We=We, Wf=Wf, Wdf=Wdf)); return problem.solve(e_j, theta_j).theta
-    # (e_j as a column of shape (N, 1)).
+    # TODO(student): goal — the same θ_{j+1} as step 2, from the library: criterion (9) of this
+    # loop, basis and reference as a gpff_opt ILCBFProblem with these weights, solved for the
+    # measured error (a column, shape (N, 1)) and θ_j. Out: shape (n_theta,).
     ### BEGIN SOLUTION
     problem = ILCBFProblem.from_closed_loop(loop, basis, ref, weights=ILCBFWeights(We=We, Wf=Wf, Wdf=Wdf))
-    res = problem.solve(np.asarray(e_j, dtype=float).reshape(-1, 1), theta_j)
-    if not res.success:
-        raise RuntimeError(res.message)
-    return res.theta
+    return problem.solve(np.asarray(e_j, dtype=float).reshape(-1, 1), theta_j).theta
     ### END SOLUTION
 
 
@@ -153,8 +153,9 @@ def run_ilcbf(trial, Phi, Psi, n_trials, We=1.0, Wf=0.0, Wdf=0.0):
     norms : ndarray, shape (n_trials,)
         ‖e_j‖₂ of every trial (m).
     """
-    # TODO(student): loop over the trials: f = Psi @ theta, rec = trial(f[:, None]), keep
-    # ‖rec.e‖₂, update theta with ilcbf_update(rec.e[:, 0], theta, ...); return both arrays.
+    # TODO(student): goal — the learning loop of Section III-C: trial j applies f_j = Ψθ_j, measures
+    # e_j, and the update of step 2 gives θ_{j+1}; θ_0 = 0 (no feedforward). Out: thetas of shape
+    # (n_trials + 1, n_theta), norms ‖e_j‖₂ of shape (n_trials,).
     ### BEGIN SOLUTION
     theta = np.zeros(Psi.shape[1])
     thetas, norms = [theta], []
@@ -192,8 +193,8 @@ def iteration_matrix(Phi0, Phi_true, Psi, We=1.0, Wf=0.0, Wdf=0.0):
     -------
     ndarray, shape (n_theta, n_theta)
     """
-    # TODO(student): R as in step 2 (with Phi0); L = R⁻¹·We·Phi0ᵀ (n_theta × N) and
-    # Q = R⁻¹(We·Phi0ᵀPhi0 + Wdf·ΨᵀΨ); return Q − L @ Phi_true.
+    # TODO(student): goal — the iteration matrix A = Q − L·Φ_true: L and Q of eq. (12) come from the
+    # nominal model (Φ0), the error the machine returns from the true one. Out: (n_theta, n_theta).
     ### BEGIN SOLUTION
     G = Psi.T @ Psi
     H0 = We * Phi0.T @ Phi0
@@ -223,7 +224,8 @@ def converged_theta(Phi0, Phi_true, Psi, e0, We=1.0, Wf=0.0, Wdf=0.0):
     -------
     ndarray, shape (n_theta,)
     """
-    # TODO(student): A = iteration_matrix(...); L e_0 = R⁻¹·We·Phi0ᵀe_0; solve (I − A) θ = L e_0.
+    # TODO(student): goal — the fixed point θ_∞ of θ_{j+1} = L e_0 + A θ_j (steps 2 and 5).
+    # Out: shape (n_theta,).
     ### BEGIN SOLUTION
     A = iteration_matrix(Phi0, Phi_true, Psi, We, Wf, Wdf)
     R = We * Phi0.T @ Phi0 + (Wf + Wdf) * Psi.T @ Psi
@@ -233,9 +235,37 @@ def converged_theta(Phi0, Phi_true, Psi, e0, We=1.0, Wf=0.0, Wdf=0.0):
 
 
 # %% [markdown]
+# ## Step 7 — predict, then run (graded)
+#
+# Answer before you run `main()`; its figures `ex2_divergence.png` and `ex2_robustness.png`
+# then show whether you were right. The machine is the one of `setup()` (15 Hz feedback).
+#
+# * `"rho_3x"` — ρ(A) with W_f = W_Δf = 0 when the nominal mass is 3× the true mass (nominal
+#   damping exact). A number, scored within 10 %.
+# * `"converges_3x"` — ILCBF with that model and W_f = W_Δf = 0: (a) converges to the true θ,
+#   (b) converges, but to a biased θ, (c) diverges.
+# * `"with_wf"` — the same with W_f = w0: (a) still diverges, (b) converges, θ_∞ biased towards 0,
+#   (c) converges to the true θ.
+# * `"with_wdf"` — the same with W_Δf = w0 (and W_f = 0): (a) still diverges, (b) converges to the
+#   true θ, (c) converges, θ_∞ biased towards 0.
+
+# %%
+def predictions():
+    """Your answers: a dict with the keys above."""
+    # TODO(student): replace with your predictions (a number or a letter per key).
+    ### BEGIN SOLUTION
+    return {"rho_3x": 1.27, "converges_3x": "c", "with_wf": "b", "with_wdf": "b"}
+    ### END SOLUTION
+
+
+# %% [markdown]
 # ## Run it: convergence, the weights, robustness to the nominal model
 
 # %%
+def _loop(m, d):
+    return ClosedLoop(mass_damper(m, d, TS), pid_lowpass(BANDWIDTH_HZ, M_TRUE, TS))
+
+
 def main():
     import matplotlib.pyplot as plt
 
@@ -264,25 +294,48 @@ def main():
     ax[1].grid(alpha=0.3)
     finish_figure(fig, "ex2_convergence")
 
+    # a model 3× too heavy: see what happens without and with W_f, W_Δf
+    _, _, nom3, _ = setup(m_nominal=3 * M_TRUE, d_nominal=D_TRUE)
+    Phi3 = filtered_basis(nom3, Psi)
+    w3 = np.trace(Phi3.T @ Phi3) / np.trace(Psi.T @ Psi)
+    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+    for label, (wf, wdf) in {"W_f = W_Δf = 0": (0.0, 0.0), "W_f = w0": (w3, 0.0), "W_Δf = w0": (0.0, w3)}.items():
+        _, machine, _, _ = setup(noise_std=1e-7, seed=2)
+        thetas, norms = run_ilcbf(machine, Phi3, Psi, 15, 1.0, wf, wdf)
+        print(f"nominal mass 3×, {label:14s}: ‖e‖₂ {norms[0]:.2e} → {norms[-1]:.2e} m, m̂_15 / m = "
+              f"{thetas[-1][1] / M_TRUE:.3f}")
+        ax[0].semilogy(np.arange(1, 16), norms, "o-", ms=3, label=label)
+        ax[1].plot(np.arange(16), thetas[:, 1] / M_TRUE, "o-", ms=3, label=label)
+    ax[0].set_xlabel("trial j")
+    ax[0].set_ylabel("‖e_j‖₂ [m]")
+    ax[0].set_title("nominal mass = 3 × true mass", fontsize=9)
+    ax[0].grid(alpha=0.3, which="both")
+    ax[0].legend(fontsize=8)
+    ax[1].set_xlabel("trial j")
+    ax[1].set_ylabel("m̂_j / m")
+    ax[1].grid(alpha=0.3)
+    finish_figure(fig, "ex2_divergence")
+
     # robustness: the true machine fixed, the nominal mass wrong by a factor
     _, machine0, _, _ = setup(noise_std=0.0)
     Phi_true = filtered_basis(machine0.closed_loop, Psi)
     e0 = machine0(np.zeros((Psi.shape[0], 1))).e[:, 0]
-    ratios = np.geomspace(0.2, 8.0, 40)
+    ratios = np.geomspace(0.5, 8.0, 40)
+    Phis = [filtered_basis(_loop(q * M_TRUE, D_TRUE), Psi) for q in ratios]
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    for wf in (0.0, 0.01 * w0, 0.1 * w0):
+    for wf, wdf, ls in ((0.0, 0.0, "-"), (0.1 * w0, 0.0, "-"), (w0, 0.0, "-"), (0.0, w0, "--"), (0.0, 10 * w0, "--")):
         rho, bias = [], []
-        for q in ratios:
-            Phi_q = filtered_basis(ClosedLoop(mass_damper(q * M_TRUE, D_TRUE, TS), pid_lowpass(100.0, 2.0, TS)), Psi)
-            rho.append(np.max(np.abs(np.linalg.eigvals(iteration_matrix(Phi_q, Phi_true, Psi, 1.0, wf)))))
-            bias.append(converged_theta(Phi_q, Phi_true, Psi, e0, 1.0, wf)[1] / M_TRUE - 1)
-        lab = "W_f = 0" if wf == 0 else f"W_f = {wf / w0:g}·w0"
-        ax[0].semilogx(ratios, rho, label=lab)
-        ax[1].semilogx(ratios, np.abs(bias) * 100, label=lab)
+        for Phi_q in Phis:
+            rho.append(np.max(np.abs(np.linalg.eigvals(iteration_matrix(Phi_q, Phi_true, Psi, 1.0, wf, wdf)))))
+            bias.append(converged_theta(Phi_q, Phi_true, Psi, e0, 1.0, wf, wdf)[1] / M_TRUE - 1)
+        lab = "W_f = W_Δf = 0" if wf == wdf == 0 else (f"W_f = {wf / w0:g}·w0" if wf else f"W_Δf = {wdf / w0:g}·w0")
+        ax[0].semilogx(ratios, rho, ls, label=lab)
+        ax[1].semilogx(ratios, np.abs(bias) * 100, ls, label=lab)
     for a in ax:
-        a.set_xticks([0.2, 0.5, 1, 2, 5], ["0.2", "0.5", "1", "2", "5"])
+        a.set_xticks([0.5, 1, 2, 3, 5, 8], ["0.5", "1", "2", "3", "5", "8"])
         a.xaxis.set_minor_formatter(plt.NullFormatter())
-    ax[0].axhline(1.0, color="k", ls="--", lw=1)
+    ax[0].axhline(1.0, color="k", ls=":", lw=1)
+    ax[0].text(0.55, 1.03, "diverges above", fontsize=8)
     ax[0].set_xlabel("nominal mass / true mass")
     ax[0].set_ylabel("ρ(A), convergence factor per trial")
     ax[0].legend(fontsize=8)
