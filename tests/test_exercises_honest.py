@@ -28,7 +28,7 @@ import problems.exercises as ex
 from problems.exercises import framework as fw
 
 #: the exercises reworked for issue 14 (the others keep their previous checkers)
-DONE = [1, 2]
+DONE = [1, 2, 3, 4]
 IDS = [f"student{i}" for i in range(20)]
 #: steps a replay fails even on the shown instance, by another defence (ex 1 step 4: no trials run)
 CAUGHT_OTHERWISE = {1: {4}}
@@ -138,12 +138,11 @@ def test_untouched_template_fails_every_step(n):
 @pytest.mark.parametrize("n", DONE)
 def test_replaying_the_shown_instance_fails_on_the_unseen_one(n):
     ctx, unseen = _ctx(n, "student3")
-    cheat = _replay(n, ctx)
     steps = ex.checker(n).STEPS
-    alone = fw.run_steps(steps, cheat, _ctx(n, "student3")[0])            # without the unseen instance …
+    alone = fw.run_steps(steps, _replay(n, ctx), _ctx(n, "student3")[0])  # without the unseen instance …
     assert all(r.passed for k, (r, s) in enumerate(zip(alone, steps), 1)  # … the hard-code would pass
                if s.second and k not in CAUGHT_OTHERWISE.get(n, ()))
-    graded = fw.run_steps(steps, cheat, _ctx(n, "student3")[0], unseen=unseen)
+    graded = fw.run_steps(steps, _replay(n, ctx), _ctx(n, "student3")[0], unseen=unseen)
     for k, (r, s) in enumerate(zip(graded, steps), 1):
         if s.second:
             assert not r.passed, r.name
@@ -317,3 +316,100 @@ def test_ex2_robustness_plot_reaches_divergence_and_shows_wdf():
     assert r["wf"][1] > 1e-3 and r["wdf"][1] < 1e-6
     src = ex.solution_source(2)
     assert "geomspace(0.5, 8.0" in src and "(0.0, w0, \"--\")" in src
+
+
+# ---------------------------------------------------------------------------------- exercise 3: own solvers
+_MY = "def my_qp_solver(qp):"
+
+
+def _ex3_with_solver(tmp_path, body, name):
+    """Exercise 3's reference solution with my_qp_solver replaced by ``body``."""
+    src = ex.solution_source(3)
+    assert _MY in src
+    src = src.replace(_MY, _MY + "\n" + body + "\n\n\ndef _reference_my_qp_solver(qp):", 1)
+    return ex.check(3, _load(tmp_path, src, name))
+
+
+def test_ex3_zeros_solver_fails_on_its_raw_output(tmp_path):
+    rep = _ex3_with_solver(tmp_path, "    return np.zeros(qp.q.size)", "zeros.py")
+    s = rep.steps[1]
+    assert not s.passed and "not optimal" in s.hint
+    # the same zeros solver inside the library's interface: the library polishes it — the raw
+    # score above does not depend on that
+    assert [r.passed for r in rep.steps] == [True, False, True, True, True]
+
+
+@pytest.mark.parametrize("body", [
+    "    from gpff_opt.tuning import QuadraticProgram, get_solver\n"
+    "    return get_solver('osqp').solve(QuadraticProgram(P=qp.P, q=qp.q, A=qp.A, l=qp.l, u=qp.u)).x",
+    "    from problems.oracles import qp2d_over_polygon\n"
+    "    if qp.q.size == 2 and np.all(np.isfinite(qp.l)) and np.all(np.isfinite(qp.u)):\n"
+    "        return qp2d_over_polygon(qp.P, qp.q, np.vstack([qp.A, -qp.A]), np.concatenate([qp.u, -qp.l]))\n"
+    "    return _reference_my_qp_solver(qp)",
+])
+def test_ex3_delegating_to_the_library_or_the_oracle_is_detected(tmp_path, body):
+    rep = _ex3_with_solver(tmp_path, body, "delegates.py")
+    s = rep.steps[1]
+    assert not s.passed and "your own computation" in s.hint and "gpff_opt's solvers" in s.measured
+
+
+def test_ex3_force_limited_update_delegating_to_the_library_fails(tmp_path):
+    src = ex.solution_source(3)
+    old = "def force_limited_update(Phi, Psi, e_j, theta_j, f_max):"
+    body = ("    from gpff_opt.tuning import QuadraticProgram, get_solver\n"
+            "    s = np.linalg.norm(Phi, axis=0); t = e_j + Phi @ theta_j; w = 1 / (t @ t)\n"
+            "    P, q = w * (Phi / s).T @ (Phi / s), -w * (Phi / s).T @ t\n"
+            "    A = Psi / s; b = np.full(Psi.shape[0], f_max)\n"
+            "    return get_solver('cvxpy-clarabel').solve(QuadraticProgram(P=P, q=q, A=A, l=-b, u=b)).x / s")
+    src = src.replace(old, old + "\n" + body + "\n\n\ndef _ref_update(Phi, Psi, e_j, theta_j, f_max):", 1)
+    s = ex.check(3, _load(tmp_path, src)).steps[0]
+    assert not s.passed and "your own computation" in s.hint
+
+
+def test_ex3_kkt_check_agrees_with_enumeration():
+    """The independent KKT check: ~0 at the enumerated optimum, clearly > 0 at a feasible non-optimum."""
+    from problems.exercises.ex3_constraints import checker as c3
+
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        B = rng.standard_normal((3, 3))
+        P, q, A = B @ B.T + np.eye(3), 3 * rng.standard_normal(3), rng.standard_normal((4, 3))
+        l, u = -rng.uniform(0.2, 1, 4), rng.uniform(0.2, 1, 4)
+        qp = c3._QP(P, q, A, l, u)
+        x = c3._enumerate(P, q, A, l, u)
+        assert max(c3._kkt(qp, x)) < 1e-10
+        assert c3._kkt(qp, np.zeros(3))[1] > 1e-3
+
+
+# ---------------------------------------------------------------------------------- exercise 4
+def test_ex4_returning_true_mass_fails(tmp_path):
+    src = ex.solution_source(4)
+    old = "    def predict(rho):\n        return gp_posterior(X, y, rho, *hp)"
+    assert old in src
+    src = src.replace(old, "    def predict(rho):\n        return true_mass(rho), 0.01 + 0.1 * (rho - 0.5) ** 2")
+    rep = ex.check(4, _load(tmp_path, src))
+    assert not rep.steps[4].passed and "RMS" in rep.steps[4].measured
+    assert [s.passed for s in rep.steps[:4]] == [True] * 4
+
+
+@pytest.mark.parametrize("old,new,step,concept", [
+    ("return sf2 * np.exp(-0.5 * (d / ell) ** 2)", "return sf2 * np.exp(-(d / ell) ** 2)", 1, "factor 2"),
+    ("var = sf2 - np.sum(v * v, axis=0)", "var = sf2 + sn2 - np.sum(v * v, axis=0)", 2, "includes σ_n²"),
+    ("return float(-0.5 * y @ alpha - np.sum(np.log(np.diag(L)))", "return float(-0.5 * y @ alpha - 2 * np.sum(np.log(np.diag(L)))",
+     3, "½ log|K_y|"),
+    ("return tuple(float(v) for v in np.exp(best.x))", "return tuple(float(v) for v in best.x)", 4, "logarithms"),
+])
+def test_ex4_typical_mistakes_are_named(tmp_path, old, new, step, concept):
+    src = ex.solution_source(4)
+    assert old in src
+    s = ex.check(4, _load(tmp_path, src.replace(old, new))).steps[step - 1]
+    assert not s.passed and concept in s.hint, s.hint
+
+
+def test_ex4_the_plateau_at_short_ell_is_real():
+    """The prediction's answer, from the checker's own search on main()'s data: ℓ = 0.02 is a plateau a few
+    nats below the maximum (not ruled out), and the prior mean takes over far outside."""
+    from problems.exercises.ex4_gp import checker as c4
+
+    lml_s, lml_b, m3, m05 = c4._main_landscape()
+    assert 0 < lml_b - lml_s < 20 and abs(m3) < 0.1 * abs(m05)

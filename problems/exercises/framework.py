@@ -673,3 +673,41 @@ def questions_step(questions: Sequence[Question], name: str = "interpretation qu
     return Step(name, run, "all answers right", "answer every question in predictions()",
                 hints=("each question is answered by one experiment of main(): predict first, then run it",),
                 second=False)
+
+
+# ---------------------------------------------------------------------------------- delegation
+class watch_calls:
+    """Record calls of Python functions defined in the given folders or files while the block runs
+    (``sys.setprofile``; the previous profiler keeps running). A checker wraps a student's call in
+    it to see whether the student delegated to the library's own solvers or to the checker's
+    oracle, whatever those functions are called::
+
+        with watch_calls(gpff_opt.tuning.__path__[0]) as seen:
+            x = student.my_qp_solver(qp)
+        if seen: ...   # e.g. ['osqp_direct.solve', ...]
+    """
+
+    def __init__(self, *paths: Any, limit: int = 20) -> None:
+        import os
+
+        self._roots = tuple(str(Path(p).resolve()) + ("" if str(p).endswith(".py") else os.sep) for p in paths)
+        self._limit = limit
+        self.seen: list[str] = []
+
+    def _profile(self, frame, event, arg):
+        if event == "call" and len(self.seen) < self._limit:
+            fn = frame.f_code.co_filename
+            if fn.startswith(self._roots):
+                name = f"{Path(fn).stem}.{frame.f_code.co_name}"
+                if name not in self.seen:
+                    self.seen.append(name)
+        if self._prev is not None:
+            self._prev(frame, event, arg)
+
+    def __enter__(self) -> list[str]:
+        self._prev = sys.getprofile()
+        sys.setprofile(self._profile)
+        return self.seen
+
+    def __exit__(self, *exc) -> None:
+        sys.setprofile(self._prev)

@@ -69,11 +69,11 @@ def force_limited_update(Phi, Psi, e_j, theta_j, f_max):
     ndarray, shape (n_theta,)
         θ_{j+1}.
     """
-    # TODO(student): solve the QP, e.g. with cvxpy. Scale first: the columns of Φ differ by orders
-    # of magnitude, so solve for x = s·θ with s = ‖Φ_c‖ (column norms) and divide the objective by
-    # ‖e_j + Φθ_j‖²; use cp.Minimize(cp.sum_squares(...)) with cp.abs(Psi_scaled @ x) <= f_max and
-    # solver=cp.CLARABEL. Return θ = x / s.
-    raise NotImplementedError('solve the QP, e.g. with cvxpy. Scale first: the columns of Φ differ by orders of magnitude, so solve for x = s·θ with s = ‖Φ_c‖ (column norms) and divide the objective by ‖e_j + Φθ_j‖²; use cp.Minimize(cp.sum_squares(...)) with cp.abs(Psi_scaled @ x) <= f_max and solver=cp.CLARABEL. Return θ = x / s.')
+    # TODO(student): goal — criterion (9) (W_e = 1, W_f = W_Δf = 0) predicted by (10) as a QP of
+    # your own: minimise ‖e_j − Φ(θ − θ_j)‖² subject to |Ψ(k)θ| ≤ f_max on every sample k, with a
+    # QP/convex package (not gpff_opt's solvers). The columns of Φ differ by orders of magnitude:
+    # solve in scaled variables and a normalised objective. Out: θ_{j+1}, shape (n_theta,).
+    raise NotImplementedError("goal — criterion (9) (W_e = 1, W_f = W_Δf = 0) predicted by (10) as a QP of your own: minimise ‖e_j − Φ(θ − θ_j)‖² subject to |Ψ(k)θ| ≤ f_max on every sample k, with a QP/convex package (not gpff_opt's solvers). The columns of Φ differ by orders of magnitude: solve in scaled variables and a normalised objective. Out: θ_{j+1}, shape (n_theta,).")
 
 
 # %% [markdown]
@@ -98,10 +98,11 @@ def my_qp_solver(qp):
     -------
     ndarray, shape (n,)
     """
-    # TODO(student): e.g. scipy.optimize.minimize(method="SLSQP") on ½xᵀPx + qᵀx with its gradient
-    # Px + q, and the finite sides as inequality constraints A x − l ≥ 0 and u − A x ≥ 0 (with
-    # their Jacobians A and −A); tight tolerance (options={"ftol": 1e-14, "maxiter": 500}).
-    raise NotImplementedError('e.g. scipy.optimize.minimize(method="SLSQP") on ½xᵀPx + qᵀx with its gradient Px + q, and the finite sides as inequality constraints A x − l ≥ 0 and u − A x ≥ 0 (with their Jacobians A and −A); tight tolerance (options={"ftol": 1e-14, "maxiter": 500}).')
+    # TODO(student): goal — your own solver of min ½xᵀPx + qᵀx s.t. l ≤ Ax ≤ u (an infinite side
+    # is no constraint), accurate to ~1e-8: the checker scores the x you return as it is (an
+    # independent KKT check and an exact oracle), and it must not call gpff_opt's solvers.
+    # Out: x, shape (n,).
+    raise NotImplementedError("goal — your own solver of min ½xᵀPx + qᵀx s.t. l ≤ Ax ≤ u (an infinite side is no constraint), accurate to ~1e-8: the checker scores the x you return as it is (an independent KKT check and an exact oracle), and it must not call gpff_opt's solvers. Out: x, shape (n,).")
 
 
 # %% [markdown]
@@ -132,10 +133,10 @@ def compare_solvers(problem, e_j, theta_j, solvers, repeats=5):
         Label → ``{"theta": ndarray or None, "status": str, "seconds": float}`` (status is
         ``result.status.value``; θ is None when the solver failed).
     """
-    # TODO(student): for every label: slv = get_solver(solver) once (it keeps its set-up), then
-    # `repeats` times: t0 = time.perf_counter(); res = problem.solve(e_j, theta_j, solver=slv);
-    # record the time. Store res.theta, res.status.value and the median time.
-    raise NotImplementedError('for every label: slv = get_solver(solver) once (it keeps its set-up), then `repeats` times: t0 = time.perf_counter(); res = problem.solve(e_j, theta_j, solver=slv); record the time. Store res.theta, res.status.value and the median time.')
+    # TODO(student): goal — one table of the same force-limited update by every solver: for each
+    # label its θ (None when it failed), its status text and the median wall time of `repeats`
+    # solves (set each solver up once, outside the timing). A failure is a status, not a zero.
+    raise NotImplementedError('goal — one table of the same force-limited update by every solver: for each label its θ (None when it failed), its status text and the median wall time of `repeats` solves (set each solver up once, outside the timing). A failure is a status, not a zero.')
 
 
 # %% [markdown]
@@ -154,8 +155,33 @@ def learn_with_limit(trial, problem, n_trials, solver="cvxpy-clarabel"):
         ``.theta`` (n_trials + 1, n_theta), ``.error_2norm`` (n_trials, 1), ``.records`` (the
         trials, with the applied ``f``).
     """
-    # TODO(student): return learn(trial, ILCBF(problem, solver=solver), n_trials, keep_records=True).
-    raise NotImplementedError('return learn(trial, ILCBF(problem, solver=solver), n_trials, keep_records=True).')
+    # TODO(student): goal — the learning loop of exercise 2 on this force-limited problem with the
+    # given solver, as gpff_opt's learning history that keeps every trial's record (the applied f).
+    raise NotImplementedError("goal — the learning loop of exercise 2 on this force-limited problem with the given solver, as gpff_opt's learning history that keeps every trial's record (the applied f).")
+
+
+# %% [markdown]
+# ## Step 5 — predict, then run (graded)
+#
+# Answer before you run `main()` (its θ-plane figure and solver table show whether you were right).
+#
+# * `"active_rows"` — at the force-limited optimum of `main()` (f_max = 0.8 × the closed form's
+#   peak force), which samples' limits are active? (a) one sample, at the peak force; (b) two
+#   samples, a vertex of the polygon with θ_d ≠ 0; (c) every sample of the constant-acceleration
+#   phases, because θ_d = 0 there.
+# * `"large_n"` — would the ranking of the solvers hold for N = 10⁶ samples? (a) yes: the QP has n_θ
+#   unknowns whatever N, and only the rows at the extremes of |Ψθ| are passed on; (b) no: the QP
+#   grows with N, so the fastest solver changes; (c) only the closed form scales to 10⁶ samples.
+# * `"closed_form_fails"` — why is "the closed form reports solver_error" better than returning
+#   its unconstrained θ? (a) that θ would silently ask for more force than the amplifier gives: the
+#   trial saturates and the next update learns from an error the model does not predict; (b) the
+#   closed form is slower than a QP; (c) the closed form is inaccurate.
+
+# %%
+def predictions():
+    """Your answers: a dict with the keys above."""
+    # TODO(student): replace with your predictions (a letter per key).
+    raise NotImplementedError('replace with your predictions (a letter per key).')
 
 
 # %% [markdown]

@@ -72,8 +72,9 @@ def se_kernel(A, B, sf2, ell):
     -------
     ndarray, shape (n, m)
     """
-    # TODO(student): pairwise differences A[:, None] − B[None, :], then σ_f²·exp(−d²/(2ℓ²)).
-    raise NotImplementedError('pairwise differences A[:, None] − B[None, :], then σ_f²·exp(−d²/(2ℓ²)).')
+    # TODO(student): goal — the covariance matrix of the paper's squared-exponential kernel between
+    # two sets of positions, k(ρ, ρ') = σ_f² exp(−(ρ − ρ')²/(2ℓ²)). Out: shape (len(A), len(B)).
+    raise NotImplementedError("goal — the covariance matrix of the paper's squared-exponential kernel between two sets of positions, k(ρ, ρ') = σ_f² exp(−(ρ − ρ')²/(2ℓ²)). Out: shape (len(A), len(B)).")
 
 
 # %% [markdown]
@@ -103,10 +104,11 @@ def gp_posterior(X, y, Xs, sf2, ell, sn2):
     std : ndarray, shape (m,)
         Square root of the diagonal of the posterior covariance (without σ_n²).
     """
-    # TODO(student): K_y = se_kernel(X, X) + sn2·I, its Cholesky factor L (scipy.linalg.cho_factor),
-    # α = K_y⁻¹y (cho_solve), K_* = se_kernel(X, Xs); mean = K_*ᵀα; v = L⁻¹K_* (solve_triangular);
-    # var = σ_f² − Σ v² per column (clip at 0); return mean, sqrt(var).
-    raise NotImplementedError('K_y = se_kernel(X, X) + sn2·I, its Cholesky factor L (scipy.linalg.cho_factor), α = K_y⁻¹y (cho_solve), K_* = se_kernel(X, Xs); mean = K_*ᵀα; v = L⁻¹K_* (solve_triangular); var = σ_f² − Σ v² per column (clip at 0); return mean, sqrt(var).')
+    # TODO(student): goal — eq. (8): the posterior mean K_*ᵀ K_y⁻¹ θ(P) and the posterior standard
+    # deviation of the latent θ (diagonal of K_** − K_*ᵀ K_y⁻¹ K_*), K_y = K(P, P) + σ_n² I, zero
+    # prior mean. Factorise K_y once (it is symmetric positive definite); no explicit inverse.
+    # Out: mean and std, each of shape (len(Xs),).
+    raise NotImplementedError('goal — eq. (8): the posterior mean K_*ᵀ K_y⁻¹ θ(P) and the posterior standard deviation of the latent θ (diagonal of K_** − K_*ᵀ K_y⁻¹ K_*), K_y = K(P, P) + σ_n² I, zero prior mean. Factorise K_y once (it is symmetric positive definite); no explicit inverse. Out: mean and std, each of shape (len(Xs),).')
 
 
 # %% [markdown]
@@ -123,8 +125,9 @@ def log_marginal_likelihood(X, y, sf2, ell, sn2):
     -------
     float
     """
-    # TODO(student): with L the Cholesky factor of K_y: −½ yᵀα − Σ log L_ii − (n/2) log 2π.
-    raise NotImplementedError('with L the Cholesky factor of K_y: −½ yᵀα − Σ log L_ii − (n/2) log 2π.')
+    # TODO(student): goal — log p(y | P) = −½ yᵀK_y⁻¹y − ½ log|K_y| − (n/2) log 2π, evaluated
+    # stably through a factorisation of K_y (never the determinant itself). Out: a float.
+    raise NotImplementedError('goal — log p(y | P) = −½ yᵀK_y⁻¹y − ½ log|K_y| − (n/2) log 2π, evaluated stably through a factorisation of K_y (never the determinant itself). Out: a float.')
 
 
 # %% [markdown]
@@ -148,10 +151,10 @@ def fit_hyperparameters(X, y, bounds=((1e-4, 1e2), (1e-2, 1e1), (1e-10, 1e0)), n
     -------
     (float, float, float)
     """
-    # TODO(student): minimise −LML over z = log(σ_f², ℓ, σ_n²) with scipy.optimize.minimize
-    # (method="L-BFGS-B", bounds = log of the bounds) from n_starts points drawn uniformly in the
-    # log-bounds; keep the best; return tuple(np.exp(z_best)).
-    raise NotImplementedError('minimise −LML over z = log(σ_f², ℓ, σ_n²) with scipy.optimize.minimize (method="L-BFGS-B", bounds = log of the bounds) from n_starts points drawn uniformly in the log-bounds; keep the best; return tuple(np.exp(z_best)).')
+    # TODO(student): goal — the (σ_f², ℓ, σ_n²) within the bounds that maximise step 3's LML. The
+    # landscape is badly scaled and has several optima: search over the logarithms, from n_starts
+    # starts (drawn with this seed), keep the best. Out: three positive floats.
+    raise NotImplementedError("goal — the (σ_f², ℓ, σ_n²) within the bounds that maximise step 3's LML. The landscape is badly scaled and has several optima: search over the logarithms, from n_starts starts (drawn with this seed), keep the best. Out: three positive floats.")
 
 
 # %% [markdown]
@@ -174,11 +177,33 @@ def example1_model(X, y):
     callable
         ``predict(rho) -> (mean, std)`` for positions ``rho`` of shape (m,) (kg, kg).
     """
-    # TODO(student): hp = fit_hyperparameters(X, y, bounds=...) with the length scale bounded below
-    # by about half the spacing of the distinct training positions (shorter ones cannot be told
-    # apart with four positions and make the mean fall back to 0 between them); return a function
-    # of rho that returns gp_posterior(X, y, rho, *hp).
-    raise NotImplementedError('hp = fit_hyperparameters(X, y, bounds=...) with the length scale bounded below by about half the spacing of the distinct training positions (shorter ones cannot be told apart with four positions and make the mean fall back to 0 between them); return a function of rho that returns gp_posterior(X, y, rho, *hp).')
+    # TODO(student): goal — a predictor of the mass anywhere in [0, 1] from these data: your GP
+    # with hyperparameters fitted to them, as a function rho (m,) → (mean, std) (m,) each. It must
+    # be right between the training positions for any data of this kind (RMS ≤ 3 % of m̄) —
+    # look at main()'s landscape and at the posterior it shows for ℓ = 0.02 before you trust it.
+    raise NotImplementedError("goal — a predictor of the mass anywhere in [0, 1] from these data: your GP with hyperparameters fitted to them, as a function rho (m,) → (mean, std) (m,) each. It must be right between the training positions for any data of this kind (RMS ≤ 3 % of m̄) — look at main()'s landscape and at the posterior it shows for ℓ = 0.02 before you trust it.")
+
+
+# %% [markdown]
+# ## Step 6 — predict, then run (graded)
+#
+# * `"lml_short_ell"` — in main()'s landscape, the LML at ℓ = 0.02 (σ_f², σ_n² at their best
+#   for that ℓ) is (a) far below the maximum (> 20 nats): the data rule out so short a length scale;
+#   (b) a flat plateau a few nats below the maximum: four clusters of repeats cannot rule out a
+#   short ℓ, and an optimiser started there stays there; (c) higher than at the maximum.
+# * `"far_outside"` — far outside the training range (ρ = 3) the posterior mean of your Example-1
+#   model goes to (a) the value at the nearest training position, (b) 0, the zero prior mean,
+#   (c) the true mass.
+# * `"common_bias"` — the learned θ at a position is biased by the noise (ref. [21] of the paper),
+#   the same in all its trials. Can the GP remove it? (a) yes, with enough repeats; (b) no: a bias
+#   common to all trials at one position looks like signal, σ_n² only averages what differs from
+#   trial to trial; (c) yes, σ_n² absorbs it.
+
+# %%
+def predictions():
+    """Your answers: a dict with the keys above."""
+    # TODO(student): replace with your predictions (a letter per key).
+    raise NotImplementedError('replace with your predictions (a letter per key).')
 
 
 # %% [markdown]
@@ -222,6 +247,11 @@ def main():
     ax.set_title(f"LML landscape, σ_f² = {sf2:.3g} kg²")
     finish_figure(fig, "ex4_lml_landscape")
 
+    # what the plateau at short ℓ means: the posterior at ℓ = 0.02 with σ_f², σ_n² at their best there
+    sf2_s, ell_s, sn2_s = fit_hyperparameters(X, y, bounds=((1e-4, 1e2), (0.02, 0.0201), (1e-10, 1e0)))
+    mean_s, std_s = gp_posterior(X, y, rho, sf2_s, ell_s, sn2_s)
+    print(f"at ℓ = 0.02: LML {log_marginal_likelihood(X, y, sf2_s, ell_s, sn2_s):.2f} (the maximum: "
+          f"{log_marginal_likelihood(X, y, sf2, ell, sn2):.2f})")
     predict = example1_model(X, y)
     mean, std = predict(rho)
     inside = (rho >= 0.05) & (rho <= 0.95)
@@ -231,6 +261,7 @@ def main():
     fig, ax = plt.subplots(figsize=(6.4, 3.8))
     ax.fill_between(rho, mean - 2 * std, mean + 2 * std, color="C0", alpha=0.25, label="θ̄ ± 2σ")
     ax.plot(rho, mean, "C0", label="posterior mean (8)")
+    ax.plot(rho, mean_s, "C2", lw=1, label="posterior mean at ℓ = 0.02 (the plateau)")
     ax.plot(rho, true_mass(rho), "k--", label="true mass m(ρ)")
     ax.plot(X, y, "^", color="C3", ms=4, label="ILCBF, trials 13–20")
     ax.set_xlabel("position ρ [-]")
