@@ -295,26 +295,35 @@ def test_exercise6_start_writes_the_students_own_machine(tmp_path):
     from gpff_opt.io import load_trials
     from problems.exercises.ex6_diagnosis import machine as mc
 
-    files = ex.start(6, tmp_path, extra={"student_id": "alice"})
+    files = ex.start(6, tmp_path, extra={"student_id": "alice", "secret": "s3cret"})
     names = sorted(p.name for p in files)
     assert names == ["exercise6.ipynb", "exercise6.md", "exercise6.py", "measured6.npz", "nominal6.json"]
     src = (tmp_path / "exercise6.py").read_text()
     assert "STUDENT_ID = 'alice'" in src and 'STUDENT_ID = "anonymous"' not in src
-    nominal, trials, truth = mc.hidden_machine("alice")
+    # with the secret the data are the machine the lecturer's check grades (its shown instance) …
+    seed = mc.seed_for("alice", "s3cret")
+    assert seed == fw.seeds_for(6, "alice", "s3cret")[0]
+    nominal, trials, truth = mc.hidden_machine(seed)
     loaded = load_trials(tmp_path / "measured6.npz").records
     assert len(loaded) == len(trials) == 24
     assert all(np.array_equal(a.e, b.e) and np.array_equal(a.f, b.f) for a, b in zip(loaded, trials))
-    # the truth depends on the id and on the lecturer's secret, and is printed nowhere by the checker
-    t_anon = mc.hidden_machine("anonymous")[2].effects[0]
-    t_secret = mc.hidden_machine("alice", "s3cret")[2].effects[0]
+    # … without it, practice data of a random machine that is recorded nowhere
+    with pytest.raises(ValueError, match="secret"):
+        mc.seed_for("alice", "")
+    ex.start(6, tmp_path / "p1", extra={"student_id": "alice"})
+    ex.start(6, tmp_path / "p2", extra={"student_id": "alice"})
+    e1 = load_trials(tmp_path / "p1" / "measured6.npz").records[0].e
+    e2 = load_trials(tmp_path / "p2" / "measured6.npz").records[0].e
+    assert not np.array_equal(e1, e2)
+    # the truth is printed nowhere by the checker (the untouched template: every step fails)
     te = truth.effects[0]
-    assert te.to_dict() != t_anon.to_dict() and te.to_dict() != t_secret.to_dict()
-    rep = ex.check(6, tmp_path / "exercise6.py")
+    rep = ex.check(6, tmp_path / "exercise6.py", extra={"secret": "s3cret"})
     assert rep.n_passed == 0 and len(rep.steps) == len(ex.checker(6).STEPS)
     values = [f"{v:.4g}" for v in te.parameters.values()]
     for s in rep.steps:
-        text = s.measured + s.target + s.hint
+        text = s.measured + s.target + s.hint + s.lecturer
         assert te.name not in text and not any(v in text for v in values)
+        assert mc.EFFECTS[te.name][0] not in text                     # nor its key parameter's name
 
 
 def test_exercise6_noise_floor_without_the_repeat_correction_fails(tmp_path):
@@ -323,7 +332,7 @@ def test_exercise6_noise_floor_without_the_repeat_correction_fails(tmp_path):
     p.write_text(src, encoding="utf-8")
     res = fw.run_steps(ex.checker(6).STEPS[:3], fw.load_student(p), fw.Context(seed=1, path=str(p)))
     assert res[0].passed and not res[1].passed and "√(k/(k−1))" in res[1].hint
-    rel = float(re.search(r"relative difference ([0-9.e+-]+)", res[1].measured).group(1))
+    rel = float(re.search(r"relative difference to the checker.s ([0-9.e+-]+)", res[1].measured).group(1))
     assert abs(rel - (1 - 1 / np.sqrt(2))) < 5e-3                # the missing factor √2 (printed to 2 digits)
 
 

@@ -28,7 +28,7 @@ import problems.exercises as ex
 from problems.exercises import framework as fw
 
 #: the exercises reworked for issue 14 (the others keep their previous checkers)
-DONE = [1, 2, 3, 4]
+DONE = [1, 2, 3, 4, 5]
 IDS = [f"student{i}" for i in range(20)]
 #: steps a replay fails even on the shown instance, by another defence (ex 1 step 4: no trials run)
 CAUGHT_OTHERWISE = {1: {4}}
@@ -118,9 +118,18 @@ def _gaps(n):
 
 
 # ---------------------------------------------------------------------------------- (a), (b)
+#: exercises whose check costs ≥ 5 s of CPU (wire-bonder simulations, diagnoses): by default only their
+#: first ids run here; ``GPFF_EXERCISE_ALL_IDS=1`` runs all 20 (measured for the report, see
+#: benchmarks/README.md)
+SLOW = {5: 3, 6: 3}
+
+
 @pytest.mark.parametrize("n", DONE)
 def test_reference_solution_passes_for_20_student_ids(n):
-    for sid in IDS:
+    import os
+
+    ids = IDS if os.environ.get("GPFF_EXERCISE_ALL_IDS") else IDS[: SLOW.get(n, len(IDS))]
+    for sid in ids:
         rep = ex.check(n, ex.solution_path(n), extra={"student_id": sid})
         assert rep.passed, (sid, [(s.name, s.measured) for s in rep.steps if not s.passed])
         assert rep.student_id == sid and rep.seed == fw.seeds_for(n, sid, "")[0]
@@ -413,3 +422,50 @@ def test_ex4_the_plateau_at_short_ell_is_real():
 
     lml_s, lml_b, m3, m05 = c4._main_landscape()
     assert 0 < lml_b - lml_s < 20 and abs(m3) < 0.1 * abs(m05)
+
+
+# ---------------------------------------------------------------------------------- exercise 5
+def test_ex5_centre_like_truth_only_for_the_lecturer(tmp_path):
+    """The crossings of the checker's machine are a hidden target: in no message, in the lecturer's field."""
+    from problems.exercises.ex5_wire_bonder import checker as c5
+
+    src = ex.solution_source(5).replace("    return {\"centre_like_tests\"", "    return {\"centre_like_tests\"")
+    ctx, _ = _ctx(5)
+    student = fw.load_student(ex.solution_path(5))
+    oc = c5.step_centre_like(student, ctx)
+    assert oc.passed and "truth" in oc.lecturer
+    truth_mm = oc.lecturer.split("truth ")[1].split(" mm")[0]
+    assert truth_mm not in oc.measured + oc.target + oc.hint and "pitch" not in oc.measured
+
+
+def test_ex5_default_centre_like_positions_are_the_four_crossings():
+    """The prediction's answer by the checker's own root search on the default machine (24 mm pitch)."""
+    from problems.exercises.ex5_wire_bonder import checker as c5
+
+    cr, _ = c5._default_crossings()
+    assert np.allclose(np.sort(cr) / 1e-3, [-24, -16, 8, 24], atol=0.05)
+    assert c5._centre_like_tests(None) == "a"
+
+
+# ---------------------------------------------------------------------------------- exercise 6 (loopholes closed;
+# the student-run diagnosis of issue 14 is not built yet)
+def test_ex6_truth_without_the_secret_fails_the_lecturers_check():
+    """A student who reads the truth of the machine any public code can regenerate (no secret) and answers
+    with it fails the lecturer's check, whose machines are drawn with the secret."""
+    from problems.exercises.ex6_diagnosis import machine as mc
+
+    with pytest.raises(ValueError, match="secret"):
+        mc.seed_for("bob", "")
+    cheat = types.ModuleType("ex6_cheat")
+
+    def identify(model, trials):
+        _, _, truth = mc.hidden_machine(fw.seeds_for(6, "bob", "")[0])      # the public, secret-less machine
+        e = truth.effects[0]
+        return {"effect": e.name, "parameters": dict(e.parameters), "model": truth.model, "verdict": "explained"}
+
+    cheat.identify = identify
+    ctx, _ = _ctx(6, "bob", secret="the-lecturers-secret")
+    res = fw.run_steps([ex.checker(6).STEPS[3]], cheat, ctx)[0]
+    assert not res.passed and "do not match" in res.measured
+    for text in (res.measured, res.target, res.hint):
+        assert not any(name in text for name in mc.EFFECTS)                # the class is never named

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 
+from functools import lru_cache
+
 import numpy as np
 
 from gpff_opt.feedforward import PositionDependentFeedforward
@@ -17,7 +19,7 @@ from gpff_opt.gp import ConstantKernel, SquaredExponential
 from gpff_opt.tuning import ILCBF, ILCBFProblem, filter_basis, learn
 from problems import wire_bonder as wb
 
-from ..framework import Outcome, Step, as_array, call, rel_diff
+from ..framework import Outcome, Question, Step, as_array, call, questions_step, rel_diff
 
 MM = 1e-3
 
@@ -156,8 +158,8 @@ def step_fit(student, ctx):
     return Outcome(ok, f"largest error of θ̄2 over ρ1: {100 * err:.1f} % of the θ2 ripple; of θ̄1: {100 * err1:.1f} % "
                        f"(pitch {cfg.magnet_pitch / MM:.2f} mm)",
                    "θ̄2 within 10 % and θ̄1 within 25 % of the ripple of the best θ of the true machine",
-                   hint="the length scale must be able to follow the ripple: initial value ~pitch/3, lower bound "
-                        "~pitch/8 (a length scale of the whole range smooths the ripple away); mean='constant'")
+                   hint="the GP smooths the ripple away: its length scale must be able to follow one magnet pitch "
+                        "(initial value and lower bound tied to the pitch), and the prior mean is not zero")
 
 
 def step_compare(student, ctx):
@@ -196,8 +198,8 @@ def step_compare(student, ctx):
                                  f"{c_over_gp:.2f} where the ripple differs most from the centre, GP/local ≤ "
                                  f"{gp_over_local:.3f}",
                    f"≤ {tol:g} (noise-free machine, 2 test positions, local ILCBF 8 trials, mean of θ over trials 4–8)",
-                   hint="local θ = mean of theta_of_trials(*window); evaluate every method with machine.at([ρ1, 0.0]) "
-                        "and problem.psi.force(θ); average error_2norm() over n_eval trials")
+                   hint="each method's θ is evaluated on the machine at (ρ1, 0) with the problem's basis, averaged over "
+                        "n_eval trials; the local θ is the mean over the trial window of ILCBF at that position")
 
 
 def step_centre_like(student, ctx):
@@ -216,34 +218,105 @@ def step_centre_like(student, ctx):
     inner = truth[(truth > lo + 1.5 * MM) & (truth < hi - 1.5 * MM)]
     tol = 1.0 * MM
     missed = [t for t in inner if got.size == 0 or np.min(np.abs(got - t)) > tol]
-    wrong = [g for g in got if truth.size == 0 or np.min(np.abs(truth - g)) > tol]
+    # a position counts as centre-like if it is within 1 mm of a true crossing, or if the true θ2 there is
+    # within 3 % of the ripple of θ2(0) (a crossing just beyond the range's end, seen by the GP at the end)
+    d_got = (_theta_eff(got, cfg)[:, 1] - wb.effective_theta([0.0, 0.0], cfg)[1]) if got.size else np.zeros(0)
+    wrong = [g for g, dg in zip(got, d_got)
+             if (truth.size == 0 or np.min(np.abs(truth - g)) > tol) and abs(dg) > 0.03 * np.ptp(d)]
     ok = not missed and not wrong
     hint = ""
     if missed:
         hint = "some crossings are missing: use a fine grid over the whole range and every sign change"
     elif wrong:
         hint = "some positions are not crossings of θ̄2(ρ) − θ̄2(0): did you drop the centre itself?"
-    return Outcome(ok, f"yours: {np.round(np.sort(got) / MM, 2).tolist()} mm",
-                   f"the crossings of θ2_eff(ρ1) − θ2_eff(0) of the true machine: {np.round(truth / MM, 2).tolist()} mm "
-                   f"(pitch {cfg.magnet_pitch / MM:.2f} mm), each within 1 mm", hint=hint)
+    return Outcome(ok, f"{got.size} positions; {len(missed)} crossing(s) of the true machine missed, {len(wrong)} "
+                       "position(s) that are none",
+                   "the crossings of θ2_eff(ρ1) − θ2_eff(0) of the true machine, each within 1 mm", hint=hint,
+                   lecturer=f"student {np.round(np.sort(got) / MM, 2).tolist()} mm; truth "
+                            f"{np.round(truth / MM, 2).tolist()} mm (pitch {cfg.magnet_pitch / MM:.2f} mm)")
 
+
+@lru_cache(maxsize=1)
+def _default_crossings():
+    """Centre-like positions of the exercise's own machine (the default configuration): the sign
+    changes of θ2_eff(ρ1) − θ2_eff(0) on a grid offset from the round millimetres, |ρ1| > 1 mm."""
+    cfg = wb.WireBonderConfig()
+    grid = np.linspace(-29.987 * MM, 29.987 * MM, 241)
+    d = _theta_eff(grid, cfg)[:, 1] - wb.effective_theta([0.0, 0.0], cfg)[1]
+    i = np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)
+    cr = grid[i] - d[i] * (grid[i + 1] - grid[i]) / (d[i + 1] - d[i])
+    return cr[np.abs(cr) > 1 * MM], np.ptp(d)
+
+
+def _centre_like_tests(ctx):
+    cfg = wb.WireBonderConfig()
+    _, ptp = _default_crossings()
+    t0 = wb.effective_theta([0.0, 0.0], cfg)[1]
+    tests = np.array([-24.0, -5.0, 3.0, 15.0, 24.0, 29.0])
+    alike = {float(t) for t in tests if abs(wb.effective_theta([t * MM, 0.0], cfg)[1] - t0) <= 0.05 * ptp}
+    return {frozenset({-24.0, 24.0}): "a", frozenset({-5.0, 3.0}): "b",
+            frozenset(tests[tests < 29].tolist()): "c", frozenset(): "d"}.get(frozenset(alike), "none of these")
+
+
+QUESTIONS = [
+    Question("centre_like_tests", "which of main()'s test positions behave like the centre?", _centre_like_tests,
+             choices={"a": "−24 and 24 mm, one magnet pitch from the centre", "b": "−5 and 3 mm, close to the centre",
+                      "c": "all inside the training range", "d": "none"},
+             rubric="θ2(ρ1) is periodic in the magnet pitch (24 mm): at ±24 mm the centre's θ is the right one "
+                    "(Fig. 9 of the paper); near the centre the ripple already differs by 20–60 % of its range."),
+    Question("n_centre_like", "how many centre-like positions in (−30, 30) mm, the centre not counted?",
+             lambda ctx: float(_default_crossings()[0].size), rtol=0.01,
+             rubric="One pitch away on both sides, plus the crossings of the ripple on its way down (θ2 = θ2(0) twice "
+                    "per period): −24, −16, 8, 24 mm. Students who answer 2 found only the pitch-periodic ones."),
+    Question("one_per_pitch", "with one training position per pitch, θ̄2 is",
+             lambda ctx: "a", choices={"a": "flat with a narrow ±2σ band: every position sees the same phase, the GP "
+                                            "is confidently wrong",
+                                       "b": "flat with a wide band", "c": "the ripple"},
+             rubric="Aliasing: the data are consistent with a constant, so the LML picks a long length scale and a "
+                    "small noise — a narrow band. A GP's uncertainty cannot warn about what the design cannot see."),
+    Question("y2_alike", "why do the y2 errors hardly differ between the methods?",
+             lambda ctx: "a", choices={"a": "y2's error is dominated by its 1 mm cogging, which no smooth θ(ρ1) can "
+                                            "follow",
+                                       "b": "y2 has no feedforward", "c": "the GP of y2 is wrong"},
+             rubric="problems/wire_bonder.py: y2 has a 2 N detent force with a 1 mm period; ρ2 = 0 throughout, so "
+                    "its θ hardly varies with ρ1 and its error floor is the cogging."),
+]
 
 STEPS = [
     Step("training positions for the magnet pitch", step_positions,
          "spacing ≤ pitch/4, ends covered, ≤ 6 per pitch, and a GP error ≤ 10 % of the ripple",
-         "positions one pitch apart see the same ripple; sample at least four times per pitch over the whole range"),
+         "positions one pitch apart see the same ripple; sample at least four times per pitch over the whole range",
+         hints=("sampling theorem in position: a ripple of one pitch needs several samples per pitch",
+                "n evenly spaced positions from lo to hi with (hi − lo)/(n − 1) ≤ pitch/4, n as small as that allows",
+                "numpy.linspace(lo, hi, n) with n = ceil((hi − lo)/(pitch/4)) + 1")),
     Step("ILCBF at the training positions", step_learn,
          "X, Y equal to gpff_opt.framework.learn_at_positions(…).observations(window)",
-         "learn_at_positions(lambda p: machine.at([p[0], 0.0]), problem, positions, n_trials=n_trials, "
-         "theta0=theta0).observations(window)"),
+         "the framework runs ILCBF at every training position and collects the θ of the trial window",
+         hints=("one ILCBF run per training position, the θ of the last trials are the GP's data",
+                "the machine at position p is machine.at([p, 0]); the framework takes a function position → trial",
+                "gpff_opt.framework.learn_at_positions(trial_at, problem, positions, n_trials=…, theta0=…)"
+                ".observations(window)")),
     Step("one GP per parameter over ρ1", step_fit,
          "θ̄2 within 10 % of the ripple of the true machine's best θ2",
-         "PositionDependentFeedforward(wb.basis(), kernel=ConstantKernel * SquaredExponential(ℓ0, (ℓ_min, 1.0)), "
-         "mean='constant').fit(X, Y) with ℓ tied to the pitch"),
+         "a squared-exponential GP per parameter whose length scale can follow one magnet pitch; constant prior mean",
+         hints=("the kernel's length scale decides whether the GP can follow the ripple",
+                "initial ℓ ≈ pitch/3, lower bound ≈ pitch/8, upper bound ~1 m; σ_f² free over a few decades; a "
+                "constant prior mean",
+                "PositionDependentFeedforward(wb.basis(), kernel=ConstantKernel(1.0, (1e-3, 1e3)) * "
+                "SquaredExponential(pitch / 3, (pitch / 8, 1.0)), mean='constant', n_restarts=3).fit(X, Y)")),
     Step("centre vs GP vs local ILCBF (Fig. 9)", step_compare,
          "the three error norms equal to the checker's run within 1e-6",
-         "follow the docstring: local ILCBF at the test position, then n_eval trials per method"),
+         "three feedforward parameter vectors per test position, each evaluated by trials on the machine there",
+         hints=("M1 ignores position, M2 predicts it, M3 learns it on the spot",
+                "per test position: θ_local = mean of ILCBF's θ over the window (learn from theta0); for each of "
+                "θ_centre, θ̄(ρ1), θ_local run n_eval trials with f = Ψθ and average the per-axis ‖e‖₂",
+                "learn(machine.at(pos), ILCBF(problem, theta0=theta0), n_trials).theta_of_trials(*window); "
+                "machine.at(pos)(problem.psi.force(θ)).error_2norm(); model.theta([ρ1])")),
     Step("where the centre feedforward is as good as the GP", step_centre_like,
          "every crossing of θ2(ρ1) = θ2(0) found within 1 mm, none invented",
-         "sign changes of θ̄2(ρ) − θ̄2(0) on a fine grid, interpolated; exclude ρ ≈ 0"),
+         "the roots of θ̄2(ρ) − θ̄2(0) over the whole range, found on a fine grid; ρ ≈ 0 excluded",
+         hints=("a root-finding problem over position",
+                "evaluate d(ρ) = θ̄2(ρ) − θ̄2(0) on ~1000 grid points, find its sign changes, interpolate linearly",
+                "model.predict(grid[:, None], return_std=False)[:, 1]; numpy.sign, numpy.flatnonzero")),
+    questions_step(QUESTIONS, "predictions: where the centre is enough"),
 ]

@@ -63,8 +63,9 @@ def training_positions(pitch, lo, hi):
     ndarray, shape (l,)
         Positions (m) in [lo, hi], ascending.
     """
-    # TODO(student): an evenly spaced grid from lo to hi with a spacing of at most pitch/4 (four
-    # per pitch, as in the paper's study) — and not much denser: at most 6 per pitch.
+    # TODO(student): goal — training positions that let a GP see the force-constant ripple of one
+    # magnet pitch (Section IV-B): evenly spaced, both ends of [lo, hi] included, at least four per
+    # pitch and at most six (each costs a full ILCBF run). Out: positions (m), shape (n,).
     ### BEGIN SOLUTION
     n = int(np.ceil((hi - lo) / (pitch / 4) - 1e-9)) + 1
     return np.linspace(lo, hi, n)
@@ -101,8 +102,9 @@ def learn_training_data(machine, problem, theta0, positions, n_trials=N_TRIALS, 
     Y : ndarray, shape (l·n_window, 5)
         θ of every observation.
     """
-    # TODO(student): training = learn_at_positions(lambda p: machine.at([p[0], 0.0]), problem,
-    # positions, n_trials=n_trials, theta0=theta0); return training.observations(window).
+    # TODO(student): goal — the GP training data of Section IV: ILCBF at every training position
+    # (ρ1 = p, ρ2 = 0) with gpff_opt's framework, from theta0, for n_trials; the observations of the
+    # trial window. Out: X of shape (n_obs, 1) and Y of shape (n_obs, n_theta).
     ### BEGIN SOLUTION
     training = learn_at_positions(lambda p: machine.at([p[0], 0.0]), problem, np.asarray(positions, float),
                                   n_trials=n_trials, theta0=theta0)
@@ -133,9 +135,10 @@ def fit_feedforward(X, Y, pitch):
     PositionDependentFeedforward
         Fitted; ``model.theta([ρ1])`` is θ̄ at ρ1, ``model.predict(P)`` mean and σ at positions P (m, 1).
     """
-    # TODO(student): kernel = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(pitch/3,
-    # (pitch/8, 1.0)); return PositionDependentFeedforward(wb.basis(), kernel=kernel,
-    # mean="constant", n_restarts=3).fit(X, Y).
+    # TODO(student): goal — eqs. (13)–(14): one GP per feedforward parameter over ρ1 (the library's
+    # position-dependent feedforward of the wire bonder's basis), with a squared-exponential kernel
+    # whose length scale can follow the ripple of this pitch, and a constant prior mean. Out: the
+    # fitted model.
     ### BEGIN SOLUTION
     kernel = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(pitch / 3, (pitch / 8, 1.0))
     return PositionDependentFeedforward(wb.basis(), kernel=kernel, mean="constant", n_restarts=3).fit(X, Y)
@@ -170,9 +173,10 @@ def compare_methods(machine, problem, theta0, model, theta_centre, test_position
     dict
         ``{"center": …, "gp": …, "local": …}``, each an array (n_test, 2) of ‖e‖₂ (m) for y1, y2.
     """
-    # TODO(student): for each ρ1: pos = [ρ1, 0.0]; θ_local = mean of learn(machine.at(pos),
-    # ILCBF(problem, theta0=theta0), n_trials).theta_of_trials(*window); then for each method's θ
-    # run n_eval trials machine.at(pos)(problem.psi.force(θ)) and average rec.error_2norm().
+    # TODO(student): goal — Fig. 9: at each test position (ρ1, 0), the error 2-norm per axis of
+    # M1 (the centre's θ), M2 (the GP's θ̄(ρ1)) and M3 (local ILCBF from theta0 for n_trials, θ the
+    # mean over the trial window), each averaged over n_eval trials. Out: a dict of three arrays
+    # of shape (n_test, 2) (m).
     ### BEGIN SOLUTION
     psi = problem.psi
     out = {"center": [], "gp": [], "local": []}
@@ -210,9 +214,8 @@ def centre_like_positions(model, lo, hi):
     ndarray
         The zero crossings of θ̄2(ρ1) − θ̄2(0) (m), the centre itself excluded.
     """
-    # TODO(student): evaluate d(ρ) = θ̄2(ρ) − θ̄2(0) on a fine grid over [lo, hi] (θ2 is column 1 of
-    # model.predict(grid[:, None], return_std=False)); find sign changes, interpolate linearly
-    # between the two grid points, and drop crossings closer than ~1 mm to 0.
+    # TODO(student): goal — every ρ1 in [lo, hi] where the GP's θ̄2(ρ1) equals θ̄2(0) (θ2 is the
+    # second parameter), to ~0.1 mm, the centre itself excluded. Out: positions (m), shape (k,).
     ### BEGIN SOLUTION
     grid = np.linspace(lo, hi, 1201)
     th2 = model.predict(grid[:, None], return_std=False)[:, 1]
@@ -220,6 +223,32 @@ def centre_like_positions(model, lo, hi):
     i = np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)
     cross = grid[i] - d[i] * (grid[i + 1] - grid[i]) / (d[i + 1] - d[i])
     return cross[np.abs(cross) > 1 * MM]
+    ### END SOLUTION
+
+
+# %% [markdown]
+# ## Step 6 — predict, then run (graded)
+#
+# For the machine of `setup()` (magnet pitch 24 mm, ripple phase 0), before you run `main()`:
+#
+# * `"centre_like_tests"` — which of main()'s test positions −24, −5, 3, 15, 24, 29 mm behave like
+#   the centre (its θ as good as the GP's there)? (a) −24 and 24 mm, one magnet pitch from the centre;
+#   (b) −5 and 3 mm, the ones close to the centre; (c) all inside the training range; (d) none.
+# * `"n_centre_like"` — how many centre-like positions (θ2(ρ1) = θ2(0)) lie in (−30, 30) mm, the centre
+#   itself not counted? (a number)
+# * `"one_per_pitch"` — with one training position per pitch, θ̄2 is (a) flat with a narrow ±2σ band:
+#   every position sees the same phase, the GP is confidently wrong; (b) flat with a wide band;
+#   (c) the ripple.
+# * `"y2_alike"` — why do the y2 errors hardly differ between the three methods? (a) y2's error is
+#   dominated by its 1 mm cogging, which no smooth θ(ρ1) can follow; (b) y2 has no feedforward;
+#   (c) the GP of y2 is wrong.
+
+# %%
+def predictions():
+    """Your answers: a dict with the keys above."""
+    # TODO(student): replace with your predictions (a number or a letter per key).
+    ### BEGIN SOLUTION
+    return {"centre_like_tests": "a", "n_centre_like": 4, "one_per_pitch": "a", "y2_alike": "a"}
     ### END SOLUTION
 
 

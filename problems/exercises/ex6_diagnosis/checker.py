@@ -28,9 +28,11 @@ def _ids(student, ctx):
 
 
 def _data(student, ctx):
-    key = _ids(student, ctx)
+    """The machine of this instance: the seed of the check (from the student id and the secret; the
+    shown instance with a secret is the machine of the student's data files)."""
+    key = ctx.seed
     if ctx.cache.get("key") != key:
-        nominal, trials, truth = mc.hidden_machine(*key)
+        nominal, trials, truth = mc.hidden_machine(key)
         ctx.cache.clear()
         ctx.cache.update(key=key, nominal=nominal, trials=trials, truth=truth)
     c = ctx.cache
@@ -110,9 +112,8 @@ def step_residuals(student, ctx):
                        f"a list of {len(trials)} arrays (one per trial)", "return one residual array per trial")
     worst = max(rel_diff(as_array(e, f"residuals[{i}]", (trials[i].n_samples,)), eps0[i]) for i, e in enumerate(out))
     tol = 1e-7
-    sid, _ = _ids(student, ctx)
     return Outcome(worst <= tol, f"largest ‖ε − ε_ref‖/‖ε_ref‖ over {len(trials)} trials = {worst:.1e} "
-                                 f"(machine of student id '{sid}')",
+                                 f"(machine of student id '{ctx.student_id}')",
                    f"≤ {tol:g}; ε_ref = e_measured − (S r − S G0 f) with the linear closed loop of the nominal model",
                    hint="the residual is measured minus simulated: rec.e[:, 0] − sim.at(rec.position, rec.r)(rec.f).e[:, 0]")
 
@@ -122,8 +123,8 @@ def step_noise(student, ctx):
     got = float(call(student, "noise_floor", trials, [e.copy() for e in eps0]))
     d = abs(got - sigma) / sigma
     tol = 1e-9
-    return Outcome(d <= tol, f"σ = {got:.6e} m (relative difference {d:.1e})",
-                   f"{sigma:.6e} m within {tol:g}: from the pairs of repeated trials, σ² = mean((ε_a − ε_b)²)/2",
+    return Outcome(d <= tol, f"σ relative difference to the checker's {d:.1e}",
+                   f"≤ {tol:g}: σ from the pairs of repeated trials, σ² = mean((ε_a − ε_b)²)/2",
                    hint="deviations from the group mean must be scaled by √(k/(k−1)) (k = 2 repeats: by √2)")
 
 
@@ -140,8 +141,8 @@ def step_where(student, ctx):
                                   - sigma ** 2, 0.0)) for p in P_ref])
     dp, dg = float(np.max(np.abs(P - P_ref))), rel_diff(G, G_ref)
     tol = 1e-9
-    return Outcome(dp <= 1e-12 and dg <= tol, f"gap RMS {fmt(G, 3)} m at {fmt(P * 1e3, 3)} mm (difference {dg:.1e})",
-                   f"{fmt(G_ref, 3)} m within {tol:g}: √(max(mean ε² − σ², 0)) per start position, ascending",
+    return Outcome(dp <= 1e-12 and dg <= tol, f"gap RMS at {P.size} positions, relative difference {dg:.1e}",
+                   f"≤ {tol:g}: √(max(mean ε² − σ², 0)) per start position, ascending",
                    hint="positions ascending (np.unique); the mean over all samples of all trials at that position")
 
 
@@ -153,47 +154,55 @@ def step_identify(student, ctx):
                        "return the dict described in the docstring")
     te = truth.effects[0]
     key, tol, unit, what = mc.EFFECTS[te.name]
-    name_ok = res["effect"] == te.name
-    err = _param_error(te.name, te.parameters, dict(res["parameters"] or {}), trials) if name_ok else None
-    par_ok = err is not None and err <= tol
-    par = (mc.key_value(te.name, dict(res["parameters"] or {})) if te.name != "position_dependent_mass"
-           else "the profile m(x)/m − 1") if name_ok else None
     model = res["model"]
     s = None
     if hasattr(model, "trial"):
         s = 1.0 - np.sqrt(max(_gap(_sim_residuals(model, trials), sigma), 0.0) / _gap(eps0, sigma))
     shrink_ok = s is not None and s >= 0.8
-    ok = name_ok and par_ok and shrink_ok
-    if not name_ok:
-        measured = f"effect '{res['effect']}': not the hidden effect"
-    elif not par_ok:
-        measured = f"effect '{res['effect']}' is right; {key} = {par!r} is off by more than {100 * tol:.0f} %"
+    graded = bool(ctx.secret)           # the effect's class is graded only with the lecturer's secret
+    name_ok = res["effect"] == te.name
+    err = _param_error(te.name, te.parameters, dict(res["parameters"] or {}), trials) if name_ok else None
+    par_ok = err is not None and err <= tol
+    ok = shrink_ok and (not graded or (name_ok and par_ok))
+    measured = ("your model: the gap shrinks by " + ("—" if s is None else f"{100 * s:.1f} %")
+                + " (checker's re-simulation)")
+    if graded:
+        measured += "; the effect and its key parameter " + ("match the machine" if name_ok and par_ok
+                                                            else "do not match the machine")
     else:
-        shown = f"{float(par):.4g} {unit}" if isinstance(par, (int, float)) else "(slope, curvature)"
-        measured = f"effect '{res['effect']}' and {key} = {shown} are right"
-    measured += "" if s is None else f"; the gap shrinks by {100 * s:.1f} % with your model (checker's re-simulation)"
+        measured += "; the effect itself is graded with the lecturer's secret"
     hint = ""
     if res.get("verdict") == "unexplained":
         hint = ("your diagnosis itself reports an unexplained remainder: do not trust its top effect; look at the "
-                "gap map and the selection steps (res['diagnosis'].steps) and at which candidates came close")
-    elif not name_ok:
-        hint = "take the first effect the diagnosis accepted (d.effects[0]['name']), not an aliased group"
-    return Outcome(ok, measured, f"the hidden effect and its {key} within {100 * tol:.0f} % (not shown), and your "
-                                 "model explaining ≥ 80 % of the gap", hint=hint)
+                "gap map and at which candidates came close")
+    elif not shrink_ok:
+        hint = "the model you return must be the diagnosis's model with the effect added"
+    elif graded and not ok:
+        hint = "take the first effect the diagnosis accepted (not an aliased group) and its physical parameters"
+    return Outcome(ok, measured, "your model explaining ≥ 80 % of the gap; with the lecturer's secret also the "
+                                 "hidden effect and its key parameter (not shown)", hint=hint,
+                   lecturer=f"hidden {te.name} {te.parameters}; student {res['effect']!r} {res['parameters']}; "
+                            f"key-parameter error {err}")
 
 
 def step_shrink(student, ctx):
     nominal, trials, truth, eps0, sigma = _base(ctx, student)
-    got_true = float(call(student, "shrink", nominal, truth.model, trials, sigma))
+    # a model with some effect, but not this machine's (handing the student the truth's model would
+    # hand them the answer): an effect drawn independently
+    from gpff_opt.diagnosis import synthetic as syn
+
+    rng = ctx.rng(60)
+    other = syn.draw_truth(nominal, "single", rng, effects=[str(rng.choice(sorted(mc.EFFECTS)))], axis=0).model
+    got_true = float(call(student, "shrink", nominal, other, trials, sigma))
     got_none = float(call(student, "shrink", nominal, nominal, trials, sigma))
-    want = 1.0 - np.sqrt(max(_gap(_sim_residuals(truth.model, trials), sigma), 0.0) / _gap(eps0, sigma))
+    want = 1.0 - np.sqrt(max(_gap(_sim_residuals(other, trials), sigma), 0.0) / _gap(eps0, sigma))
     d = abs(got_true - want)
     tol = 1e-6
     ok = d <= tol and abs(got_none) <= 1e-9
-    return Outcome(ok, f"shrink of a model with the right effect: {got_true:.6f} (difference {d:.1e}); of the nominal "
+    return Outcome(ok, f"shrink of a model with another effect: difference to the checker's {d:.1e}; of the nominal "
                        f"model itself: {got_none:.1e}",
-                   f"{want:.6f} within {tol:g} (1 − √(G_model/G_nominal), G = Σε² − nσ², recomputed by the checker), "
-                   "and 0 for the nominal model",
+                   f"within {tol:g} of the checker's (1 − √(G_model/G_nominal), G = Σε² − nσ²), and 0 for the "
+                   "nominal model",
                    hint="n is the total number of samples over all trials; G of both models with the same σ")
 
 

@@ -1,9 +1,11 @@
 """The hidden machines of exercise 6: one per student, drawn from a seed.
 
-The seed is a hash of the student id and an optional lecturer's secret, so the answer is in no
-source file: this module holds only the *generator*. Without a secret anyone can regenerate a
-machine (fine for self-study); a lecturer who grades passes the same ``--secret`` to
-``gpff exercise start`` and ``gpff exercise check``, and students cannot recompute the truth.
+The seed of a graded machine is a hash of the student id and the lecturer's secret
+(:func:`seed_for`, which refuses an empty secret), so the answer is in no source file and only the
+secret reaches it: a lecturer passes the same ``--secret`` to ``gpff exercise start`` (which writes
+the student's data) and ``gpff exercise check``. ``start`` without a secret draws a random seed
+that is stored nowhere — practice data whose effect nobody knows; the student's own diagnosis
+(regressors fitted down to the noise floor) is what tells it.
 
 Each machine is the one-axis test machine of :mod:`gpff_opt.diagnosis.synthetic` (a mass–damper,
 2 kg, 10 N·s/m, PID feedback, Ts = 0.2 ms) with a few per cent of mass and some damping error and
@@ -21,7 +23,8 @@ import numpy as np
 from gpff_opt.diagnosis import synthetic as syn
 from gpff_opt.io import save_trials
 
-__all__ = ["EFFECTS", "key_value", "seed_for", "hidden_machine", "write_data", "DATA_FILE", "MODEL_FILE"]
+__all__ = ["EFFECTS", "CANDIDATES", "TRUTH_TO_CANDIDATE", "key_value", "seed_for", "hidden_machine", "write_data",
+           "nominal_loop", "DATA_FILE", "MODEL_FILE"]
 
 #: effect name → (key parameter, relative tolerance of the answer, unit, what it is). The tolerances
 #: reflect how well these experiments determine each parameter: a resonance far above the feedback
@@ -40,6 +43,25 @@ EFFECTS = {
     "flexible_mode": ("m2_over_omega2", 0.10, "kg·s²", "a resonance: a second body on a spring (graded: m2/(2πf)²)"),
 }
 
+#: the candidates of the student's own diagnosis (name → what its force regressors are, with
+#: x = start + r the position, v = δr, a = δ²r, u the control input, p a pitch)
+CANDIDATES = {
+    "friction": "sign(v): a force opposing the motion",
+    "cogging": "sin(2πx/p), cos(2πx/p): a detent force periodic in position",
+    "ripple": "u·sin(2πx/p), u·cos(2πx/p): a force constant periodic in position",
+    "position_mass": "(x − x̄)·a, (x − x̄)²·a: a moving mass that changes with position",
+    "spring": "(x − x̄), (x − x̄)²: a position-dependent spring force (cable slab)",
+    "snap": "δ⁴r: the low-frequency tail of a resonance",
+    "delay": "δu: a small delay of the actuator force, u(t − τ) ≈ u − τ·δu",
+}
+#: the hidden effect's class → the candidate that models it
+TRUTH_TO_CANDIDATE = {"coulomb_friction": "friction", "cogging": "cogging", "force_constant_ripple": "ripple",
+                      "position_dependent_mass": "position_mass", "cable_slab": "spring", "flexible_mode": "snap",
+                      "time_delay": "delay"}
+#: x̄ of the position regressors (m): the middle of the start positions
+X_REF = 0.1
+
+
 def key_value(name: str, params: dict) -> float | None:
     """The graded key parameter of effect ``name`` from its physical parameters (None if missing)."""
     key = EFFECTS[name][0]
@@ -56,14 +78,18 @@ MODEL_FILE = "nominal6.json"
 NOISE_STD = 2e-8
 
 
-def seed_for(student_id: str, secret: str = "") -> int:
-    """A 64-bit seed from the student id (and the lecturer's secret)."""
-    h = hashlib.sha256(f"gpff-exercise-6\x00{secret}\x00{student_id}".encode()).hexdigest()
-    return int(h[:16], 16)
+def seed_for(student_id: str, secret: str) -> int:
+    """The seed of a graded machine: a hash of the student id and the lecturer's secret (the same
+    as the checker's shown instance, :func:`problems.exercises.framework.seeds_for`)."""
+    if not secret:
+        raise ValueError("secret: a graded machine needs the lecturer's secret (--secret S or $GPFF_EXERCISE_SECRET)")
+    from ..framework import seeds_for
+
+    return seeds_for(6, str(student_id), str(secret))[0]
 
 
-def hidden_machine(student_id: str, secret: str = ""):
-    """The nominal model, the measured trials and the hidden truth of one student.
+def hidden_machine(seed: int):
+    """The nominal model, the measured trials and the hidden truth of the machine of ``seed``.
 
     Returns
     -------
@@ -72,7 +98,7 @@ def hidden_machine(student_id: str, secret: str = ""):
     truth : gpff_opt.diagnosis.synthetic.Truth
         ``truth.effects[0]`` is the hidden effect (name, axis, parameters).
     """
-    rng = np.random.default_rng(seed_for(student_id, secret))
+    rng = np.random.default_rng(int(seed))
     nominal = syn.test_machine(1)
     name = str(rng.choice(sorted(EFFECTS)))
     truth = syn.draw_truth(nominal, "single", rng, effects=[name], axis=0)
@@ -82,12 +108,25 @@ def hidden_machine(student_id: str, secret: str = ""):
     return nominal, trials, truth
 
 
+def nominal_loop(model):
+    """The linear closed loop (gpff_opt.plant.ClosedLoop) of a one-axis nominal model: its
+    ``filter_process_sensitivity(F)`` is the error −ε a force F at the plant input adds (eq. (10))."""
+    from gpff_opt.plant import ClosedLoop, mass_damper
+
+    ax = model.axes[0]
+    return ClosedLoop(ax.gain * mass_damper(ax.mass, ax.damping, model.Ts), model.controllers[0])
+
+
 def write_data(directory, student_id: str, secret: str = "") -> list[Path]:
     """Write ``measured6.npz`` (the trials, gpff-trials-1) and ``nominal6.json`` (the model,
-    gpff-model-1) of one student into ``directory``."""
+    gpff-model-1) of one student into ``directory``: the graded machine with a secret, practice
+    data of a random, unrecorded machine without."""
+    import secrets
+
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    nominal, trials, _ = hidden_machine(student_id, secret)
+    seed = seed_for(student_id, secret) if secret else secrets.randbits(63)
+    nominal, trials, _ = hidden_machine(seed)
     data = d / DATA_FILE
     save_trials(data, trials, metadata={"exercise": 6, "student_id": student_id,
                                         "note": "measured on your machine; the nominal model is nominal6.json"})
