@@ -55,8 +55,19 @@ def _fit(X, Y, pitch):
     return PositionDependentFeedforward(wb.basis(), kernel=kernel, mean="constant", n_restarts=3).fit(X, Y)
 
 
+_EFF: dict = {}
+
+
 def _theta_eff(grid, cfg):
-    return np.array([wb.effective_theta([g, 0.0], cfg) for g in grid])
+    """The true machine's best θ at (g, 0) for every g of ``grid``, memoised per (machine, grid): the
+    steps evaluate the same grids (≈ 2 ms per position)."""
+    grid = np.asarray(grid, float).reshape(-1)
+    key = (repr(cfg), grid.tobytes())
+    if key not in _EFF:
+        if len(_EFF) > 64:
+            _EFF.clear()
+        _EFF[key] = np.array([wb.effective_theta([g, 0.0], cfg) for g in grid])
+    return _EFF[key]
 
 
 def _gp_error(model, cfg, lo, hi):
@@ -150,7 +161,7 @@ def step_fit(student, ctx):
         return Outcome(False, f"returned {type(model).__name__}", "a fitted PositionDependentFeedforward",
                        "return the fitted model (…).fit(X, Y)")
     err = _gp_error(model, cfg, lo, hi)
-    grid = np.linspace(lo, hi, 61)
+    grid = np.linspace(lo, hi, 121)          # the grid of _gp_error (memoised)
     eff = _theta_eff(grid, cfg)
     pred = np.asarray(model.predict(grid[:, None], return_std=False))
     err1 = float(np.max(np.abs(pred[:, 0] - eff[:, 0])) / np.ptp(eff[:, 0]))
@@ -210,7 +221,7 @@ def step_centre_like(student, ctx):
         model = ctx.cache["model"] = _fit(X, Y, cfg.magnet_pitch)
     got = as_array(call(student, "centre_like_positions", model, lo, hi), "centre_like_positions(model, lo, hi)",
                    (None,))
-    grid = np.linspace(lo, hi, 481)
+    grid = np.linspace(lo, hi, 241)       # 0.25 mm: the crossings, linearly interpolated, to ≪ the 1 mm tolerance
     d = _theta_eff(grid, cfg)[:, 1] - wb.effective_theta([0.0, 0.0], cfg)[1]
     i = np.flatnonzero(np.sign(d[:-1]) * np.sign(d[1:]) < 0)
     truth = grid[i] - d[i] * (grid[i + 1] - grid[i]) / (d[i + 1] - d[i])
