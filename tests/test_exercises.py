@@ -44,7 +44,7 @@ def test_the_course_is_numbered_and_complete():
             assert section in text, (n, section)
         assert re.search(r"eq(s)?\. \(\d+\)|Example 1|Section", text), n
         chk = ex.checker(n)
-        assert chk.STEPS and isinstance(chk.DEFAULT_SEED, int)
+        assert chk.STEPS and not hasattr(chk, "DEFAULT_SEED")    # seeds come from the student id
 
 
 def test_templates_are_generated_from_the_solutions():
@@ -141,7 +141,8 @@ def _variant(tmp_path, n, old, new, step, name="variant.py"):
     p = tmp_path / name
     p.write_text(src.replace(old, new), encoding="utf-8")
     chk = ex.checker(n)
-    return fw.run_steps([chk.STEPS[step - 1]], fw.load_student(p), fw.Context(seed=chk.DEFAULT_SEED, path=str(p)))[0]
+    seed = fw.seeds_for(n, "anonymous")[0]
+    return fw.run_steps([chk.STEPS[step - 1]], fw.load_student(p), fw.Context(seed=seed, path=str(p)))[0]
 
 
 def test_wrong_rest_convention_fails_exercise1_with_numbers(tmp_path):
@@ -150,7 +151,7 @@ def test_wrong_rest_convention_fails_exercise1_with_numbers(tmp_path):
     assert not s.passed
     val = float(re.search(r"= ([0-9.e+-]+)", s.measured).group(1))
     assert val > 1e-3                                           # measured number far above the target
-    assert "δr(k)" in s.hint
+    assert "rests at r(0)" in s.hint                             # the concept, not the code
 
 
 def test_update_without_wdf_in_q_fails_exercise2(tmp_path):
@@ -258,13 +259,14 @@ def test_cli_check_grades_in_a_subprocess(tmp_path, capsys):
     out_json = tmp_path / "grade.json"
     assert _cli(["check", "1", str(tmp_path / "exercise1.py"), "--json", str(out_json)]) == 1
     text = capsys.readouterr().out
-    assert "[FAIL]" in text and "hint:" in text and "0 of 4 steps passed" in text
+    n1 = len(ex.checker(1).STEPS)
+    assert "[FAIL]" in text and "hint:" in text and f"0 of {n1} steps passed" in text
     grade = json.loads(out_json.read_text())
-    assert grade["passed"] is False and grade["n_passed"] == 0 and len(grade["steps"]) == 4
+    assert grade["passed"] is False and grade["n_passed"] == 0 and len(grade["steps"]) == n1
     sol = tmp_path / "solution1.py"
     sol.write_text(ex.solution_source(1), encoding="utf-8")
     assert _cli(["check", "1", str(sol), "--seed", "77"]) == 0                # another seed: still passes
-    assert "4 of 4 steps passed" in capsys.readouterr().out
+    assert f"{n1} of {n1} steps passed" in capsys.readouterr().out
 
 
 def test_subprocess_check_reports_a_timeout_and_an_early_exit(tmp_path):
@@ -278,7 +280,7 @@ def test_subprocess_check_reports_a_timeout_and_an_early_exit(tmp_path):
     quits.write_text(ex.solution_source(1).replace("    m_hat, d_hat = 0.5 * sum(m_range), 0.0",
                                                    "    import os; os._exit(0)"), encoding="utf-8")
     rep = ex.check_in_subprocess(1, quits, timeout=60.0)
-    assert [s.passed for s in rep.steps[:3]] == [True, True, True]
+    assert [s.passed for s in rep.steps[:3]] == [True, True, True]   # reported before the process ended
     assert rep.steps[-1].name == "the check ran to the end" and not rep.passed
 
 
@@ -293,26 +295,35 @@ def test_exercise6_start_writes_the_students_own_machine(tmp_path):
     from gpff_opt.io import load_trials
     from problems.exercises.ex6_diagnosis import machine as mc
 
-    files = ex.start(6, tmp_path, extra={"student_id": "alice"})
+    files = ex.start(6, tmp_path, extra={"student_id": "alice", "secret": "s3cret"})
     names = sorted(p.name for p in files)
     assert names == ["exercise6.ipynb", "exercise6.md", "exercise6.py", "measured6.npz", "nominal6.json"]
     src = (tmp_path / "exercise6.py").read_text()
     assert "STUDENT_ID = 'alice'" in src and 'STUDENT_ID = "anonymous"' not in src
-    nominal, trials, truth = mc.hidden_machine("alice")
+    # with the secret the data are the machine the lecturer's check grades (its shown instance) …
+    seed = mc.seed_for("alice", "s3cret")
+    assert seed == fw.seeds_for(6, "alice", "s3cret")[0]
+    nominal, trials, truth = mc.hidden_machine(seed)
     loaded = load_trials(tmp_path / "measured6.npz").records
     assert len(loaded) == len(trials) == 24
     assert all(np.array_equal(a.e, b.e) and np.array_equal(a.f, b.f) for a, b in zip(loaded, trials))
-    # the truth depends on the id and on the lecturer's secret, and is printed nowhere by the checker
-    t_anon = mc.hidden_machine("anonymous")[2].effects[0]
-    t_secret = mc.hidden_machine("alice", "s3cret")[2].effects[0]
+    # … without it, practice data of a random machine that is recorded nowhere
+    with pytest.raises(ValueError, match="secret"):
+        mc.seed_for("alice", "")
+    ex.start(6, tmp_path / "p1", extra={"student_id": "alice"})
+    ex.start(6, tmp_path / "p2", extra={"student_id": "alice"})
+    e1 = load_trials(tmp_path / "p1" / "measured6.npz").records[0].e
+    e2 = load_trials(tmp_path / "p2" / "measured6.npz").records[0].e
+    assert not np.array_equal(e1, e2)
+    # the truth is printed nowhere by the checker (the untouched template: every step fails)
     te = truth.effects[0]
-    assert te.to_dict() != t_anon.to_dict() and te.to_dict() != t_secret.to_dict()
-    rep = ex.check(6, tmp_path / "exercise6.py")
+    rep = ex.check(6, tmp_path / "exercise6.py", extra={"secret": "s3cret"})
     assert rep.n_passed == 0 and len(rep.steps) == len(ex.checker(6).STEPS)
     values = [f"{v:.4g}" for v in te.parameters.values()]
     for s in rep.steps:
-        text = s.measured + s.target + s.hint
+        text = s.measured + s.target + s.hint + s.lecturer
         assert te.name not in text and not any(v in text for v in values)
+        assert mc.EFFECTS[te.name][0] not in text                     # nor its key parameter's name
 
 
 def test_exercise6_noise_floor_without_the_repeat_correction_fails(tmp_path):
@@ -321,7 +332,7 @@ def test_exercise6_noise_floor_without_the_repeat_correction_fails(tmp_path):
     p.write_text(src, encoding="utf-8")
     res = fw.run_steps(ex.checker(6).STEPS[:3], fw.load_student(p), fw.Context(seed=1, path=str(p)))
     assert res[0].passed and not res[1].passed and "√(k/(k−1))" in res[1].hint
-    rel = float(re.search(r"relative difference ([0-9.e+-]+)", res[1].measured).group(1))
+    rel = float(re.search(r"relative difference to the checker.s ([0-9.e+-]+)", res[1].measured).group(1))
     assert abs(rel - (1 - 1 / np.sqrt(2))) < 5e-3                # the missing factor √2 (printed to 2 digits)
 
 
