@@ -22,7 +22,7 @@ import numpy as np
 from .errors import FileFormatError, OutputError
 from .fileformat import DIGEST_KEY, FileKind, atomic_write, json_digest, parse_json, read_bytes, verify_digest
 
-__all__ = ["to_jsonable", "write_report", "read_report", "default_output_dir", "save_figure", "REPORT_KIND"]
+__all__ = ["to_jsonable", "write_report", "read_report", "default_output_dir", "new_figure", "save_figure", "REPORT_KIND"]
 
 #: The envelope key of report.json.
 ENVELOPE_KEY = "report_format"
@@ -60,13 +60,37 @@ def default_output_dir(job: str) -> Path:
     return base / job
 
 
-def save_figure(fig, out_dir: Path, name: str) -> str:
-    """Save a matplotlib figure as PNG in ``out_dir`` and close it; returns the file name."""
-    import matplotlib.pyplot as plt
+def new_figure(**kwargs: Any):
+    """A :class:`matplotlib.figure.Figure` outside pyplot's figure manager.
 
+    Library figures are built this way so that they touch no global state: no backend is
+    selected (``matplotlib.use`` is never called), nothing is added to pyplot's list of open
+    figures, and a notebook's inline backend keeps working. The figure is returned to the
+    caller (``fig.subplots(...)`` adds axes; in Jupyter, ``display(fig)`` shows it) and
+    :func:`save_figure` writes it.
+
+    Parameters
+    ----------
+    **kwargs
+        Passed to :class:`matplotlib.figure.Figure` (``figsize``, ``layout``, …).
+    """
+    from matplotlib.figure import Figure
+
+    return Figure(**kwargs)
+
+
+def save_figure(fig, out_dir: Path, name: str) -> str:
+    """Save a matplotlib figure as PNG in ``out_dir``; returns the file name.
+
+    A figure created through pyplot is closed afterwards (so that scripts do not accumulate
+    open figures); a :func:`new_figure` figure is left to the caller, who may still show it.
+    """
     path = Path(out_dir) / f"{name}.png"
     fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)
+    if getattr(fig.canvas, "manager", None) is not None:  # managed by pyplot
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
     return path.name
 
 

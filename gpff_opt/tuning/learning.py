@@ -159,11 +159,24 @@ class LearningHistory:
         return self.theta[first - 1:last]
 
     def plot(self, ax=None, normalize: bool = True):
-        """Fig. 5-style convergence plot: error 2-norm per trial (normalised to trial 1)."""
-        import matplotlib.pyplot as plt
+        """Fig. 5-style convergence plot: error 2-norm per trial (normalised to trial 1).
 
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            Draw into these axes; by default a new :func:`gpff_opt.report.new_figure` figure
+            (no pyplot state touched; ``ax.figure`` is the figure, e.g. for ``savefig``).
+        normalize : bool
+            Divide by trial 1's error 2-norm.
+
+        Returns
+        -------
+        matplotlib.axes.Axes
+        """
         if ax is None:
-            _, ax = plt.subplots(figsize=(5, 3.2))
+            from ..report import new_figure
+
+            ax = new_figure(figsize=(5, 3.2)).subplots()
         en = self.error_2norm / (self.error_2norm[:1] if normalize else 1.0)
         for o in range(en.shape[1]):
             ax.semilogy(np.arange(1, en.shape[0] + 1), en[:, o], "o-", label=f"y{o + 1}")
