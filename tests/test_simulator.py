@@ -121,6 +121,16 @@ def _reference_loop(axes, ctrls, r, f, noise, x0):
     return Y, u
 
 
+def _settled_reference_loop(axes, ctrls, r, f, noise, x0, preroll=30000):
+    """:func:`_reference_loop` after ``preroll`` samples at rest (r = f = n = 0) at x0: the loop
+    settles into its static equilibrium there (cogging held by the integrator), which is
+    where every simulated trial starts (the trial is the last N samples)."""
+    N, n = r.shape
+    pad = np.zeros((preroll, n))
+    Y, u = _reference_loop(axes, ctrls, np.vstack([pad, r]), np.vstack([pad, f]), np.vstack([pad, noise]), x0)
+    return Y[preroll:], u[preroll:]
+
+
 class _LowPassVelocityForce(fx.Effect):
     """Test-only effect with memory: F = c·s, s(k) = λ s(k−1) + (1 − λ) v(k)."""
 
@@ -209,7 +219,7 @@ def test_effects_match_plain_reference_loop():
              Fc=1.0, v_eps=5e-3, delta_d=3.0, mass_poly=lambda x: 0.4 * x + 2.0 * x**2, lp_c=2.0, lp_lambda=0.9),
         dict(m=1.2, d=3.0, cog_A=0.2, cog_p=0.02, Fc=0.5, v_eps=2e-3, couple_from=0, couple_c=0.05),
     ]
-    y_ref, u_ref = _reference_loop(ref_axes, [C0, C1], r, f, noise, x0)
+    y_ref, u_ref = _settled_reference_loop(ref_axes, [C0, C1], r, f, noise, x0)
     e_ref = r - y_ref
     for i in range(2):
         scale = np.abs(e_ref[:, i]).max()
@@ -263,7 +273,7 @@ def test_noise_with_effects_matches_reference_loop():
     sim = TrialSimulator([ax], C0, r, Ts, position=[0.02], noise_std=2e-7, seed=5)
     rec = sim(None)
     n = 2e-7 * np.random.default_rng(5).standard_normal((N, 1))
-    y_ref, _ = _reference_loop([dict(m=M, d=D, Fc=1.0, v_eps=5e-3, cog_A=0.3, cog_p=0.01)], [C0], r,
+    y_ref, _ = _settled_reference_loop([dict(m=M, d=D, Fc=1.0, v_eps=5e-3, cog_A=0.3, cog_p=0.01)], [C0], r,
                                np.zeros((N, 1)), n, [0.02])
     e_ref = r - (y_ref + n)  # e = r − y_measured
     np.testing.assert_allclose(rec.e, e_ref, rtol=0, atol=1e-10 * np.abs(e_ref).max())

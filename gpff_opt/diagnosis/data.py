@@ -167,6 +167,11 @@ class TrialData:
                 raise InputError(
                     f"trial {i}: r[0] = {rec.r[0].tolist()}; expected the reference as the displacement from the "
                     "start position ρ (zero at k = 0, the machine at rest there before the trial)")
+        n_min = min(rec.n_samples for rec in recs)
+        for i, ax in enumerate(model.axes):
+            if ax.delay >= n_min:
+                raise InputError(f"model axes[{i}].delay_samples = {ax.delay:g}: the computational delay is not shorter "
+                                 f"than the shortest trial ({n_min} samples); expected a delay of a few samples")
         self.records = tuple(recs)
         self.weight = np.ones(len(recs)) if weights is None else np.asarray(weights, float).reshape(-1)
         if self.weight.shape != (len(recs),) or np.any(self.weight <= 0):

@@ -17,32 +17,18 @@ gives the same trials to rounding (checked in the tests).  The sensor noise inpu
 
 from __future__ import annotations
 
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-from ..plant.effects import Effect, EffectTerms, StepContext
-from ..plant.simulator import symbolic_step
+from ..plant.effects import FunctionEffect
+from ..plant.simulator import RestSolver, state_layout, symbolic_step
 
 __all__ = ["SymEffect", "CompiledSim"]
 
 
-class SymEffect(Effect):
-    """An effect given by functions (for symbolic parameters; no validation).
-
-    ``terms_fn(ctx) -> EffectTerms``; ``next_fn(prev, new) -> list`` for ``n_states`` > 0.
-    """
-
-    def __init__(self, terms_fn: Callable, n_states: int = 0, next_fn: Callable | None = None) -> None:
-        self._terms = terms_fn
-        self.n_states = int(n_states)
-        self._next = next_fn
-
-    def terms(self, ctx: StepContext) -> EffectTerms:
-        return self._terms(ctx)
-
-    def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
-        return self._next(prev, new) if self._next is not None else list(prev.state)
+#: an effect given by functions (for symbolic parameters); lives in :mod:`gpff_opt.plant.effects`
+SymEffect = FunctionEffect
 
 
 class CompiledSim:
@@ -80,14 +66,16 @@ class CompiledSim:
         ctrls = [C.to_ss() for C in base.controllers]
         n_xc = [A.shape[0] for A, _, _, _ in ctrls]
         n_eff = [[int(e.n_states) for e in s.effects] for s in specs]
-        nx = 4 * n + sum(n_xc) + sum(sum(k) for k in n_eff)
-        self.nx, self.n_xc, self.n_eff = nx, n_xc, n_eff
+        self.layout = state_layout(n, n_xc, n_eff, base.axes)
+        self.nx, self.n_xc, self.n_eff = self.layout.nx, n_xc, n_eff
         # the step of TrialSimulator (no noise input), with the masses of the specs: the moving
-        # mass without a flexible mode's second body, the damping clipped at zero
+        # mass without a flexible mode's second body, the damping clipped at zero; the plant
+        # kinds and delays of the base model's axes
         axes = [(s.mass - s.m2, ca.fmax(s.damping, 0.0), s.gain, s.effects) for s in specs]
-        X, p, X0, Xn, y_new, u_new = symbolic_step(axes, ctrls, Ts, n_eff, with_noise=False)
+        X, p, X0, Xn, y_new, u_new = symbolic_step(axes, ctrls, Ts, n_eff, with_noise=False, plants=base.axes)
         # second output: only what the diagnosis reads (converting all states to numpy is slow)
         self._step = ca.Function("diag_step", [X, p, X0, th], [Xn, ca.vertcat(*y_new, *u_new)])
+        self._rest = RestSolver(axes, base.axes, base.controllers, Ts, self.layout, extra=th)
         self._maps: dict = {}
 
     def _batch_fn(self, N: int, nb: int):
@@ -98,24 +86,19 @@ class CompiledSim:
             self._maps[key] = fn
         return fn
 
-    def initial_state(self, x0: np.ndarray) -> np.ndarray:
-        parts = [np.zeros(4 * self.n + sum(self.n_xc))]
-        for s, ns in zip(self.specs, self.n_eff):
-            for eff, k in zip(s.effects, ns):
-                if isinstance(eff, SymEffect):
-                    parts.append(np.zeros(k))
-                else:
-                    parts.append(np.asarray(eff.initial_state(x0), float).ravel())
-        return np.concatenate(parts)
+    def initial_state(self, x0: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
+        """The state at the static equilibrium at ρ = ``x0`` of the model with parameters θ."""
+        th = np.zeros(1) if theta is None or not self.n_theta else np.asarray(theta, float).reshape(-1)
+        return self._rest.state(x0, th)
 
     def run(self, theta: np.ndarray, r: np.ndarray, f: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Trials (N, n_b, n_axes) → error e = r − y and input u, for parameters ``theta``."""
         N, nb, n = r.shape
         fn = self._batch_fn(N, nb)
-        X0 = np.column_stack([self.initial_state(positions[b]) for b in range(nb)])
         P = np.concatenate([np.transpose(r, (2, 1, 0)).reshape(n, nb * N),
                             np.transpose(f, (2, 1, 0)).reshape(n, nb * N)], axis=0)
         th = np.asarray(theta, float).reshape(-1) if self.n_theta else np.zeros(1)
+        X0 = np.column_stack([self._rest.state(positions[b], th) for b in range(nb)])
         x0 = np.repeat(positions.T, N, axis=1)          # mapaccum maps every input over time
         _, yu = fn(X0, P, x0, th)
         out = yu.full()

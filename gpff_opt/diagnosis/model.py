@@ -1,216 +1,77 @@
-"""The machine model a diagnosis starts from and ends with, and its file format.
+"""The machine model a diagnosis starts from and ends with.
 
 A :class:`MachineModel` is what :class:`~gpff_opt.plant.simulator.TrialSimulator` simulates:
-per axis an :class:`~gpff_opt.plant.simulator.AxisPlant` (mass m, damping d, force constant k
-and a list of effects) and a feedback controller, at one sampling time.  Without effects its
-trials are exactly the linear loop of :class:`~gpff_opt.plant.closed_loop.ClosedLoop`
-(e = S r − S G0 f, paper eq. (10)), which the diagnosis then uses directly (faster, exact).
+per axis an :class:`~gpff_opt.plant.axis.AxisPlant` (a mass–damper sampled with "zoh" or the
+legacy "delta" convention, or any discrete transfer function; amplifier gain; computational
+delay in samples; effects) and a discrete feedback controller, at one sampling time.  Without
+effects its trials are exactly the linear loop (e = S r − S G0 f, paper eq. (10)), which the
+diagnosis then uses directly (:class:`~gpff_opt.plant.fast_loop.FastLoop`).
 
-File format ``"gpff-model-1"`` (JSON)
--------------------------------------
-::
+Sample-timing convention
+------------------------
+Sample k at t_k = k·Ts.  The encoder reads y(k) at t_k; e(k) = r(k) − y(k) (r, y
+displacements from the start position ρ; x = ρ + y); the controller outputs
+u(k) = f(k) + (C e)(k).  With the computational delay τ = ``delay_samples``·Ts ≥ 0 the
+amplifier holds gain·u(k) on [t_k + τ, t_{k+1} + τ).  Static, position and velocity forces
+act on the machine as they are; force-constant ripple multiplies the delayed amplifier force.
+The library applies the delay: measured f, u, e are used as recorded, never shifted.  Every
+simulated trial starts from the model's own static equilibrium at ρ (:meth:`MachineModel.equilibrium`).
+Details in :mod:`gpff_opt.plant.axis`; the file format in :mod:`gpff_opt.diagnosis.modelfile`.
 
-    {"format": "gpff-model-1", "name": "...", "Ts": 0.0002,
-     "axes": [{"mass": 2.0, "damping": 10.0, "gain": 1.0,
-               "effects": [{"type": "ForceConstantRipple", "amplitude": 0.03,
-                            "pitch": 0.024, "phase": 0.4, "of_axis": null,
-                            "schedule": "position"}, ...]}, ...],
-     "controllers": [{"gain": ..., "num_factors": [[...], ...], "den_factors": [[...], ...]}, ...],
-     "meta": {...}}
-
-Units SI (kg, N·s/m, m, s).  Controllers are stored in the factored form of
-:meth:`~gpff_opt.plant.lti.DiscreteTF.factors` (ascending powers of q⁻¹), which keeps the
-closed loop's accuracy.  Effect types: the classes of :mod:`gpff_opt.plant.effects`
-(ForceConstantRipple, Cogging, CoulombFriction, DampingChange, PositionDependentMass with
-Polynomial/Sinusoid/Tabulated profiles, CrossAxisCoupling) and of
-:mod:`gpff_opt.diagnosis.plant_effects`.  A saved model with the effects a diagnosis found
-loads back into a :class:`~gpff_opt.plant.simulator.TrialSimulator` (:meth:`MachineModel.trial`)
-to re-run ILCBF and the GP design in simulation.
+Models by name
+--------------
+:func:`load_model` also accepts a registered name: :func:`register_model` (at run time) or the
+entry-point group ``gpff_opt.diagnosis_models`` (declared by installed packages, e.g. this
+project's catalogue in ``pyproject.toml``).  The library itself names no problem.
 """
 
 from __future__ import annotations
 
-import inspect
-import json
 import os
 from dataclasses import dataclass, field, replace
-from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from .._validation import check_positive
 from ..errors import InputError, InputTypeError, ShapeError
-from ..plant import effects as pe
+from ..plant.axis import AxisPlant, delay_polynomial
 from ..plant.closed_loop import ClosedLoop, per_axis
-from ..plant.controllers import pid_lowpass
+from ..plant.fast_loop import FastLoop, filter_from_rest
 from ..plant.lti import DiscreteTF
-from ..plant.simulator import AxisPlant, TrialSimulator
-from . import plant_effects as de
+from ..plant.simulator import TrialSimulator
+from . import modelfile as mf
+from .modelfile import MODEL_FORMAT, ModelChecksumError, ModelFileError, effect_from_dict, effect_to_dict
 
-__all__ = ["MODEL_FORMAT", "MachineModel", "load_model", "save_model", "model_from_problem",
-           "effect_to_dict", "effect_from_dict"]
+__all__ = ["MODEL_FORMAT", "MachineModel", "Equilibrium", "FastLoop", "load_model", "save_model", "register_model",
+           "registered_models", "model_from_problem", "effect_to_dict", "effect_from_dict", "ModelFileError",
+           "ModelChecksumError", "ENTRY_POINT_GROUP"]
 
-MODEL_FORMAT = "gpff-model-1"
-
-
-# ------------------------------------------------------------------------------ effect (de)serialisation
-def _profile_to_dict(p: Any) -> dict | None:
-    if p is None:
-        return None
-    if isinstance(p, pe.Polynomial):
-        return {"type": "Polynomial", "coeffs": p.coeffs.tolist(), "center": p.center}
-    if isinstance(p, pe.Sinusoid):
-        return {"type": "Sinusoid", "amplitude": p.amplitude, "pitch": p.pitch, "phase": p.phase}
-    if isinstance(p, pe.Tabulated):
-        return {"type": "Tabulated", "grid": p.grid.tolist(), "values": p.values.tolist()}
-    raise InputError(f"profile: a {type(p).__name__} cannot be saved (Polynomial, Sinusoid, Tabulated only)")
+#: entry-point group of named diagnosis models (``name = "module:function"``, the function returns a model)
+ENTRY_POINT_GROUP = "gpff_opt.diagnosis_models"
 
 
-def _profile_from_dict(d: Any) -> Any:
-    if d is None:
-        return None
-    kind = d.get("type")
-    if kind == "Polynomial":
-        return pe.Polynomial(d["coeffs"], d.get("center", 0.0))
-    if kind == "Sinusoid":
-        return pe.Sinusoid(d["amplitude"], d["pitch"], d.get("phase", 0.0))
-    if kind == "Tabulated":
-        return pe.Tabulated(d["grid"], d["values"])
-    raise InputError(f"profile: unknown profile type {kind!r} (Polynomial, Sinusoid, Tabulated)")
+@dataclass(frozen=True)
+class Equilibrium:
+    """Static rest of the model's loop at the start positions (what every trial starts from).
 
-
-_DIAG_EFFECTS = {c.__name__: c for c in (de.CoggingFromRest, de.SignedCoulomb, de.StribeckFriction,
-                                          de.InputDelay, de.CableSlab, de.FlexibleMode, de.QuadraticDrag,
-                                          de.ActuatorHysteresis)}
-
-
-def effect_to_dict(eff: pe.Effect) -> dict:
-    """A JSON-able description of a plant effect (see the module docstring)."""
-    name = type(eff).__name__
-    if isinstance(eff, (pe.ForceConstantRipple, pe.Cogging)) and type(eff) in (pe.ForceConstantRipple, pe.Cogging):
-        return {"type": name, "amplitude": eff.profile.amplitude, "pitch": eff.profile.pitch,
-                "phase": eff.profile.phase, "of_axis": eff.of_axis, "schedule": eff.schedule}
-    if type(eff) is pe.CoulombFriction:
-        return {"type": name, "force": eff.force, "v_eps": eff.v_eps}
-    if type(eff) is pe.DampingChange:
-        return {"type": name, "delta": eff.delta, "profile": _profile_to_dict(eff.profile),
-                "of_axis": eff.of_axis, "schedule": eff.schedule}
-    if type(eff) is pe.PositionDependentMass:
-        return {"type": name, "profile": _profile_to_dict(eff.profile), "of_axis": eff.of_axis,
-                "schedule": eff.schedule}
-    if type(eff) is pe.CrossAxisCoupling:
-        return {"type": name, "source_axis": eff.source_axis, "coefficient": eff.coefficient}
-    if name in _DIAG_EFFECTS and type(eff) is _DIAG_EFFECTS[name]:
-        params = inspect.signature(type(eff).__init__).parameters
-        return {"type": name, **{k: float(getattr(eff, k)) for k in params if k != "self"}}
-    raise InputError(f"effect: a {name} cannot be saved to a model file; supported: "
-                     f"{sorted(['ForceConstantRipple', 'Cogging', 'CoulombFriction', 'DampingChange', 'PositionDependentMass', 'CrossAxisCoupling', *_DIAG_EFFECTS])}")
-
-
-def effect_from_dict(d: dict) -> pe.Effect:
-    """Inverse of :func:`effect_to_dict`."""
-    if not isinstance(d, dict) or "type" not in d:
-        raise InputError(f"effect: expected an object with a 'type' key, got {d!r}")
-    kind = d["type"]
-    kw = {k: v for k, v in d.items() if k != "type"}
-    try:
-        if kind in ("ForceConstantRipple", "Cogging"):
-            cls = getattr(pe, kind)
-            return cls(kw["amplitude"], kw["pitch"], kw.get("phase", 0.0), of_axis=kw.get("of_axis"),
-                       schedule=kw.get("schedule", "position"))
-        if kind == "CoulombFriction":
-            return pe.CoulombFriction(kw["force"], kw["v_eps"])
-        if kind == "DampingChange":
-            return pe.DampingChange(kw["delta"], _profile_from_dict(kw.get("profile")), of_axis=kw.get("of_axis"),
-                                    schedule=kw.get("schedule", "position"))
-        if kind == "PositionDependentMass":
-            return pe.PositionDependentMass(_profile_from_dict(kw["profile"]), of_axis=kw.get("of_axis"),
-                                            schedule=kw.get("schedule", "position"))
-        if kind == "CrossAxisCoupling":
-            return pe.CrossAxisCoupling(kw["source_axis"], kw["coefficient"])
-        if kind in _DIAG_EFFECTS:
-            return _DIAG_EFFECTS[kind](**kw)
-    except KeyError as exc:
-        raise InputError(f"effect {kind}: missing field {exc.args[0]!r}") from exc
-    except TypeError as exc:
-        raise InputError(f"effect {kind}: {exc}") from exc
-    raise InputError(f"effect: unknown effect type {kind!r}")
-
-
-def _tf_to_dict(C: DiscreteTF) -> dict:
-    g, num, den = C.factors()
-    return {"gain": g, "num_factors": [f.tolist() for f in num], "den_factors": [f.tolist() for f in den]}
-
-
-def _tf_from_dict(d: dict, Ts: float) -> DiscreteTF:
-    try:
-        return DiscreteTF.from_factors(d["num_factors"], d["den_factors"], Ts, gain=d["gain"])
-    except KeyError as exc:
-        raise InputError(f"controller: missing field {exc.args[0]!r}") from exc
-
-
-# ------------------------------------------------------------------------------ a fast linear loop
-class FastLoop:
-    """S, S·G0 and C of decoupled mass–damper loops as second-order sections.
-
-    For the many loops a fit builds (every recalibrated mass and damping): the characteristic
-    polynomial a_G a_C + b_G b_C is formed in floating point and factored with
-    :func:`numpy.roots`, the numerators from the roots of their small factors — accurate to
-    ~1e-10 relative, about a hundred times faster than
-    :class:`~gpff_opt.plant.closed_loop.ClosedLoop` (exact rational arithmetic), which remains
-    the reference.
-
-    Parameters
+    Attributes
     ----------
-    axes : sequence of (mass, damping, gain)
-    controllers : sequence of DiscreteTF
-    Ts : float
-
-    Raises
-    ------
-    UnstableClosedLoopError
-        If a loop has a pole on or outside the unit circle.
+    positions : ndarray, shape (n_trials, n_axes)
+        Start positions ρ (m).
+    y0 : ndarray, shape (n_trials, n_axes)
+        Rest displacement from ρ (m): the static error is e0 = −y0 (zero with integral action).
+    u0 : ndarray, shape (n_trials, n_axes)
+        Rest controller output (amplifier input) holding the static force.
     """
 
-    def __init__(self, axes: Sequence[tuple], controllers: Sequence[DiscreteTF], Ts: float) -> None:
-        from ..errors import UnstableClosedLoopError
-        from .residual import sos_of
+    positions: np.ndarray
+    y0: np.ndarray
+    u0: np.ndarray
 
-        self.S, self.SG0, self.C = [], [], []
-        for i, ((m, d, k), C) in enumerate(zip(axes, controllers)):
-            aG = m * np.array([1.0, -2.0, 1.0]) / Ts**2 + d * np.array([1.0, -1.0, 0.0]) / Ts
-            gC, nC, dC = C.factors()
-            aC = np.ones(1)
-            for f in dC:
-                aC = np.convolve(aC, f)
-            bC = gC * np.ones(1)
-            for f in nC:
-                bC = np.convolve(bC, f)
-            a = np.convolve(aG, aC)
-            b = k * bC
-            L = max(a.size, b.size)
-            char = np.zeros(L)
-            char[:a.size] += a
-            char[:b.size] += b
-            poles = np.roots(char)
-            if poles.size and np.max(np.abs(poles)) >= 1.0:
-                raise UnstableClosedLoopError(f"axis {i}: the closed loop with m = {m:.6g}, d = {d:.6g}, k = {k:.6g} "
-                                              f"is unstable (largest |pole| {np.max(np.abs(poles)):.6g})")
-            self.S.append(sos_of(DiscreteTF.from_factors([aG] + list(dC), [char], Ts)))
-            self.SG0.append(sos_of(DiscreteTF.from_factors([np.array([k])] + list(dC), [char], Ts)))
-            self.C.append(sos_of(C))
-
-    def simulate(self, r: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """e = S r − S G0 f and u = f + C e for arrays (N, n_b, n_axes)."""
-        from scipy import signal
-
-        e = np.empty_like(r)
-        u = np.empty_like(r)
-        for i in range(r.shape[2]):
-            e[:, :, i] = signal.sosfilt(self.S[i], r[:, :, i], axis=0) - signal.sosfilt(self.SG0[i], f[:, :, i], axis=0)
-            u[:, :, i] = f[:, :, i] + signal.sosfilt(self.C[i], e[:, :, i], axis=0)
-        return e, u
+    @property
+    def e0(self) -> np.ndarray:
+        return -self.y0
 
 
 # ------------------------------------------------------------------------------ the model
@@ -221,14 +82,21 @@ class MachineModel:
     Parameters
     ----------
     axes : sequence of AxisPlant
-        One per axis (mass kg, damping N·s/m, force constant, effects).
-    controllers : sequence of DiscreteTF
+        One per axis (plant, gain, delay, effects).
+    controllers : sequence of DiscreteTF (or anything DiscreteTF.from_any reads)
         One feedback controller per axis (one is repeated for every axis).
     Ts : float
         Sampling time (s).
     name : str
     meta : dict
         Free annotations (kept in the model file).
+
+    Raises
+    ------
+    UnstableClosedLoopError
+        If the linear loop of an axis (without effects) is unstable.
+    InputTypeError, InputError
+        Axes or controllers of the wrong form.
     """
 
     axes: tuple
@@ -238,21 +106,29 @@ class MachineModel:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        axes = (self.axes,) if isinstance(self.axes, AxisPlant) else tuple(self.axes)
-        if not axes or not all(isinstance(a, AxisPlant) for a in axes):
-            raise InputTypeError("axes: expected a non-empty sequence of AxisPlant")
+        axes = (self.axes,) if isinstance(self.axes, AxisPlant) else self.axes
+        if not isinstance(axes, (list, tuple)) or not axes or not all(isinstance(a, AxisPlant) for a in axes):
+            raise InputTypeError(f"axes: expected a non-empty sequence of AxisPlant, got {type(self.axes).__name__}")
+        axes = tuple(axes)
         Ts = check_positive(self.Ts, "Ts")
         ctrls = self.controllers
-        ctrls = tuple(per_axis(list(ctrls) if isinstance(ctrls, (list, tuple)) else ctrls, "controllers",
-                               n_axes=len(axes), Ts=Ts))
+        if isinstance(ctrls, dict):
+            raise InputTypeError("controllers: expected one controller (DiscreteTF, python-control/scipy discrete "
+                                 "system or (num, den) tuple) or a list of them, got a dict")
+        ctrls = tuple(per_axis(list(ctrls) if isinstance(ctrls, (list, tuple)) and not _is_num_den(ctrls) else ctrls,
+                               "controllers", n_axes=len(axes), Ts=Ts))
         for i, ax in enumerate(axes):
+            if ax.tf is not None and abs(ax.tf.Ts - Ts) > 1e-9 * Ts:
+                raise InputError(f"axes[{i}].tf: Ts = {ax.tf.Ts!r} differs from the model's Ts = {Ts!r}")
             for eff in ax.effects:
                 eff.check(i, len(axes))
         object.__setattr__(self, "axes", axes)
         object.__setattr__(self, "controllers", ctrls)
         object.__setattr__(self, "Ts", Ts)
+        object.__setattr__(self, "name", str(self.name or ""))
         object.__setattr__(self, "meta", dict(self.meta or {}))
         object.__setattr__(self, "_cache", {})
+        self.fast_loop()            # checks the stability of every loop
 
     # -- description ---------------------------------------------------------------------
     @property
@@ -263,31 +139,52 @@ class MachineModel:
     def has_effects(self) -> bool:
         return any(ax.effects for ax in self.axes)
 
+    @property
+    def delays(self) -> np.ndarray:
+        """Computational delay of every axis (samples)."""
+        return np.array([ax.delay for ax in self.axes])
+
     def closed_loop(self) -> ClosedLoop:
-        """The linear loop of the axes without their effects (G = k/(m δ² + d δ))."""
+        """The linear loop of the axes without their effects (exact factored arithmetic; G = G0
+        of :meth:`AxisPlant.linear_model`, through gain and delay)."""
         cl = self._cache.get("cl")
         if cl is None:
             cl = ClosedLoop([ax.linear_model(self.Ts) for ax in self.axes], list(self.controllers))
             self._cache["cl"] = cl
         return cl
 
-    def fast_loop(self) -> FastLoop:
-        """The linear loop as :class:`FastLoop` (cached)."""
-        fl = self._cache.get("fast")
-        if fl is None:
-            fl = FastLoop([(ax.mass, ax.damping, ax.gain) for ax in self.axes], self.controllers, self.Ts)
-            self._cache["fast"] = fl
-        return fl
+    def fast_loop(self, params: Sequence[tuple] | None = None) -> FastLoop:
+        """The linear loop as :class:`~gpff_opt.plant.fast_loop.FastLoop` (S, SG0, SGF, C per axis).
+
+        Parameters
+        ----------
+        params : sequence of (mass, damping, gain), optional
+            Recalibrated rigid-body values per axis (the plant kinds and delays are kept);
+            default the model's own (cached).
+        """
+        if params is None:
+            fl = self._cache.get("fast")
+            if fl is None:
+                fl = FastLoop(self.axes, self.controllers, self.Ts)
+                self._cache["fast"] = fl
+            return fl
+        return FastLoop(self.axes, self.controllers, self.Ts, params=params)
 
     def with_axis(self, axis: int, **changes: Any) -> "MachineModel":
-        """A copy with fields of one AxisPlant replaced (``mass``, ``damping``, ``gain``, ``effects``)."""
+        """A copy with fields of one AxisPlant replaced (``mass``, ``damping``, ``gain``,
+        ``effects``, ``delay``, …); the other fields (plant kind, delay) are kept."""
         axes = list(self.axes)
         axes[axis] = replace(axes[axis], **changes)
         return MachineModel(tuple(axes), self.controllers, self.Ts, self.name, self.meta)
 
+    def with_axes(self, axes: Sequence[AxisPlant]) -> "MachineModel":
+        """A copy with other axes (same controllers, Ts, name, meta)."""
+        return MachineModel(tuple(axes), self.controllers, self.Ts, self.name, self.meta)
+
     def nominal_theta(self, names: Sequence[str]) -> np.ndarray:
         """The model's feedforward parameters for basis-term names ``velocity[i]`` (d/k),
-        ``acceleration[i]`` (m/k), ``jerk[i]``/``snap[i]`` (0); NaN for anything else."""
+        ``acceleration[i]`` (m/k), ``jerk[i]``/``snap[i]`` (0); NaN for anything else
+        (and for a "tf" plant without a nominal mass)."""
         out = np.full(len(names), np.nan)
         for j, nm in enumerate(names):
             for kind in ("velocity", "acceleration", "jerk", "snap"):
@@ -298,20 +195,93 @@ class MachineModel:
                         continue
                     if 0 <= i < self.n_axes:
                         ax = self.axes[i]
+                        if ax.mass is None:
+                            continue
                         m = ax.mass + sum(getattr(e, "m2", 0.0) for e in ax.effects
-                                          if isinstance(e, de.FlexibleMode))
+                                          if type(e).__name__ == "FlexibleMode")
                         out[j] = {"velocity": ax.damping / ax.gain, "acceleration": m / ax.gain}.get(kind, 0.0)
         return out
+
+    # -- timing and rest -------------------------------------------------------------------
+    def delayed_input(self, u: np.ndarray, axis: int, u_rest: Any = None) -> np.ndarray:
+        """u_τ(k): the amplifier input as it acts after the computational delay of ``axis``.
+
+        Linear interpolation between samples for a fractional delay,
+        u_τ(k) = (1 − α) u(k − n) + α u(k − n − 1) (exact for the "delta" and "tf" kinds; for
+        "zoh" the force-equivalent sequence — the simulator splits the hold exactly).  Before
+        k = 0 the input is ``u_rest`` (the equilibrium's u0; default 0).
+
+        Parameters
+        ----------
+        u : ndarray, shape (N,) or (N, n_b)
+        axis : int
+        u_rest : float or ndarray, shape (n_b,), optional
+
+        Returns
+        -------
+        ndarray, same shape as ``u``
+        """
+        u = np.asarray(u, float)
+        p = delay_polynomial(self.axes[axis].delay)
+        if p.size == 1 and p[0] == 1.0:
+            return u.copy()
+        ur = 0.0 if u_rest is None else np.asarray(u_rest, float)
+        out = p[0] * u
+        for j in range(1, p.size):
+            if p[j] == 0.0:
+                continue
+            sh = np.empty_like(u)
+            sh[:j] = ur
+            sh[j:] = u[:-j] if j < u.shape[0] else sh[j:]
+            out = out + p[j] * sh
+        return out
+
+    def _machine(self) -> Any:
+        sim = self._cache.get("machine")
+        if sim is None:
+            from ..plant.simulator import _Machine
+
+            sim = _Machine(list(self.axes), list(self.controllers), self.Ts)
+            self._cache["machine"] = sim
+        return sim
+
+    def equilibrium(self, positions: Any) -> Equilibrium:
+        """The static rest of the loop (with the effects) at start positions ρ.
+
+        Parameters
+        ----------
+        positions : array_like, shape (n_trials, n_axes) or (n_axes,)
+
+        Returns
+        -------
+        Equilibrium
+            y0 = 0 and u0 = F(ρ)/k with integral action; otherwise the static error.
+
+        Raises
+        ------
+        InputError
+            If the loop has no static equilibrium there.
+        """
+        P = np.atleast_2d(np.asarray(positions, float))
+        if P.shape[1] != self.n_axes:
+            raise ShapeError(f"positions: expected shape (n_trials, {self.n_axes}), got {P.shape}")
+        y0, u0 = np.zeros_like(P), np.zeros_like(P)
+        if self.has_effects:
+            rs = self._machine().rest_solver()
+            for b, p in enumerate(P):
+                y0[b], u0[b] = rs.solve(p)
+        return Equilibrium(P, y0, u0)
 
     # -- simulation ------------------------------------------------------------------------
     def simulate(self, r: np.ndarray, f: np.ndarray, positions: np.ndarray,
                  select: np.ndarray | None = None, exact: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """Noise-free trials of this model.
+        """Noise-free trials of this model, each from the equilibrium at its ρ.
 
         Parameters
         ----------
         r, f : ndarray, shape (N, n_trials, n_axes)
-            References (m, displacement from the start) and feedforward (N).
+            References (m, displacement from the start) and feedforward (controller-output
+            units, as recorded: the model applies the delay).
         positions : ndarray, shape (n_trials, n_axes)
             Start positions ρ (m).
         select : ndarray of bool, shape (n_trials,), optional
@@ -324,7 +294,7 @@ class MachineModel:
         Returns
         -------
         e, u : ndarray, shape (N, n_trials, n_axes)
-            Error r − y (m) and plant input (N).
+            Error r − y (m) and controller output u.
         """
         N, nb, n = r.shape
         if n != self.n_axes or f.shape != r.shape or positions.shape != (nb, n):
@@ -360,54 +330,33 @@ class MachineModel:
                               noise_std=noise_std, seed=seed)
 
     # -- files -------------------------------------------------------------------------------
-    def to_dict(self) -> dict:
-        return {
-            "format": MODEL_FORMAT, "name": self.name, "Ts": self.Ts,
-            "axes": [{"mass": ax.mass, "damping": ax.damping, "gain": ax.gain,
-                      "effects": [effect_to_dict(e) for e in ax.effects]} for ax in self.axes],
-            "controllers": [_tf_to_dict(C) for C in self.controllers],
-            "meta": self.meta,
-        }
+    def to_dict(self, checksum: bool = True) -> dict:
+        """The version-2 model document (:mod:`gpff_opt.diagnosis.modelfile`)."""
+        return mf.model_to_dict(self.axes, self.controllers, self.Ts, self.name, self.meta, with_checksum=checksum)
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = "model") -> "MachineModel":
-        if not isinstance(d, dict):
-            raise InputError(f"{where}: expected a JSON object")
-        if d.get("format") != MODEL_FORMAT:
-            raise InputError(f"{where}: key 'format': expected {MODEL_FORMAT!r}, got {d.get('format')!r}")
-        for key in ("Ts", "axes", "controllers"):
-            if key not in d:
-                raise InputError(f"{where}: missing key {key!r}")
-        Ts = check_positive(d["Ts"], f"{where}: Ts")
-        axes = []
-        for i, a in enumerate(d["axes"]):
-            try:
-                axes.append(AxisPlant(a["mass"], a.get("damping", 0.0), a.get("gain", 1.0),
-                                      tuple(effect_from_dict(e) for e in a.get("effects", []))))
-            except KeyError as exc:
-                raise InputError(f"{where}: axes[{i}]: missing field {exc.args[0]!r}") from exc
-        ctrls = [_tf_from_dict(c, Ts) for c in d["controllers"]]
-        if len(ctrls) != len(axes):
-            raise ShapeError(f"{where}: {len(axes)} axes but {len(ctrls)} controllers")
-        return cls(tuple(axes), tuple(ctrls), Ts, d.get("name", ""), d.get("meta", {}))
+    def from_dict(cls, d: Any, where: str = "model") -> "MachineModel":
+        """A model from a version-2 (or version-1) document, every field validated."""
+        parts = mf.model_parts_from_dict(d, where)
+        return cls._from_parts(parts, where)
 
-    def save(self, path: str | os.PathLike) -> str:
-        """Write the model as JSON (format ``gpff-model-1``); returns the path."""
-        p = Path(path)
-        p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False), encoding="utf-8")
-        return str(p)
+    @classmethod
+    def _from_parts(cls, parts: dict, where: str) -> "MachineModel":
+        from ..errors import UnstableClosedLoopError
+
+        try:
+            return cls(parts["axes"], parts["controllers"], parts["Ts"], parts["name"], parts["meta"])
+        except UnstableClosedLoopError as exc:
+            raise UnstableClosedLoopError(f"{where}: {exc}") from exc
+
+    def save(self, path: str | os.PathLike, checksum: bool = True) -> str:
+        """Write the model as JSON (``gpff-model`` version 2, with its SHA-256); returns the path."""
+        return mf.write_model_file(self.to_dict(checksum), path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "MachineModel":
-        p = Path(path)
-        if not p.exists():
-            raise FileNotFoundError(f"model file {p} does not exist")
-        try:
-            d = json.loads(p.read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{p}: not a JSON model file ({exc})") from exc
-        return cls.from_dict(d, str(p))
+        """Read a model file (version 2 or 1), validated field by field and checksum-verified."""
+        return cls._from_parts(mf.read_model_file(path), str(path))
 
     @classmethod
     def from_simulator(cls, sim: TrialSimulator, name: str = "") -> "MachineModel":
@@ -416,17 +365,82 @@ class MachineModel:
 
     def __repr__(self) -> str:
         eff = [[type(e).__name__ for e in ax.effects] for ax in self.axes]
-        return f"MachineModel(name={self.name!r}, n_axes={self.n_axes}, Ts={self.Ts!r}, effects={eff})"
+        kinds = [ax.discretisation for ax in self.axes]
+        return (f"MachineModel(name={self.name!r}, n_axes={self.n_axes}, Ts={self.Ts!r}, plants={kinds}, "
+                f"delays={self.delays.tolist()}, effects={eff})")
 
 
-def save_model(model: MachineModel, path: str | os.PathLike) -> str:
+def _is_num_den(obj: Any) -> bool:
+    """A (num, den) tuple of coefficient lists (one controller), not a per-axis sequence."""
+    return (isinstance(obj, tuple) and len(obj) == 2
+            and all(isinstance(c, (list, np.ndarray)) and not isinstance(c, DiscreteTF) for c in obj))
+
+
+def save_model(model: MachineModel, path: str | os.PathLike, checksum: bool = True) -> str:
     """Write ``model`` to a JSON model file (:meth:`MachineModel.save`)."""
-    return model.save(path)
+    if not isinstance(model, MachineModel):
+        raise InputTypeError(f"model: expected a MachineModel, got {type(model).__name__}")
+    return model.save(path, checksum)
+
+
+# ------------------------------------------------------------------------------ names
+_REGISTRY: dict[str, Callable[[], Any]] = {}
+
+
+def register_model(name: str, factory: Callable[[], Any]) -> None:
+    """Make ``load_model(name)`` call ``factory()`` (returning a MachineModel, a TrialSimulator
+    or ``(axes, controllers, Ts)``)."""
+    if not isinstance(name, str) or not name:
+        raise InputTypeError(f"name: expected a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise InputTypeError(f"factory: expected a callable, got {type(factory).__name__}")
+    _REGISTRY[name] = factory
+
+
+def _entry_points() -> dict:
+    from importlib.metadata import entry_points
+
+    try:
+        return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    except Exception:  # a broken installed distribution must not break model loading by file
+        return {}
+
+
+def registered_models() -> list[str]:
+    """Names :func:`load_model` resolves (registered at run time or by entry points)."""
+    return sorted(set(_REGISTRY) | set(_entry_points()))
+
+
+def _as_model(obj: Any, name: str) -> MachineModel:
+    if isinstance(obj, MachineModel):
+        return obj
+    if isinstance(obj, TrialSimulator):
+        return MachineModel.from_simulator(obj, name)
+    if isinstance(obj, tuple) and len(obj) == 3:
+        return MachineModel(tuple(obj[0]), tuple(obj[1]) if isinstance(obj[1], (list, tuple)) else obj[1],
+                            obj[2], name)
+    raise InputTypeError(f"model {name!r}: its factory returned a {type(obj).__name__}; expected a MachineModel, "
+                         "a TrialSimulator or (axes, controllers, Ts)")
+
+
+def model_from_problem(name: str) -> MachineModel:
+    """The model registered under ``name`` (:func:`register_model` or the entry-point group
+    ``gpff_opt.diagnosis_models``; the project's catalogue problems declare theirs)."""
+    if name in _REGISTRY:
+        return _as_model(_REGISTRY[name](), name)
+    eps = _entry_points()
+    if name in eps:
+        return _as_model(eps[name].load()(), name)
+    known = registered_models()
+    raise InputError(f"model: {name!r} is neither a model file nor a registered model name"
+                     + (f" (registered: {', '.join(known)})" if known else
+                        " (no names registered; pass a MachineModel or a .json model file, or install the package "
+                        "so that its catalogue's entry points are visible)"))
 
 
 def load_model(spec: Any) -> MachineModel:
-    """A model from a :class:`MachineModel`, a model file (``.json``), a catalogue problem name
-    (``"mass-damper"``, ``"example1"``, ``"wire-bonder"``, …) or a :class:`TrialSimulator`."""
+    """A model from a :class:`MachineModel`, a model file (``.json``, see
+    :mod:`gpff_opt.diagnosis.modelfile`), a registered name or a :class:`TrialSimulator`."""
     if isinstance(spec, MachineModel):
         return spec
     if isinstance(spec, TrialSimulator):
@@ -436,50 +450,8 @@ def load_model(spec: Any) -> MachineModel:
         if s.endswith(".json") or os.path.exists(s):
             return MachineModel.load(s)
         return model_from_problem(s)
-    raise InputTypeError(f"model: expected a MachineModel, a model file or a catalogue name, got {type(spec).__name__}")
+    raise InputTypeError(f"model: expected a MachineModel, a model file or a registered name, got {type(spec).__name__}")
 
 
-def _as_model(obj: Any, name: str) -> MachineModel:
-    if isinstance(obj, MachineModel):
-        return obj
-    if isinstance(obj, TrialSimulator):
-        return MachineModel.from_simulator(obj, name)
-    if isinstance(obj, dict) and "axes" in obj:
-        return MachineModel(tuple(obj["axes"]), tuple(obj["controllers"]), obj["Ts"], name)
-    if isinstance(obj, tuple) and len(obj) == 3:
-        return MachineModel(tuple(obj[0]), tuple(obj[1]) if isinstance(obj[1], (list, tuple)) else obj[1],
-                            obj[2], name)
-    for attr in ("model", "simulator", "sim"):
-        if hasattr(obj, attr):
-            return _as_model(getattr(obj, attr), name)
-    raise InputTypeError(f"problem {name}: could not read a machine model from a {type(obj).__name__}")
-
-
-def model_from_problem(name: str) -> MachineModel:
-    """The nominal model of a catalogue problem (what ILCBF and the GP design use).
-
-    A problem module may define ``diagnosis_model()`` (returning a MachineModel, a
-    TrialSimulator or ``(axes, controllers, Ts)``) or ``build_machine(ripple=..., ...)``
-    (the nominal machine is ``build_machine(ripple=False)``); ``mass-damper`` and
-    ``example1`` are read from their module constants.
-    """
-    import problems
-
-    module = problems.load(name)
-    if hasattr(module, "diagnosis_model"):
-        return _as_model(module.diagnosis_model(), name)
-    if hasattr(module, "build_machine"):
-        try:
-            obj = module.build_machine(ripple=False)
-        except TypeError:
-            obj = module.build_machine()
-        return _as_model(obj, name)
-    if name == "mass-damper":
-        m, d, Ts = module.M_NOM, module.D_NOM, module.TS
-        C = pid_lowpass(module.BANDWIDTH_HZ, m, Ts)
-        return MachineModel((AxisPlant(m, d),), (C,), Ts, name)
-    if name == "example1":
-        m, Ts = module.M_BAR, module.TS
-        C = pid_lowpass(module.BANDWIDTH_HZ, m, Ts)
-        return MachineModel((AxisPlant(m, 0.0),), (C,), Ts, name)
-    raise InputError(f"problem {name!r}: its module defines neither diagnosis_model() nor build_machine()")
+#: kept for code that filtered from rest through a model's loop
+__all__ += ["filter_from_rest"]

@@ -65,6 +65,7 @@ __all__ = [
     "StepContext",
     "EffectTerms",
     "Effect",
+    "FunctionEffect",
     "PositionEffect",
     "Profile",
     "Polynomial",
@@ -100,7 +101,7 @@ class Backend:
 NUMPY_OPS = Backend(
     "numpy", pi=np.pi, sin=np.sin, cos=np.cos, tan=np.tan, tanh=np.tanh, exp=np.exp,
     log=np.log, sqrt=np.sqrt, fabs=np.abs, fmax=np.maximum, fmin=np.minimum,
-    sign=np.sign, if_else=_np_if_else, atan=np.arctan,
+    sign=np.sign, if_else=_np_if_else, atan=np.arctan, expm1=np.expm1,
 )
 
 
@@ -110,7 +111,7 @@ def _casadi_ops() -> Backend:
     return Backend(
         "casadi", pi=np.pi, sin=ca.sin, cos=ca.cos, tan=ca.tan, tanh=ca.tanh, exp=ca.exp,
         log=ca.log, sqrt=ca.sqrt, fabs=ca.fabs, fmax=ca.fmax, fmin=ca.fmin,
-        sign=ca.sign, if_else=ca.if_else, atan=ca.atan,
+        sign=ca.sign, if_else=ca.if_else, atan=ca.atan, expm1=ca.expm1,
     )
 
 
@@ -213,6 +214,12 @@ class Effect(abc.ABC):
         """State after sample k: ``prev`` holds k − 1 values and the old state, ``new`` x(k), v(k), a(k), u(k)."""
         return list(prev.state)
 
+    def rest_state(self, axis: int, x0: np.ndarray, y0: Sequence[float], u0: Sequence[float]) -> Sequence[Any]:
+        """State of the effect (acting on ``axis``) when the machine rests at x0 + y0 with
+        inputs u0 (per-axis sequences): the static equilibrium every trial starts from
+        (:class:`~gpff_opt.plant.simulator.RestSolver`); default :meth:`initial_state`."""
+        return list(np.asarray(self.initial_state(x0), dtype=float).ravel())
+
     def evaluate(self, x: Any, v: Any = 0.0, *, a: Any = 0.0, u: Any = 0.0, x0: Any = None,
                  axis: int = 0, state: Any = None, Ts: float = 1.0) -> EffectTerms:
         """Evaluate the effect with numpy, e.g. to plot a force profile over position.
@@ -265,6 +272,25 @@ class Effect(abc.ABC):
 
 
 # ---------------------------------------------------------------------- profiles of position
+class FunctionEffect(Effect):
+    """An effect given by functions (e.g. of symbolic parameters; no validation).
+
+    ``terms_fn(ctx) -> EffectTerms``; ``next_fn(prev, new) -> list`` for ``n_states`` > 0
+    (default: the state is kept); the rest state is zeros.
+    """
+
+    def __init__(self, terms_fn: Callable, n_states: int = 0, next_fn: Callable | None = None) -> None:
+        self._terms = terms_fn
+        self.n_states = int(n_states)
+        self._next = next_fn
+
+    def terms(self, ctx: StepContext) -> EffectTerms:
+        return self._terms(ctx)
+
+    def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
+        return self._next(prev, new) if self._next is not None else list(prev.state)
+
+
 class Profile(abc.ABC):
     """A scalar function p(x) of a position (m), written with backend ``ops``."""
 

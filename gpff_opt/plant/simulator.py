@@ -33,7 +33,7 @@ every call, reproducible from ``seed``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -42,49 +42,11 @@ from .._validation import as_signal, as_vector, check_nonnegative, check_positiv
 from ..errors import InputError, InputTypeError, ShapeError
 from .closed_loop import ClosedLoop, make_rng, noise_levels, per_axis
 from .effects import CASADI_OPS, Effect, EffectTerms, StepContext
-from .lti import DiscreteTF, mass_damper
+from .axis import AxisPlant, split_delay, zoh_gamma, zoh_phi, _zoh_input_weights
+from .lti import DiscreteTF
 from .trial import TrialRecord
 
-__all__ = ["AxisPlant", "TrialSimulator", "symbolic_step"]
-
-
-@dataclass(frozen=True)
-class AxisPlant:
-    """One axis of the simulated machine: m0 δ²y + d0 δy = k0 u − effects.
-
-    Parameters
-    ----------
-    mass : float
-        Nominal moving mass m0 (kg), > 0.
-    damping : float
-        Nominal viscous damping d0 (N s/m), ≥ 0.
-    gain : float
-        Nominal force constant k0 (dimensionless multiplier on the input force), > 0.
-    effects : sequence of Effect
-        Position-dependent and nonlinear effects acting on this axis.
-    """
-
-    mass: float
-    damping: float = 0.0
-    gain: float = 1.0
-    effects: Sequence[Effect] = field(default_factory=tuple)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "mass", check_positive(self.mass, "mass"))
-        object.__setattr__(self, "damping", check_nonnegative(self.damping, "damping"))
-        object.__setattr__(self, "gain", check_positive(self.gain, "gain"))
-        effects = self.effects
-        if isinstance(effects, Effect):
-            effects = (effects,)
-        effects = tuple(effects)
-        for j, eff in enumerate(effects):
-            if not isinstance(eff, Effect):
-                raise InputTypeError(f"effects[{j}]: expected an Effect, got {type(eff).__name__}")
-        object.__setattr__(self, "effects", effects)
-
-    def linear_model(self, Ts: float) -> DiscreteTF:
-        """The nominal (effect-free) model G = k0/(m0 δ² + d0 δ)."""
-        return self.gain * mass_damper(self.mass, self.damping, Ts)
+__all__ = ["AxisPlant", "TrialSimulator", "symbolic_step", "RestSolver", "state_layout"]
 
 
 class _Machine:
@@ -105,23 +67,21 @@ class _Machine:
         self.ss = [C.to_ss() for C in controllers]
         self.n_xc = [A.shape[0] for A, _, _, _ in self.ss]
         self.n_eff = [[int(e.n_states) for e in ax.effects] for ax in axes]
-        n = self.n_axes
-        self.nx = 4 * n + sum(self.n_xc) + sum(sum(k) for k in self.n_eff)
+        self.layout = state_layout(self.n_axes, self.n_xc, self.n_eff, axes)
+        self.nx = self.layout.nx
         self._step = None
+        self._rest: RestSolver | None = None
         self._maps: dict[int, Any] = {}
 
-    # state layout: [y (n), v (n), a (n), u (n), x_c per axis, effect states per axis/effect]
+    def rest_solver(self) -> "RestSolver":
+        if self._rest is None:
+            self._rest = RestSolver([(ax.mass, ax.damping, ax.gain, ax.effects) for ax in self.axes],
+                                    self.axes, self.controllers, self.Ts, self.layout)
+        return self._rest
+
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
-        parts = [np.zeros(4 * self.n_axes + sum(self.n_xc))]
-        for ax, ns in zip(self.axes, self.n_eff):
-            for eff, k in zip(ax.effects, ns):
-                s0 = np.asarray(eff.initial_state(x0), dtype=float).ravel()
-                if s0.size != k:
-                    raise ShapeError(
-                        f"{type(eff).__name__}.initial_state: expected {k} states, got {s0.size}"
-                    )
-                parts.append(s0)
-        return np.concatenate(parts)
+        """The state the trial starts from: the static equilibrium at ρ = x0 (module docstring)."""
+        return self.rest_solver().state(x0)
 
     def step(self) -> Any:
         """The CasADi one-step map (X(k−1), p(k), x0) → X(k), built once."""
@@ -130,7 +90,7 @@ class _Machine:
         import casadi as ca
 
         axes = [(ax.mass, ax.damping, ax.gain, ax.effects) for ax in self.axes]
-        X, p, X0, Xn, _, _ = symbolic_step(axes, self.ss, self.Ts, self.n_eff, with_noise=True)
+        X, p, X0, Xn, _, _ = symbolic_step(axes, self.ss, self.Ts, self.n_eff, with_noise=True, plants=self.axes)
         self._step = ca.Function("gpff_step", [X, p, X0], [Xn], ["X", "p", "x0"], ["X_next"])
         return self._step
 
@@ -295,8 +255,56 @@ class TrialSimulator:
     run = __call__
 
 
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each part of the simulator state lives (indices into X).
+
+    ``[y (n), v (n), a (n), u (n), x_c per axis, effect states per axis/effect,
+    delay buffers per axis (u(k−1), …, u(k−L)), plant states per axis ("tf" plants)]``.
+    For "zoh" plants v is the continuous velocity at t_k; otherwise v = δy.
+    """
+
+    n: int
+    xc: tuple          # (offset, size) per axis
+    eff: tuple         # per axis: tuple of (offset, size) per effect
+    buf: tuple         # (offset, size) per axis
+    plant: tuple       # (offset, size) per axis
+    nx: int
+
+
+def state_layout(n: int, n_xc: Sequence[int], n_states: Sequence[Sequence[int]], plants: Sequence[Any] | None) -> StateLayout:
+    """The :class:`StateLayout` of a machine (``plants`` None: legacy δ plants without delay)."""
+    off = 4 * n
+    xc = []
+    for k in n_xc:
+        xc.append((off, int(k)))
+        off += int(k)
+    eff = []
+    for ns in n_states:
+        row = []
+        for k in ns:
+            row.append((off, int(k)))
+            off += int(k)
+        eff.append(tuple(row))
+    buf, pl = [], []
+    for i in range(n):
+        L = 0 if plants is None or plants[i] is None else plants[i].buffer_length
+        buf.append((off, L))
+        off += L
+    for i in range(n):
+        P = None if plants is None else plants[i]
+        k = P.tf.order if P is not None and P.discretisation == "tf" else 0
+        pl.append((off, k))
+        off += k
+    return StateLayout(n, tuple(xc), tuple(eff), tuple(buf), tuple(pl), off)
+
+
+def _is_zero(v: Any) -> bool:
+    return isinstance(v, (int, float)) and v == 0.0
+
+
 def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_states: Sequence[Sequence[int]],
-                  with_noise: bool = True) -> tuple:
+                  with_noise: bool = True, plants: Sequence[Any] | None = None) -> tuple:
     """The symbolic (CasADi SX) closed-loop step of every axis: one sample of the plant with its
     effects, solved exactly with the controller's direct feedthrough (module docstring).
 
@@ -312,6 +320,9 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
         Number of states of every effect of every axis.
     with_noise : bool
         Whether p carries the measurement noise (p = [r; f; noise], else [r; f]).
+    plants : sequence of AxisPlant, optional
+        The plant structure of every axis (discretisation, delay, tf; its numbers are taken
+        from ``axes``).  None: the legacy δ plant without delay.
 
     Returns
     -------
@@ -323,59 +334,99 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
     ------
     ShapeError
         If an effect's ``next_state`` returns another number of states than it declares.
+    InputError
+        If an effect changes the mass or damping of a "tf" plant (it has neither).
     """
     import casadi as ca
 
     n = len(axes)
     n_xc = [A.shape[0] for A, _, _, _ in ss]
-    nx = 4 * n + sum(n_xc) + sum(sum(k) for k in n_states)
-    X = ca.SX.sym("X", nx)
+    lay = state_layout(n, n_xc, n_states, plants)
+    X = ca.SX.sym("X", lay.nx)
     p = ca.SX.sym("p", (3 if with_noise else 2) * n)
     X0 = ca.SX.sym("x0", n)
     y = [X[i] for i in range(n)]
     v = [X[n + i] for i in range(n)]
     a = [X[2 * n + i] for i in range(n)]
     u_prev = [X[3 * n + i] for i in range(n)]
-    off = 4 * n
-    xc = []
-    for k in n_xc:
-        xc.append(X[off:off + k])
-        off += k
-    est: list[list[Any]] = []
-    for ns in n_states:
-        row = []
-        for k in ns:
-            row.append([X[off + j] for j in range(k)])
-            off += k
-        est.append(row)
+    xc = [X[o:o + k] for o, k in lay.xc]
+    est = [[[X[o + j] for j in range(k)] for o, k in row] for row in lay.eff]
+    bufs = [[X[o + j] for j in range(k)] for o, k in lay.buf]
+    xgs = [X[o:o + k] for o, k in lay.plant]
     x_abs = [X0[i] + y[i] for i in range(n)]
     x0 = [X0[i] for i in range(n)]
     r, f = [p[i] for i in range(n)], [p[n + i] for i in range(n)]
     # the controller sees r − noise − y; without noise, r − y (no zero term in the expression)
     r_meas = [p[i] - p[2 * n + i] for i in range(n)] if with_noise else r
 
-    y_new, v_new, a_new, u_new, xc_new = [], [], [], [], []
+    y_new, v_new, a_new, u_new, xc_new, buf_new, xg_new = [], [], [], [], [], [], []
     for i, (mass, damping, gain, effects) in enumerate(axes):
+        P = None if plants is None else plants[i]
+        kind = "delta" if P is None else P.discretisation
+        nd, al = (0, 0.0) if P is None else split_delay(P.delay)
+        buf = bufs[i]
         terms = EffectTerms()
         for eff, s in zip(effects, est[i]):
             ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts, ops=CASADI_OPS)
             terms = terms + eff.terms(ctx)
-        m = mass * (1.0 + terms.mass)
-        d = damping + terms.damping
         kf = gain * (1.0 + terms.gain)
-        den = m / Ts + d
-        av = kf / den                                   # v(k) = av·u(k) + bv
-        bv = (m * v[i] / Ts - terms.force) / den
-        alpha, beta = Ts * av, y[i] + Ts * bv           # y(k) = beta + alpha·u(k)
+        # the interpolated delayed input u_τ(k) = c_now·u(k) + past  ("delta" and "tf")
+        if nd == 0:
+            c_now, past = 1.0 - al, (al * buf[0] if al > 0.0 else 0.0)
+        else:
+            c_now = 0.0
+            past = (1.0 - al) * buf[nd - 1] + (al * buf[nd] if al > 0.0 else 0.0)
         A, B, C, D = ss[i]
         dc = float(D[0, 0])
         fb_free = ca.mtimes(ca.DM(C), xc[i]) if n_xc[i] else 0.0
-        u_i = (f[i] + fb_free + dc * (r_meas[i] - beta)) / (1.0 + dc * alpha)
-        v_i = av * u_i + bv
-        y_i = y[i] + Ts * v_i
+        if kind == "delta":
+            m = mass * (1.0 + terms.mass)
+            d = damping + terms.damping
+            den = m / Ts + d
+            if P is None or P.is_legacy:                # m δ²y + d δy = k u − F  (v(k) = av·u(k) + bv)
+                av = kf / den
+                bv = (m * v[i] / Ts - terms.force) / den
+            else:
+                av = kf * c_now / den
+                bv = (kf * past + m * v[i] / Ts - terms.force) / den
+            alpha, beta = Ts * av, y[i] + Ts * bv       # y(k) = beta + alpha·u(k)
+            u_i = (f[i] + fb_free + dc * (r_meas[i] - beta)) / (1.0 + dc * alpha)
+            v_i = av * u_i + bv
+            y_i = y[i] + Ts * v_i
+        elif kind == "zoh":
+            m = mass * (1.0 + terms.mass)
+            d = damping + terms.damping
+            sym = not (isinstance(m, float) and isinstance(d, float))
+            ops = CASADI_OPS if sym else None
+            p12, p22 = zoh_phi(m, d, Ts, ops)
+            gy, gv = zoh_gamma(m, d, Ts, ops)
+            g2y, g2v, g1y, g1v = _zoh_input_weights(m, d, Ts, al, ops)
+            ua = buf[nd]
+            ub = buf[nd + 1] if al > 0.0 else 0.0
+            fm = -terms.force                           # machine force held over [t_{k−1}, t_k)
+            y_i = y[i] + p12 * v[i] + gy * fm + kf * (g2y * ua + g1y * ub)
+            v_i = p22 * v[i] + gv * fm + kf * (g2v * ua + g1v * ub)
+            u_i = f[i] + fb_free + dc * (r_meas[i] - y_i)
+        else:  # "tf": w(k) = kf·u_τ(k) − F into G's state space (A_G, B_G, C_G, D_G)
+            if not (_is_zero(terms.mass) and _is_zero(terms.damping)):
+                raise InputError(f"axis {i}: an effect changes the mass or damping of a 'tf' plant, which has "
+                                 "neither; use force terms (or a mass-damper plant)")
+            AG, BG, CG, DG = P.tf.to_ss()
+            dg = float(DG[0, 0])
+            w_free = kf * past - terms.force
+            yfree = (ca.mtimes(ca.DM(CG), xgs[i]) if AG.shape[0] else 0.0) + dg * w_free
+            alpha = dg * kf * c_now
+            u_i = (f[i] + fb_free + dc * (r_meas[i] - yfree)) / (1.0 + dc * alpha)
+            y_i = yfree + alpha * u_i
+            v_i = (y_i - y[i]) / Ts
+            w = kf * (c_now * u_i + past) - terms.force
+            if AG.shape[0]:
+                xg_new.append(ca.mtimes(ca.DM(AG), xgs[i]) + ca.DM(BG) * w)
         e_c = r_meas[i] - y_i                           # measured error, controller input
         if n_xc[i]:
             xc_new.append(ca.mtimes(ca.DM(A), xc[i]) + ca.DM(B) * e_c)
+        if buf:
+            buf_new.extend([u_i] + buf[:-1])
         y_new.append(y_i)
         v_new.append(v_i)
         a_new.append((v_i - v[i]) / Ts)
@@ -394,5 +445,189 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
             if len(nxt) != k:
                 raise ShapeError(f"{type(eff).__name__}.next_state: expected {k} states, got {len(nxt)}")
             st_new.extend(nxt)
-    Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new)
+    Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new, *buf_new, *xg_new)
     return X, p, X0, Xn, y_new, u_new
+
+
+def _dc(factors: Sequence[np.ndarray]) -> float:
+    """Π p(1) of polynomial factors in q⁻¹ (exactly 0 with a (1 − q⁻¹) factor)."""
+    out = 1.0
+    for fct in factors:
+        out *= float(np.sum(fct))
+    return out
+
+
+def _rest_vector(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """A solution x of the consistent stacked system M x = rhs (least squares)."""
+    if M.shape[1] == 0:
+        return np.zeros(0)
+    if not np.any(rhs):
+        return np.zeros(M.shape[1])
+    return np.linalg.lstsq(M, rhs, rcond=None)[0]
+
+
+class RestSolver:
+    """The static equilibrium of the closed loop at a start position ρ, and the simulator state there.
+
+    At rest before a trial (r = f = 0, v = a = 0) every axis satisfies the controller's DC relation
+    a_C(1)·u0 = b_C(1)·e0 with e0 = −y0, and the plant's a_G(1)·y0 = b_G(1)·(k(x)·u0 − F(x)) with
+    the effects' force F and gain terms at x = ρ + y0 (a free mass: k u0 = F).  With integral action
+    (a_C(1) = 0) this gives y0 = 0 and the integrator holds u0 = F(ρ)/k; without it the static
+    error y0 ≠ 0 (−k·C(1)·y0 = F(ρ + y0) for a free mass).  Solved by Newton's method with the
+    exact (CasADi) Jacobian of the effect terms; the controller, delay-buffer, plant and effect
+    states then follow from the rest values (``Effect.rest_state``).
+
+    Parameters
+    ----------
+    axes : sequence of (mass, damping, gain, effects)
+        As for :func:`symbolic_step` (numbers; ``extra`` symbols allowed when ``extra`` is given).
+    plants : sequence of AxisPlant
+        Plant structures.
+    controllers : sequence of DiscreteTF
+    Ts : float
+    layout : StateLayout
+    extra : casadi.SX, optional
+        Additional symbolic parameters the effect terms depend on (passed to :meth:`solve`).
+    """
+
+    def __init__(self, axes: Sequence[tuple], plants: Sequence[Any], controllers: Sequence[DiscreteTF], Ts: float,
+                 layout: StateLayout, extra: Any = None) -> None:
+        import casadi as ca
+
+        n = len(axes)
+        self.n, self.layout, self.Ts = n, layout, Ts
+        self.axes, self.plants, self.ctrls = list(axes), list(plants), list(controllers)
+        self.ss = [C.to_ss() for C in controllers]
+        self.has_effects = any(len(a[3]) for a in axes)
+        self.aC1, self.bC1, self.aG1, self.bG1 = [], [], [], []
+        for (mass, damping, gain, _), P, C in zip(axes, plants, controllers):
+            g, nf, df = C.factors()
+            self.aC1.append(_dc(df))
+            self.bC1.append(g * _dc(nf))
+            if P.discretisation == "tf":
+                pol = P.polynomials(Ts)
+            else:
+                pol = P.polynomials(Ts, float(mass) if isinstance(mass, (int, float)) else P.mass,
+                                    float(damping) if isinstance(damping, (int, float)) else P.damping, 1.0)
+            self.aG1.append(_dc(pol["den_factors"]))
+            self.bG1.append(float(np.sum(pol["bF"])))
+        Y0, U0, X0 = ca.SX.sym("y0", n), ca.SX.sym("u0", n), ca.SX.sym("x0", n)
+        n_st = [[o for o in row] for row in layout.eff]
+        ns_total = sum(k for row in layout.eff for _, k in row)
+        S = ca.SX.sym("s", ns_total)
+        th = ca.SX.sym("th", 0) if extra is None else extra
+        kf, F = [], []
+        zero = [ca.SX(0.0) for _ in range(n)]
+        k = 0
+        for i, (mass, damping, gain, effects) in enumerate(axes):
+            terms = EffectTerms()
+            for eff, (_, sz) in zip(effects, n_st[i]):
+                st = [S[k + j] for j in range(sz)]
+                k += sz
+                ctx = StepContext(axis=i, x=[X0[j] + Y0[j] for j in range(n)], v=zero, a=zero,
+                                  u=[U0[j] for j in range(n)], x0=[X0[j] for j in range(n)], state=st, Ts=Ts,
+                                  ops=CASADI_OPS)
+                terms = terms + eff.terms(ctx)
+            kf.append(gain * (1.0 + terms.gain))
+            F.append(terms.force)
+        KF, FF = ca.vertcat(*kf), ca.vertcat(*F)
+        Z = ca.vertcat(Y0, U0)
+        self._fn = ca.Function("rest_terms", [Y0, U0, X0, S, th], [KF, FF, ca.jacobian(KF, Z), ca.jacobian(FF, Z)])
+        self._extra = extra is not None
+
+    def _effect_states(self, x0: np.ndarray, y0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+        parts = []
+        for i, (_, _, _, effects) in enumerate(self.axes):
+            for eff, (_, sz) in zip(effects, self.layout.eff[i]):
+                s = np.asarray([float(v) for v in eff.rest_state(i, x0, list(y0), list(u0))], float).ravel()
+                if s.size != sz:
+                    raise ShapeError(f"{type(eff).__name__}.rest_state: expected {sz} states, got {s.size}")
+                parts.append(s)
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def solve(self, x0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(y0, u0), shape (n_axes,) each: the rest displacement and input at ρ = ``x0``.
+
+        Raises
+        ------
+        InputError
+            If Newton's method finds no equilibrium (e.g. a static force the loop cannot hold).
+        """
+        n = self.n
+        x0 = np.asarray(x0, float).reshape(n)
+        th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
+        y0, u0 = np.zeros(n), np.zeros(n)
+        if not self.has_effects:
+            return y0, u0
+        aC, bC, aG, bG = (np.array(v) for v in (self.aC1, self.bC1, self.aG1, self.bG1))
+        gain0 = np.array([float(a[2]) if isinstance(a[2], (int, float)) else 1.0 for a in self.axes])
+        for it in range(60):
+            S = self._effect_states(x0, y0, u0)
+            kf, F, Jk, JF = (np.asarray(v.full() if hasattr(v, "full") else v, float)
+                             for v in self._fn(y0, u0, x0, S, th))
+            kf, F = kf.ravel(), F.ravel()
+            R1 = aC * u0 + bC * y0
+            R2 = aG * y0 - bG * (kf * u0 - F)
+            # row scales: R1 in units of the controller's DC output, R2 of the plant force
+            s1 = np.maximum(np.abs(aC) + np.abs(bC) * 1e-6, 1e-300)
+            s2 = np.maximum(np.abs(bG) * gain0, np.abs(aG) * 1e-6) + 1e-300
+            res = np.concatenate([R1 / s1, R2 / s2])
+            if not np.all(np.isfinite(res)):
+                break
+            if np.max(np.abs(res)) <= 1e-13 * (1.0 + np.max(np.abs(u0))) or (it and np.max(np.abs(res)) == 0.0):
+                return y0, u0
+            J = np.zeros((2 * n, 2 * n))
+            J[:n, :n] = np.diag(bC)
+            J[:n, n:] = np.diag(aC)
+            J[n:, :n] = np.diag(aG) - bG[:, None] * (Jk[:, :n] * u0[:, None] - JF[:, :n])
+            J[n:, n:] = -bG[:, None] * (Jk[:, n:] * u0[:, None] + np.diag(kf) - JF[:, n:])
+            J[:n] /= s1[:, None]
+            J[n:] /= s2[:, None]
+            try:
+                step = np.linalg.solve(J, -res)
+            except np.linalg.LinAlgError:
+                break
+            y0, u0 = y0 + step[:n], u0 + step[n:]
+            if np.all(np.abs(step[:n]) <= 1e-14 * np.abs(y0) + 1e-300) and \
+                    np.all(np.abs(step[n:]) <= 1e-14 * np.abs(u0) + 1e-300):
+                return y0, u0
+        raise InputError(f"position: no static equilibrium of the loop found at ρ = {x0.tolist()} (the effects' static "
+                         "force there cannot be held by the controller, or the rest problem is singular)")
+
+    def state(self, x0: Any, theta: Any = None) -> np.ndarray:
+        """The simulator state X(−1) of the rest at ρ = ``x0`` (see :class:`StateLayout`)."""
+        n, lay = self.n, self.layout
+        x0 = np.asarray(x0, float).reshape(n)
+        y0, u0 = self.solve(x0, theta)
+        X = np.zeros(lay.nx)
+        X[0:n] = y0
+        X[3 * n:4 * n] = u0
+        if self.has_effects and (np.any(y0) or np.any(u0)):
+            th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
+            S = self._effect_states(x0, y0, u0)
+            kf, F = (np.asarray(v.full(), float).ravel() for v in self._fn(y0, u0, x0, S, th)[:2])
+        else:
+            S = self._effect_states(x0, y0, u0) if self.has_effects else np.zeros(0)
+            kf, F = np.zeros(n), np.zeros(n)
+        k = 0
+        for i in range(n):
+            for o, sz in lay.eff[i]:
+                X[o:o + sz] = S[k:k + sz]
+                k += sz
+            e0 = -y0[i]
+            A, B, C, D = self.ss[i]
+            o, sz = lay.xc[i]
+            if sz:
+                M = np.vstack([np.eye(sz) - A, C])
+                rhs = np.concatenate([B[:, 0] * e0, [u0[i] - D[0, 0] * e0]])
+                X[o:o + sz] = _rest_vector(M, rhs)
+            o, sz = lay.buf[i]
+            X[o:o + sz] = u0[i]
+            o, sz = lay.plant[i]
+            if sz:
+                AG, BG, CG, DG = self.plants[i].tf.to_ss()
+                w0 = kf[i] * u0[i] - F[i]
+                M = np.vstack([np.eye(sz) - AG, CG])
+                rhs = np.concatenate([BG[:, 0] * w0, [y0[i] - DG[0, 0] * w0]])
+                X[o:o + sz] = _rest_vector(M, rhs)
+        return X
