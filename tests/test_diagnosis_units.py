@@ -18,7 +18,7 @@ from gpff_opt.diagnosis import synthetic as sy
 from gpff_opt.diagnosis.data import PHASES, TrialData
 from gpff_opt.diagnosis.model import MachineModel
 from gpff_opt.diagnosis.residual import (AxisSignals, estimate_noise, gap_test, inverse_sensitivity, residuals,
-                                         run_model, sos_of)
+                                         run_model, sos_of, sos_dc_gain)
 from gpff_opt.diagnosis.selection import Component, ModelState, hac_gram
 from gpff_opt.errors import InputError, NonFiniteError, ShapeError
 from gpff_opt.plant import effects as pe
@@ -185,7 +185,9 @@ def test_regressors_predict_the_simulated_residual_to_first_order(small_data, no
     for bi, b in enumerate(small_data.batches):
         sig = [AxisSignals(b.r[:, :, 0] - run0.e[bi][:, :, 0], run0.u[bi][:, :, 0], b.positions[:, 0], TS, 1.0, 2.0)]
         w = cand.force(sig, p)
-        pred = cl.process_sensitivity(0).lsim(w)
+        # the machine rests at its equilibrium before k = 0: the filter starts in its steady state
+        H = cl.process_sensitivity(0)
+        pred = H.lsim(w - w[:1]) + sos_dc_gain(sos_of(H)) * w[:1]
         eps = run1.e[bi][:, :, 0] - run0.e[bi][:, :, 0]
         # second-order terms only (the effects are small)
         assert np.linalg.norm(eps - pred) <= 0.05 * np.linalg.norm(eps)

@@ -69,10 +69,35 @@ class LibraryContext:
     stroke: np.ndarray | None = None   # (n_axes,) longest move within one trial (m)
     pitch_min: float = 5e-3
     pitch_max: float | None = None
+    #: (n_axes,) steady-state gain of S·G_F (m/N): the static error per newton of a constant force
+    #: (0 with integral action)
+    static_gain: np.ndarray | None = None
+    #: (n_axes,) smallest velocity the data resolve (m/s): sets the sharpest friction
+    v_resolution: np.ndarray | None = None
+    #: (n_axes,) span of the start positions (m)
+    start_span: np.ndarray | None = None
 
     @property
     def span(self) -> np.ndarray:
         return np.maximum(self.x_hi - self.x_lo, 1e-6)
+
+    #: (n_axes,) peak |S·G_F| over frequency (m/N), the scale static_gain is compared with
+    peak_gain: np.ndarray | None = None
+
+    def integral_action(self, axis: int) -> bool:
+        """Whether the loop of ``axis`` holds a constant force without a static error
+        (|S·G_F(1)| below 10⁻⁶ of its peak)."""
+        if self.static_gain is None or self.peak_gain is None:
+            return True
+        return bool(abs(float(self.static_gain[axis])) < 1e-6 * float(self.peak_gain[axis]))
+
+    def friction_v_min(self, axis: int) -> float:
+        """Sharpest smoothing velocity of a friction candidate (m/s): the data's velocity
+        resolution, at most 3e-3 × the peak speed."""
+        vm = float(self.v_max[axis])
+        if self.v_resolution is None:
+            return 3e-3 * vm
+        return float(min(max(float(self.v_resolution[axis]), 1e-7), 3e-3 * vm))
 
 
 def _ci(value: float, grad: np.ndarray, cov: np.ndarray | None) -> float | None:
@@ -232,7 +257,7 @@ class Recalibration(Candidate):
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        return np.stack([s.a / s.k, s.v / s.k], axis=2)
+        return np.stack([s.a, s.v], axis=2)
 
     def apply(self, spec, p):
         spec.mass += float(p[0])
@@ -253,9 +278,21 @@ class Recalibration(Candidate):
 
 
 # ------------------------------------------------------------------------------ periodic in position
+def _pitch_max(ctx: LibraryContext, axis: int) -> float:
+    """Longest pitch scanned (m): ``ctx.pitch_max``, else 1.5 × the span of the start positions
+    (a pitch up to there is resolved by the phase of the effect across the positions), at
+    least half the span of all positions reached."""
+    if ctx.pitch_max:
+        return float(ctx.pitch_max)
+    span = float(ctx.span[axis])
+    if ctx.start_span is None:
+        return 0.5 * span
+    return max(0.5 * span, 1.5 * float(ctx.start_span[axis]))
+
+
 def _pitch_grid(ctx: LibraryContext, axis: int) -> list[float]:
     span = float(ctx.span[axis])
-    p_max = ctx.pitch_max or 0.5 * span
+    p_max = _pitch_max(ctx, axis)
     p_min = max(ctx.pitch_min, 10.0 * float(ctx.v_max[axis]) * ctx.Ts)
     if p_min >= p_max:
         return [p_max]
@@ -273,7 +310,8 @@ class _Periodic(Candidate):
         super().__init__(axis)
         self.span = float(ctx.span[axis])
         self.stroke = float(ctx.stroke[axis]) if ctx.stroke is not None else 0.1 * self.span
-        p_max = ctx.pitch_max or 0.5 * self.span          # at least two periods over the positions
+        p_max = _pitch_max(ctx, axis)
+        self.p_max = p_max
         p_min = max(ctx.pitch_min, 10.0 * float(ctx.v_max[axis]) * ctx.Ts)
         self.k_lo, self.k_hi = 1.0 / p_max, 1.0 / min(p_min, p_max)
         self._grid = _pitch_grid(ctx, axis)
@@ -322,7 +360,7 @@ class ForceConstantRippleCandidate(_Periodic):
     def columns(self, sig, eta):
         s = sig[self.axis]
         th = 2.0 * np.pi * s.xl / eta["pitch"]
-        return np.stack([-np.sin(th) * s.u, -np.cos(th) * s.u], axis=2)
+        return np.stack([-np.sin(th) * s.fa, -np.cos(th) * s.fa], axis=2)
 
     def apply(self, spec, p):
         A, phi = math.hypot(p[0], p[1]), math.atan2(p[1], p[0])
@@ -363,8 +401,7 @@ class CoggingCandidate(_Periodic):
     def columns(self, sig, eta):
         s = sig[self.axis]
         th = 2.0 * np.pi * s.xl / eta["pitch"]
-        th0 = 2.0 * np.pi * s.x0[None, :] / eta["pitch"]
-        return np.stack([(np.sin(th) - np.sin(th0)) / s.k, (np.cos(th) - np.cos(th0)) / s.k], axis=2)
+        return np.stack([np.sin(th), np.cos(th)], axis=2)
 
     def apply(self, spec, p):
         spec.effects.append(CoggingFromRest(float(p[0]), float(p[1]), math.exp(p[2])))
@@ -389,7 +426,11 @@ class CoggingCandidate(_Periodic):
 
 # ------------------------------------------------------------------------------ friction
 class CoulombCandidate(Candidate):
-    """Coulomb friction F_c·tanh(v/v_eps): w = F_c·tanh(v(k−1)/v_eps)/k."""
+    """Coulomb friction F_c·tanh(v/v_eps) acting on the machine: w = F_c·tanh(v(k−1)/v_eps).
+
+    The smoothing velocity is scanned from the data's velocity resolution
+    (:meth:`LibraryContext.friction_v_min`: real friction is sharp down to what the encoder
+    resolves) to a tenth of the peak speed, a factor of about 2 apart."""
 
     name = "coulomb_friction"
     label = "Coulomb friction"
@@ -400,12 +441,13 @@ class CoulombCandidate(Candidate):
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
         vm = float(ctx.v_max[axis])
-        self.v_lo = 3e-3 * vm
+        self.v_lo = ctx.friction_v_min(axis)
         self.v_hi = 0.3 * vm
-        self._grid = list(np.geomspace(self.v_lo, 0.1 * vm, 6))
+        n = max(6, int(math.ceil(math.log2(0.1 * vm / self.v_lo))) + 1)
+        self._grid = list(np.geomspace(self.v_lo, 0.1 * vm, n))
 
     def bounds(self):
-        return {"v_eps": (self.v_lo, self.v_hi)}
+        return {"v_eps": (0.5 * self.v_lo, self.v_hi)}
 
     def plausible(self, p):
         return (bool(p[0] > 0), "" if p[0] > 0 else "negative friction level (it would push along the motion)")
@@ -417,19 +459,19 @@ class CoulombCandidate(Candidate):
         return 2.0
 
     def refine_bounds(self, eta):
-        return {"v_eps": (max(self.v_lo, eta["v_eps"] / 2.0), eta["v_eps"] * 2.0)}
+        return {"v_eps": (max(0.5 * self.v_lo, eta["v_eps"] / 2.0), eta["v_eps"] * 2.0)}
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        return (np.tanh(s.vl / eta["v_eps"]) / s.k)[:, :, None]
+        return np.tanh(s.vl / eta["v_eps"])[:, :, None]
 
     def apply(self, spec, p):
-        spec.effects.append(SignedCoulomb(float(p[0]), max(math.exp(p[1]), self.v_lo)))
+        spec.effects.append(SignedCoulomb(float(p[0]), max(math.exp(p[1]), 0.5 * self.v_lo)))
 
     def apply_sym(self, spec, th):
         import casadi as ca
 
-        i, ve = self.axis, ca.fmax(ca.exp(th[1]), self.v_lo)
+        i, ve = self.axis, ca.fmax(ca.exp(th[1]), 0.5 * self.v_lo)
         spec.effects.append(SymEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve))))
 
     def physical(self, p, cov):
@@ -441,7 +483,14 @@ class CoulombCandidate(Candidate):
 
 class StribeckCandidate(Candidate):
     """Stribeck friction (F_c + (F_s − F_c)·exp(−(v/v_s)²))·tanh(v/v_eps); refines an
-    accepted Coulomb friction (requires it, replaces it)."""
+    accepted Coulomb friction (requires it, replaces it).
+
+    Coulomb against Stribeck is a test of nested models: the candidate is screened by its
+    *increment* over the fitted Coulomb friction, the column exp(−(v/v_s)²)·tanh(v/v_eps)
+    with the Coulomb level and v_eps in the current model's Jacobian, so its Wald test, share
+    and withheld score are those of the extra Stribeck term alone (Bonferroni over the v_s
+    grid, which starts at 1 mm/s).  Accepted only with a static friction above the Coulomb
+    level (F_s > F_c)."""
 
     name = "stribeck_friction"
     label = "Stribeck friction"
@@ -450,47 +499,70 @@ class StribeckCandidate(Candidate):
     nl_keys = ("v_eps", "v_stribeck")
     requires = ("coulomb_friction",)
     replaces = ("coulomb_friction",)
+    #: screened as the increment over the accepted Coulomb friction (kept in the design)
+    nested = True
+    n_screen_nl = 1
 
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
         vm = float(ctx.v_max[axis])
-        self.v_lo = 3e-3 * vm
-        self._vs = list(np.geomspace(0.03 * vm, 0.6 * vm, 8))
+        self.v_lo = ctx.friction_v_min(axis)
+        vs_lo = min(1e-3, 0.03 * vm)
+        n = max(8, int(math.ceil(math.log(0.6 * vm / vs_lo) / math.log(1.6))) + 1)
+        self._vs = list(np.geomspace(vs_lo, 0.6 * vm, n))
+        self.vs_lo = vs_lo
         self.v_eps0 = 0.01 * vm
+        self.level0 = 0.0
         self.vm = vm
 
+    @property
+    def n_screen(self) -> int:
+        return 1
+
     def bounds(self):
-        return {"v_eps": (self.v_lo, 0.3 * self.vm), "v_stribeck": (0.01 * self.vm, self.vm)}
+        return {"v_eps": (0.5 * self.v_lo, 0.3 * self.vm), "v_stribeck": (0.3 * self.vs_lo, self.vm)}
 
     def plausible(self, p):
-        ok = p[0] > 0 and p[0] + p[1] > 0
-        return (bool(ok), "" if ok else "negative Coulomb or static friction level")
+        if not (p[0] > 0 and p[1] > 0):
+            return False, ("negative Coulomb friction level" if p[0] <= 0 else
+                           "static friction below the Coulomb level (not a Stribeck peak)")
+        return True, ""
 
     def set_from(self, coulomb_params: np.ndarray) -> None:
+        self.level0 = float(coulomb_params[0])
         self.v_eps0 = math.exp(coulomb_params[1])
 
     def grid(self):
-        return [{"v_eps": max(self.v_lo, self.v_eps0 * f), "v_stribeck": v} for f in (0.5, 1.0, 2.0) for v in self._vs]
+        return [{"v_eps": self.v_eps0, "v_stribeck": v} for v in self._vs]
 
     def multiplicity(self):
-        return 4.0
+        return max(2.0, 0.5 * len(self._vs))
 
     def refine_bounds(self, eta):
-        return {"v_stribeck": (eta["v_stribeck"] / 1.6, eta["v_stribeck"] * 1.6),
-                "v_eps": (max(self.v_lo, eta["v_eps"] / 1.6), eta["v_eps"] * 1.6)}
+        return {"v_stribeck": (eta["v_stribeck"] / 1.6, eta["v_stribeck"] * 1.6)}
+
+    def screen(self, sig, eta):
+        s = sig[self.axis]
+        return (np.exp(-(s.vl / eta["v_stribeck"]) ** 2) * np.tanh(s.vl / eta["v_eps"]))[:, :, None]
+
+    def init_params(self, beta, eta):
+        b = np.asarray(beta, float).ravel()
+        return np.array([self.level0, float(b[0]) if b.size else 0.0, math.log(eta["v_eps"]),
+                         math.log(eta["v_stribeck"])])
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        t = np.tanh(s.vl / eta["v_eps"]) / s.k
+        t = np.tanh(s.vl / eta["v_eps"])
         return np.stack([t, np.exp(-(s.vl / eta["v_stribeck"]) ** 2) * t], axis=2)
 
     def apply(self, spec, p):
-        spec.effects.append(StribeckFriction(float(p[0]), float(p[1]), math.exp(p[3]), max(math.exp(p[2]), self.v_lo)))
+        spec.effects.append(StribeckFriction(float(p[0]), float(p[1]), math.exp(p[3]),
+                                             max(math.exp(p[2]), 0.5 * self.v_lo)))
 
     def apply_sym(self, spec, th):
         import casadi as ca
 
-        i, ve, vs = self.axis, ca.fmax(ca.exp(th[2]), self.v_lo), ca.exp(th[3])
+        i, ve, vs = self.axis, ca.fmax(ca.exp(th[2]), 0.5 * self.v_lo), ca.exp(th[3])
 
         def terms(ctx):
             v, o = ctx.v[i], ctx.ops
@@ -519,9 +591,11 @@ class AmplifierGainCandidate(Candidate):
     label = "amplifier gain"
     family = "gain"
     n_lin = 1
+    #: reported aliased with the recalibration when ≥ 99 % of its column lies in the model's span
+    aliases_model = True
 
     def columns(self, sig, eta):
-        return (-sig[self.axis].u)[:, :, None]
+        return (-sig[self.axis].fa)[:, :, None]
 
     def apply(self, spec, p):
         spec.gain *= 1.0 + float(p[0])
@@ -538,13 +612,15 @@ class AmplifierGainCandidate(Candidate):
 
 
 def _delayed(u: np.ndarray, tau: float) -> np.ndarray:
-    """u(k − τ), linear interpolation between whole-sample delays, zero before k = 0."""
+    """u(k − τ), linear interpolation between whole-sample delays; before k = 0 u holds u(0)
+    (the machine rests at its equilibrium)."""
     n = int(math.floor(tau))
     al = tau - n
     N = u.shape[0]
 
     def sh(m):
-        out = np.zeros_like(u)
+        out = np.empty_like(u)
+        out[:min(m, N)] = u[:1]
         if m < N:
             out[m:] = u[:N - m]
         return out
@@ -582,8 +658,8 @@ class TimeDelayCandidate(Candidate):
         return {"delay": (eta["delay"] / 1.5, eta["delay"] * 1.5)}
 
     def offset(self, sig, eta):
-        u = sig[self.axis].u
-        return u - _delayed(u, eta["delay"])
+        fa = sig[self.axis].fa
+        return fa - _delayed(fa, eta["delay"])
 
     def init_params(self, beta, eta):
         c = float(np.asarray(beta).ravel()[0]) if np.size(beta) else 1.0
@@ -625,8 +701,10 @@ class TimeDelayCandidate(Candidate):
 
 # ------------------------------------------------------------------------------ mechanics
 class CableSlabCandidate(Candidate):
-    """Cable-slab force with position-dependent stiffness k(x) = k_mid + k_slope (x − x_mid),
-    relative to the start: w = (k_mid (x − ρ) + ½ k_slope ((x − x_mid)² − (ρ − x_mid)²))/k."""
+    """Cable-slab force with position-dependent stiffness k(x) = k_mid + k_slope (x − x_mid), as
+    it acts on the machine: F = k_mid (x − x_mid) + ½ k_slope (x − x_mid)² (+ F_0, a constant
+    pre-load, for a loop without integral action: there a constant force shows as a static
+    error; with integral action it is held and leaves no trace, so it is no column)."""
 
     name = "cable_slab"
     label = "cable-slab stiffness"
@@ -636,12 +714,14 @@ class CableSlabCandidate(Candidate):
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
         self.x_mid = float(0.5 * (ctx.x_lo[axis] + ctx.x_hi[axis]))
+        self.preload = not ctx.integral_action(axis)
+        self.n_lin = 3 if self.preload else 2
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        xm = self.x_mid
-        x0 = s.x0[None, :]
-        return np.stack([(s.xl - x0) / s.k, 0.5 * ((s.xl - xm) ** 2 - (x0 - xm) ** 2) / s.k], axis=2)
+        d = s.xl - self.x_mid
+        cols = [d, 0.5 * d * d] + ([np.ones_like(d)] if self.preload else [])
+        return np.stack(cols, axis=2)
 
     def apply(self, spec, p):
         spec.effects.append(CableSlab(float(p[0]), float(p[1]), self.x_mid))
@@ -656,10 +736,17 @@ class CableSlabCandidate(Candidate):
         spec.effects.append(SymEffect(terms))
 
     def physical(self, p, cov):
-        return ({"k_mid": float(p[0]), "k_slope": float(p[1]), "x_mid": self.x_mid},
-                {"k_mid": _ci(p[0], np.array([1.0, 0.0]), cov), "k_slope": _ci(p[1], np.array([0.0, 1.0]), cov),
-                 "x_mid": None},
-                {"k_mid": "N/m", "k_slope": "N/m²", "x_mid": "m"})
+        g = np.zeros((3, p.size))
+        for j in range(min(3, p.size)):
+            g[j, j] = 1.0
+        out = ({"k_mid": float(p[0]), "k_slope": float(p[1]), "x_mid": self.x_mid},
+               {"k_mid": _ci(p[0], g[0], cov), "k_slope": _ci(p[1], g[1], cov), "x_mid": None},
+               {"k_mid": "N/m", "k_slope": "N/m²", "x_mid": "m"})
+        if self.preload:
+            out[0]["preload"] = float(p[2])
+            out[1]["preload"] = _ci(p[2], g[2], cov)
+            out[2]["preload"] = "N"
+        return out
 
 
 class PositionDependentMassCandidate(Candidate):
@@ -685,7 +772,7 @@ class PositionDependentMassCandidate(Candidate):
     def columns(self, sig, eta):
         s = sig[self.axis]
         xi = (sig[self.of_axis].xl - self.x_mid) / self.half
-        return np.stack([s.m * xi * s.a / s.k, s.m * xi * xi * s.a / s.k], axis=2)
+        return np.stack([s.m * xi * s.a, s.m * xi * xi * s.a], axis=2)
 
     def apply(self, spec, p):
         h = self.half
@@ -753,8 +840,8 @@ class FlexibleModeCandidate(Candidate):
     def columns(self, sig, eta):
         s = sig[self.axis]
         b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts)
-        F = signal.lfilter(b, a, s.y, axis=0)
-        return ((F - s.a) / s.k)[:, :, None]
+        F = signal.lfilter(b, a, s.y - s.y[:1], axis=0)      # the second body at rest at k = 0
+        return (F - s.a)[:, :, None]
 
     def apply(self, spec, p):
         m2 = float(p[0])
@@ -811,7 +898,7 @@ class CrossAxisCouplingCandidate(Candidate):
         return f"{self.name}[{self.axis}<-{self.source_axis}]"
 
     def columns(self, sig, eta):
-        return (sig[self.source_axis].al / sig[self.axis].k)[:, :, None]
+        return sig[self.source_axis].al[:, :, None]
 
     def apply(self, spec, p):
         spec.effects.append(pe.CrossAxisCoupling(self.source_axis, float(p[0])))
@@ -886,8 +973,13 @@ def default_library(data: Any, ctx: LibraryContext | None = None, axes: Sequence
     return [c for c in out if c.name not in set(exclude)]
 
 
-def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None = None) -> LibraryContext:
-    """Position and speed ranges of a :class:`~gpff_opt.diagnosis.data.TrialData`."""
+def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None = None,
+                    noise: Sequence[Any] | None = None) -> LibraryContext:
+    """Position and speed ranges of a :class:`~gpff_opt.diagnosis.data.TrialData`, the static
+    gain of every axis' loop (from ``data.model``) and, with the noise floor ``noise``
+    (:class:`~gpff_opt.diagnosis.residual.AxisNoise` per axis), the velocity resolution σ/Ts."""
+    from .residual import force_filter, sos_dc_gain
+
     n = data.n_axes
     lo = np.full(n, np.inf)
     hi = np.full(n, -np.inf)
@@ -904,4 +996,20 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
     for b in data.batches:
         stroke = np.maximum(stroke, np.max(np.ptp(b.r, axis=0), axis=0))
     stroke = np.where(stroke > 0, stroke, 1e-3)
-    return LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max)
+    pos = np.asarray(data.positions, float)
+    start_span = np.ptp(pos, axis=0) if pos.size else np.zeros(n)
+    static_gain = peak_gain = None
+    model = getattr(data, "model", None)
+    if model is not None:
+        try:
+            loop = model.fast_loop()
+            sos = [force_filter(loop, i, model.axes[i].gain) for i in range(n)]
+            static_gain = np.array([sos_dc_gain(s) for s in sos])
+            peak_gain = np.array([float(np.max(np.abs(signal.sosfreqz(s, worN=512)[1]))) for s in sos])
+        except Exception:           # a model without a linear loop: assume integral action
+            static_gain = peak_gain = None
+    v_res = None
+    if noise is not None:
+        v_res = np.array([float(nz.sigma) / data.Ts for nz in noise])
+    return LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
+                          start_span, peak_gain)

@@ -192,7 +192,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
 
     # -- forward selection per axis
     if library is None:
-        library = default_library(data, library_context(data))
+        library = default_library(data, library_context(data, noise=noise))
     steps: list[SelectionStep] = []
     span_aliases: list[dict] = []
     rejected: list[dict] = []
@@ -359,7 +359,11 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         rec_only = all(s.startswith("mass_damping") for s in spanned)
         if rec_only and not recal_sig.get(sa["axis"], False):
             continue
+        extra = {}
+        if sa["name"] == "amplifier_gain" and rec_only:
+            extra = _gain_equivalent(next((r for r in recal_out if r["axis"] == sa["axis"]), None))
         aliased_out.append({
+            **extra, "r2_with_model": sa.get("r2"),
             "effects": [sa["name"]] + sorted({s.split("[")[0] for s in spanned}), "keys": [sa["key"]] + spanned,
             "axis": sa["axis"], "representative": None, "kind": "recalibration" if rec_only else "effects",
             "reason": f"its regressors lie in the span of {', '.join(spanned)}: indistinguishable on these data"
@@ -432,6 +436,16 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     for u in traces:
         text += (f"; a significant trace remains on axis {u['axis']} ({_pct(u['fraction_of_axis'])} of the gap, "
                  f"mostly in {u['where']['phases'][0]['phase'] if u['where']['phases'] else 'all phases'})")
+    # aliasing said plainly: a recalibration that explains the gap is also an amplifier-gain error
+    for a in aliased_out:
+        if verdict != "unexplained" and a["kind"] == "recalibration" and a.get("equivalent_gain_error") is not None:
+            g = a["equivalent_gain_error"]
+            text += (f"; on axis {a['axis']} an amplifier-gain error of {100 * g:+.2g} % is indistinguishable from "
+                     "the recalibrated mass and damping"
+                     + ("" if a.get("consistent") is None else
+                        (" (their relative changes agree with a pure gain error)" if a["consistent"] else
+                         " (their relative changes differ, so not all of it can be a gain error)"))
+                     + f" — to separate them: {a['experiment']}")
     experiments = []
     if not have_repeats:
         experiments.append("repeat every condition at least twice (the noise floor)")
@@ -452,6 +466,24 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     out.data_c = data
     out.rejected = rejected
     return out
+
+
+def _gain_equivalent(rec: dict | None) -> dict:
+    """The amplifier-gain error g (k = k0·(1 + g)) that a recalibration of mass and damping
+    equals: the loop sees m/k and d/k, so 1 + g = m0/m_fit (and d0/d_fit); ``consistent`` when
+    the two agree within their 95 % intervals."""
+    if rec is None:
+        return {}
+    m, d = rec["mass"], rec["damping"]
+    g_m = m["nominal"] / m["fitted"] - 1.0 if m["fitted"] > 0 else None
+    g_d = (d["nominal"] / d["fitted"] - 1.0) if d["nominal"] and d["fitted"] and d["fitted"] > 0 else None
+    ci_m = None if m["ci"] is None or g_m is None else abs(m["nominal"] / m["fitted"] ** 2) * m["ci"]
+    ci_d = None if d["ci"] is None or g_d is None else abs(d["nominal"] / d["fitted"] ** 2) * d["ci"]
+    consistent = None
+    if g_m is not None and g_d is not None and ci_m is not None and ci_d is not None:
+        consistent = bool(abs(g_m - g_d) <= float(np.hypot(ci_m, ci_d)))
+    return {"equivalent_gain_error": g_m, "equivalent_gain_error_ci": ci_m,
+            "equivalent_gain_error_from_damping": g_d, "consistent": consistent}
 
 
 def _pct(x: float | None) -> str:

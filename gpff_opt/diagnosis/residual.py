@@ -53,7 +53,7 @@ from .data import PHASES, TrialData
 from .model import MachineModel
 
 __all__ = ["ModelRun", "run_model", "residuals", "AxisSignals", "axis_signals", "AxisNoise",
-           "estimate_noise", "whiten", "sos_of", "inverse_sensitivity", "GapTest", "gap_test", "gap_energy", "gap_map", "welch_psd"]
+           "estimate_noise", "whiten", "sos_of", "sos_dc_gain", "force_filter", "inverse_sensitivity", "GapTest", "gap_test", "gap_energy", "gap_map", "welch_psd"]
 
 
 # ------------------------------------------------------------------------------ model runs
@@ -96,9 +96,11 @@ def residuals(data: TrialData, run: ModelRun) -> list[np.ndarray]:
     return [b.e - e for b, e in zip(data.batches, run.e)]
 
 
-def _lag(x: np.ndarray, rest: Any = 0.0) -> np.ndarray:
+def _lag(x: np.ndarray) -> np.ndarray:
+    """x one sample late; before k = 0 the signal holds its value at k = 0 (the machine rests
+    at its equilibrium there, see :class:`AxisSignals`)."""
     out = np.empty_like(x)
-    out[0] = rest
+    out[0] = x[0]
     out[1:] = x[:-1]
     return out
 
@@ -106,25 +108,33 @@ def _lag(x: np.ndarray, rest: Any = 0.0) -> np.ndarray:
 class AxisSignals:
     """Motion signals of one axis in one batch, from a model run (not from the measurement).
 
-    Attributes (shape (N, n_b) unless noted): ``y`` displacement, ``x`` = ρ + y, ``v`` = δy,
-    ``a`` = δ²y (δ = (1 − q⁻¹)/Ts, at rest before k = 0), ``u`` plant input; the same one
-    sample earlier with suffix ``l`` (``xl``, ``vl``, ``al``, ``ul``: the values plant effects
-    are evaluated at); ``x0`` (n_b,) start positions; ``k`` force constant, ``m`` mass of the
-    axis in the model; ``Ts``.
+    Attributes (shape (N, n_b) unless noted): ``y`` displacement from ρ (at k = 0 the model's
+    static equilibrium offset, zero with integral action), ``x`` = ρ + y, ``v`` = δy,
+    ``a`` = δ²y (δ = (1 − q⁻¹)/Ts), ``u`` controller output and ``fa`` the force the amplifier
+    produces (N; the model run's delayed amplifier force when it provides one, else k·u); the
+    same one sample earlier with suffix ``l`` (``xl``, ``vl``, ``al``, ``ul``, ``fal``: the
+    values plant effects are evaluated at); ``x0`` (n_b,) start positions; ``k`` force
+    constant, ``m`` mass of the axis in the model; ``Ts``.
+
+    Every trial starts at rest at the model's static equilibrium: before k = 0 every signal
+    holds its value at k = 0 (velocity and acceleration zero), so a static force present at
+    the start position is part of the regressors (not subtracted) and the linear filters start
+    in their steady state (:meth:`gpff_opt.diagnosis.selection.Filters.apply`).
     """
 
-    def __init__(self, y: np.ndarray, u: np.ndarray, x0: np.ndarray, Ts: float, k: float, m: float) -> None:
+    def __init__(self, y: np.ndarray, u: np.ndarray, x0: np.ndarray, Ts: float, k: float, m: float,
+                 fa: np.ndarray | None = None) -> None:
         self.y, self.u, self.x0, self.Ts, self.k, self.m = y, u, x0, Ts, k, m
+        self.fa = k * u if fa is None else fa
         self.x = x0[None, :] + y
-        self.v = np.diff(y, axis=0, prepend=0.0 * y[:1]) / Ts
-        self.v[0] = y[0] / Ts
-        self.a = np.diff(self.v, axis=0, prepend=0.0 * y[:1]) / Ts
-        self.a[0] = self.v[0] / Ts
+        self.v = np.diff(y, axis=0, prepend=y[:1]) / Ts
+        self.a = np.diff(self.v, axis=0, prepend=self.v[:1]) / Ts
         self.yl = _lag(y)
         self.xl = x0[None, :] + self.yl
         self.vl = _lag(self.v)
         self.al = _lag(self.a)
         self.ul = _lag(u)
+        self.fal = _lag(self.fa)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -134,13 +144,42 @@ class AxisSignals:
 def axis_signals(data: TrialData, run: ModelRun) -> list[list[AxisSignals]]:
     """``sig[b][i]``: :class:`AxisSignals` of axis i in batch b of a model run."""
     out = []
-    for b, e, u in zip(data.batches, run.e, run.u):
+    fas = getattr(run, "fa", None) or [None] * len(run.e)
+    for b, e, u, fa in zip(data.batches, run.e, run.u, fas):
         row = []
         for i, ax in enumerate(run.model.axes):
             m = ax.mass + sum(getattr(eff, "m2", 0.0) for eff in ax.effects if type(eff).__name__ == "FlexibleMode")
-            row.append(AxisSignals(b.r[:, :, i] - e[:, :, i], u[:, :, i], b.positions[:, i], data.Ts, ax.gain, m))
+            if fa is not None:
+                fa_i = fa[:, :, i]
+            elif hasattr(run.model, "delayed_input"):
+                fa_i = ax.gain * run.model.delayed_input(u[:, :, i], i)      # the amplifier's force
+            else:
+                fa_i = None
+            row.append(AxisSignals(b.r[:, :, i] - e[:, :, i], u[:, :, i], b.positions[:, i], data.Ts, ax.gain, m,
+                                   fa_i))
         out.append(row)
     return out
+
+
+def sos_dc_gain(sos: np.ndarray) -> float:
+    """H(z = 1) of second-order sections (the steady-state gain of a stable filter)."""
+    sos = np.asarray(sos, float)
+    return float(np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1)))
+
+
+def force_filter(loop: Any, axis: int, gain: float) -> np.ndarray:
+    """Second-order sections of S·G_F of one axis: a force (N) acting directly on the machine →
+    error e (m), without the computational delay and the amplifier gain.
+
+    The model's loop provides it as ``SGF`` when it has one; otherwise S·G0/k (S·G0: the
+    feedforward → error path through the amplifier of force constant k, equal to S·G_F·k
+    when the model has no delay)."""
+    sgf = getattr(loop, "SGF", None)
+    if sgf is not None:
+        return np.asarray(sgf[axis], float)
+    sos = np.array(loop.SG0[axis], float)
+    sos[0, :3] /= gain
+    return sos
 
 
 # ------------------------------------------------------------------------------ noise floor

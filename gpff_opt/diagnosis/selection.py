@@ -33,7 +33,7 @@ Gauss–Newton from several starts and must be physically plausible (:meth:`Cand
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -45,7 +45,8 @@ from .data import TrialData
 from .effects import AxisSpec, Candidate
 from .fastsim import CompiledSim
 from .model import FastLoop, MachineModel
-from .residual import AxisNoise, ModelRun, axis_signals, gap_test, residuals, run_model
+from .residual import (AxisNoise, ModelRun, axis_signals, force_filter, gap_test, residuals, run_model,
+                       sos_dc_gain)
 
 __all__ = ["Component", "ModelState", "Filters", "gauss_newton", "component_covariances", "ScreenResult", "screen",
            "hac_gram", "forward_select", "SelectionStep"]
@@ -112,8 +113,10 @@ class ModelState:
 
     def build(self) -> MachineModel:
         axes = []
-        for s in self.specs():
-            axes.append(AxisPlant(s.mass - s.m2, max(s.damping, 0.0), s.gain, tuple(s.effects)))
+        for s, ax in zip(self.specs(), self.base.axes):
+            # replace() keeps the axis' discretisation, computational delay and plant kind
+            axes.append(replace(ax, mass=s.mass - s.m2, damping=max(s.damping, 0.0), gain=s.gain,
+                                effects=tuple(s.effects)))
         return MachineModel(tuple(axes), self.base.controllers, self.base.Ts, self.base.name, self.base.meta)
 
     def simulate(self, data: TrialData, trial_mask: np.ndarray | None = None) -> ModelRun:
@@ -159,11 +162,19 @@ class ModelState:
         cache = self.base._cache.setdefault("loops", {})
         loop = cache.get(axes)
         if loop is None:
-            loop = FastLoop(list(axes), self.base.controllers, self.base.Ts)
+            try:        # the model's own loop kind (discretisation, delay) with these parameters
+                loop = self.base.fast_loop(list(axes))
+            except TypeError:
+                loop = FastLoop(list(axes), self.base.controllers, self.base.Ts)
             if len(cache) > 200:
                 cache.clear()
             cache[axes] = loop
         return loop
+
+    def filters(self, noise: Sequence[AxisNoise]) -> "Filters":
+        """:class:`Filters` of the rigid-body linear loop and the noise floor ``noise``."""
+        # the gains rounded as in :meth:`linear_loop` (its S·G0 carries them)
+        return Filters(self.linear_loop(), noise, [float(f"{s.gain:.4g}") for s in self.specs()])
 
     def on_axis(self, axis: int) -> list[Component]:
         return [c for c in self.comps if c.axis == axis]
@@ -171,20 +182,35 @@ class ModelState:
 
 # ------------------------------------------------------------------------------ fast filters
 class Filters:
-    """Per axis: S·G0 of a linear loop, then the prewhitening of the noise floor (W, then A),
-    applied to many columns at once (second-order sections, O(N) per column)."""
+    """Per axis: S·G_F of a linear loop (a force on the machine → error, :func:`force_filter`),
+    then the prewhitening of the noise floor (W, then A), applied to many columns at once
+    (second-order sections, O(N) per column).
 
-    def __init__(self, loop: FastLoop, noise: Sequence[AxisNoise]) -> None:
-        self.sos = list(loop.SG0)
+    Regressors are forces acting on a machine that rests at its static equilibrium before
+    k = 0: the force filter starts in its steady state for the column's value at k = 0
+    (y = H(1)·w(0) + H·(w − w(0))), so a static force at the start position gives the static
+    error of a loop without integral action (H(1) ≠ 0) and nothing with it (H(1) = 0) — no
+    "relative to the start" assumption.  The prewhitening is applied with zero initial state,
+    as to the residual.
+    """
+
+    def __init__(self, loop: FastLoop, noise: Sequence[AxisNoise], gains: Sequence[float] | None = None) -> None:
+        gains = [1.0] * len(loop.SG0) if gains is None else list(gains)
+        self.sos = [force_filter(loop, i, gains[i]) for i in range(len(loop.SG0))]
+        dc = getattr(loop, "dc_SGF", None)
+        self.dc = [float(dc[i]) for i in range(len(self.sos))] if dc is not None else [sos_dc_gain(s) for s in self.sos]
         self.noise = list(noise)
 
     def apply(self, cols: np.ndarray, axis: int, w: np.ndarray | None = None, sg0: bool = True) -> np.ndarray:
-        """Filter (N, n_b, k) columns (weights ``w`` (n_b,) → rows scaled by √w); returns flat
-        (n_b·N, k) in trial-major order."""
+        """Filter (N, n_b, k) force columns (N; weights ``w`` (n_b,) → rows scaled by √w); returns
+        flat (n_b·N, k) in trial-major order."""
         N, nb, k = cols.shape
         Y = np.ascontiguousarray(cols.transpose(1, 2, 0).reshape(nb * k, N))
         if sg0:
-            Y = signal.sosfilt(self.sos[axis], Y, axis=-1)
+            y0 = Y[:, :1].copy()
+            Y = signal.sosfilt(self.sos[axis], Y - y0, axis=-1)
+            if self.dc[axis] != 0.0:
+                Y += self.dc[axis] * y0
         nz = self.noise[axis]
         Y = signal.sosfilt(nz.w_sos, Y, axis=-1)
         if nz.whitener.size > 1:
@@ -341,7 +367,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
     it = 0
     converged = False
     for it in range(1, max_iter + 1):
-        filt = Filters(state.linear_loop(), noise)
+        filt = state.filters(noise)
         sigs = axis_signals(data, run)
         steps = {}
         for i in axes:
@@ -468,7 +494,7 @@ def component_covariances(state: ModelState, data: TrialData, noise: Sequence[Ax
     """Set ``cov`` of every component from the Jacobian at the fit (sandwich with the noise autocovariance)."""
     tm = np.ones(data.n_trials, bool) if trial_mask is None else np.asarray(trial_mask, bool)
     fm = data.flat_mask(tm)
-    filt = Filters(state.linear_loop(), noise)
+    filt = state.filters(noise)
     sigs = axis_signals(data, run)
     for i in range(data.n_axes):
         comps = state.on_axis(i)
@@ -588,7 +614,7 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
         wald = float(beta @ linalg.solve(Cz, beta, assume_a="pos"))
     except (linalg.LinAlgError, ValueError):
         wald = float(beta @ linalg.pinv(Cz) @ beta)
-    pval = float(stats.chi2.sf(wald, k + len(cand.nl_keys)))
+    pval = float(stats.chi2.sf(wald, k + getattr(cand, "n_screen_nl", len(cand.nl_keys))))
     # withheld score: fit on the other folds, squared error on the withheld fold
     cv = cv_baseline(data, eps, XZ, s2, fm)
     contribution = Zp @ _lstsq(Zp, eps_p)[0]
@@ -615,26 +641,19 @@ def _periodic_scan(cand, data: TrialData, columns, dsse_of, Q, eps_p, fm) -> lis
     """
     k_lo, k_hi, dk_c = cand.kappa_range()
     grid = np.arange(k_lo, k_hi + 0.5 * dk_c, dk_c)
-    groups = data.position_group[data.flat_trial[fm]]
+    ft = data.flat_trial[fm]
     n_g = int(data.position_group.max()) + 1
     xbar = np.array([data.group_positions[g][cand.axis] for g in range(n_g)]) + 0.5 * cand.stroke
-    eps_pp = eps_p
+    # rows of one trial are contiguous: per-trial sums by np.add.reduceat, then summed per group
+    starts = np.flatnonzero(np.r_[True, ft[1:] != ft[:-1]])
+    run_group = data.position_group[ft[starts]]
+    onehot = np.zeros((n_g, starts.size))
+    onehot[run_group, np.arange(starts.size)] = 1.0
     local = []
     for kap in grid:
         Z = columns({"pitch": 1.0 / kap})
-        Zg = np.zeros((Z.shape[0], 2 * n_g))
-        for g in range(n_g):
-            m = groups == g
-            Zg[m, 2 * g:2 * g + 2] = Z[m]
-        Zp = _project_out(Q, Zg)
-        nrm = np.einsum("ij,ij->j", Zp, Zp)
-        keep = nrm > 1e-12 * max(float(nrm.max()), 1e-300)
-        b = np.zeros(2 * n_g)
-        if np.any(keep):
-            bk, _ = _lstsq(Zp[:, keep], eps_pp)
-            b[keep] = bk
-        fit = Zp @ b
-        local.append((float(2 * eps_pp @ fit - fit @ fit), b, nrm))
+        b, nrm = _grouped_fit(Z, Q, eps_p, starts, onehot)
+        local.append((float(b @ _grouped_rhs(Z, eps_p, starts, onehot)), b, nrm))
     vals = np.array([t[0] for t in local])
     peaks = [j for j in range(vals.size) if (j == 0 or vals[j] >= vals[j - 1]) and (j == vals.size - 1 or vals[j] >= vals[j + 1])]
     peaks = sorted(peaks, key=lambda j: -vals[j])[:3]
@@ -661,6 +680,44 @@ def _periodic_scan(cand, data: TrialData, columns, dsse_of, Q, eps_p, fm) -> lis
             d, _, sp = dsse_of(columns(eta))
             out.append((d, eta, sp))
     return out
+
+
+def _grouped_rhs(Z: np.ndarray, eps: np.ndarray, starts: np.ndarray, onehot: np.ndarray) -> np.ndarray:
+    """[Z_gᵀ ε]_g stacked (2·n_g,): Z's two columns with a separate copy per position group."""
+    h = onehot @ np.add.reduceat(Z * eps[:, None], starts, axis=0)        # (n_g, 2)
+    return h.reshape(-1)
+
+
+def _grouped_fit(Z: np.ndarray, Q: np.ndarray, eps_p: np.ndarray, starts: np.ndarray,
+                 onehot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Least squares of ε_p on (I − QQᵀ)·[Z restricted to each position group], without forming
+    the (n × 2·n_g) matrix: its Gram matrix is blockdiag(Z_gᵀZ_g) − MᵀM with M = [Q_gᵀZ_g]_g,
+    and its right-hand side [Z_gᵀε_p]_g (ε_p ⊥ Q), all sums over the rows of a trial —
+    O(n·(q + 2)) per pitch, linear in the data.  Returns (coefficients (2·n_g,), column norms²)."""
+    n_g = onehot.shape[0]
+    k = Z.shape[1]
+    zz = np.add.reduceat(Z[:, :, None] * Z[:, None, :], starts, axis=0)          # per trial (k, k)
+    Gd = np.einsum("gt,tij->gij", onehot, zz)
+    G = np.zeros((n_g * k, n_g * k))
+    for g in range(n_g):
+        G[g * k:(g + 1) * k, g * k:(g + 1) * k] = Gd[g]
+    if Q.shape[1]:
+        qz = np.add.reduceat(Q[:, :, None] * Z[:, None, :], starts, axis=0)     # per trial (q, k)
+        M = np.einsum("gt,tqi->qgi", onehot, qz).reshape(Q.shape[1], n_g * k)
+        G -= M.T @ M
+    h = _grouped_rhs(Z, eps_p, starts, onehot)
+    nrm = np.diag(G).copy()
+    keep = nrm > 1e-12 * max(float(nrm.max()), 1e-300)
+    b = np.zeros(n_g * k)
+    if np.any(keep):
+        Gk = G[np.ix_(keep, keep)]
+        sc = np.sqrt(np.diag(Gk))
+        try:
+            bk = linalg.solve(Gk / np.outer(sc, sc), h[keep] / sc, assume_a="pos") / sc
+        except (linalg.LinAlgError, ValueError):
+            bk = linalg.lstsq(Gk / np.outer(sc, sc), h[keep] / sc)[0] / sc
+        b[keep] = bk
+    return b, nrm
 
 
 def cv_baseline(data: TrialData, eps: np.ndarray, X: np.ndarray, s2: float, fm: np.ndarray | None = None) -> float:
@@ -699,7 +756,7 @@ class SelectionStep:
 
 def _axis_design(state: ModelState, data: TrialData, run: ModelRun, noise: Sequence[AxisNoise], axis: int,
                  exclude: Sequence[Component] = ()):
-    filt = Filters(state.linear_loop(), noise)
+    filt = state.filters(noise)
     sigs = axis_signals(data, run)
     res = residuals(data, run)
     eps = _flat_resid(data, res, filt, axis)
@@ -776,10 +833,20 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             continue
         Z = _flat_columns(data, sigs, filt, axis, lambda sb, c=c: c.screen(sb, c.grid()[0]))
         Zp = _project_out(Q, Z)
-        if np.all(np.sqrt(np.einsum("ij,ij->j", Zp, Zp)) <= 1e-6 * np.sqrt(np.einsum("ij,ij->j", Z, Z))):
+        nz, n0 = np.sqrt(np.einsum("ij,ij->j", Zp, Zp)), np.sqrt(np.einsum("ij,ij->j", Z, Z))
+        if np.all(nz <= 1e-6 * n0):
             r = screen(c, data, sigs, filt, eps, X, Q, noise[axis], names, refine=False)
             done.add(c.key)
-            span_aliases.append({"name": c.name, "key": c.key, "axis": axis, "spanned_by": r.spanned_by})
+            span_aliases.append({"name": c.name, "key": c.key, "axis": axis, "spanned_by": r.spanned_by,
+                                 "r2": 1.0})
+        elif getattr(c, "aliases_model", False) and np.all(nz <= 0.1 * n0):
+            # (nearly) in the span: a model with a delay or an exact ZOH plant makes the amplifier
+            # force differ slightly from m·a + d·v, but ≥ 99 % of the gain column is the
+            # recalibration's — the data cannot tell them apart
+            done.add(c.key)
+            span_aliases.append({"name": c.name, "key": c.key, "axis": axis,
+                                 "spanned_by": sorted({nm for nm in names if nm.startswith("mass_damping")}) or names,
+                                 "r2": float(1.0 - np.max((nz / np.maximum(n0, 1e-300)) ** 2))})
     for step in range(1, max_effects + 4):
         accepted_names = {c.cand.name for c in state.on_axis(axis) if c.status in ("accepted", "aliased")}
         eligible = [c for c in lib if c.key not in done
@@ -798,9 +865,12 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         base_cache = {}
         for c in eligible:
             repl = tuple(k for k in state.on_axis(axis) if k.cand.name in c.replaces)
-            key = tuple(id(k) for k in repl)
+            # a nested candidate (Stribeck over Coulomb) is screened as an increment over the
+            # component it replaces, which stays in the design: a test of nested models
+            excl = () if getattr(c, "nested", False) else repl
+            key = tuple(id(k) for k in excl)
             if key not in base_cache:
-                base_cache[key] = _axis_design(state, data, run, noise, axis, exclude=repl)
+                base_cache[key] = _axis_design(state, data, run, noise, axis, exclude=excl)
             filt, sigs, eps, X, Q, names = base_cache[key]
             if repl and hasattr(c, "set_from"):
                 c.set_from(repl[0].p)
@@ -937,7 +1007,7 @@ def stability_test(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         groups, what = (pos > np.median(pos)).astype(int), "position half"
     if len(set(groups.tolist())) < 2:
         return 1.0, what
-    filt = Filters(state.linear_loop(), noise)
+    filt = state.filters(noise)
     sigs = axis_signals(data, run)
     eps = _flat_resid(data, residuals(data, run), filt, axis)
     comps = state.on_axis(axis)
