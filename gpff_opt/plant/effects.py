@@ -276,13 +276,21 @@ class FunctionEffect(Effect):
     """An effect given by functions (e.g. of symbolic parameters; no validation).
 
     ``terms_fn(ctx) -> EffectTerms``; ``next_fn(prev, new) -> list`` for ``n_states`` > 0
-    (default: the state is kept); the rest state is zeros.
+    (default: the state is kept); ``rest_fn(axis, x0, y0, u0) -> list`` the state at the static
+    equilibrium (default zeros; e.g. a delay buffer holds u0[axis], a second body rests at y0[axis]).
     """
 
-    def __init__(self, terms_fn: Callable, n_states: int = 0, next_fn: Callable | None = None) -> None:
+    def __init__(self, terms_fn: Callable, n_states: int = 0, next_fn: Callable | None = None,
+                 rest_fn: Callable | None = None) -> None:
         self._terms = terms_fn
         self.n_states = int(n_states)
         self._next = next_fn
+        self._rest = rest_fn
+
+    def rest_state(self, axis: int, x0: np.ndarray, y0: Sequence[float], u0: Sequence[float]) -> Sequence[Any]:
+        if self._rest is None:
+            return [0.0] * self.n_states
+        return list(self._rest(axis, x0, y0, u0))
 
     def terms(self, ctx: StepContext) -> EffectTerms:
         return self._terms(ctx)

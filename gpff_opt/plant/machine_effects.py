@@ -87,7 +87,7 @@ class CoggingForce(Effect):
 class CableForce(Effect):
     """Cable-slab force as it acts on the machine, with stiffness k(x) = k_mid + k_slope·(x − x_mid):
 
-    F(x) = f_mid + k_mid (x − x_mid) + ½ k_slope (x − x_mid)²  (N).
+    F(x) = preload + k_mid (x − x_mid) + ½ k_slope (x − x_mid)²  (N).
 
     Parameters
     ----------
@@ -97,19 +97,19 @@ class CableForce(Effect):
         Change of stiffness with position (N/m²).
     x_mid : float
         Reference position (m).
-    f_mid : float
-        Force at ``x_mid`` (N), e.g. a pre-load.
+    preload : float
+        Force at ``x_mid`` (N).
     """
 
-    def __init__(self, k_mid: float, k_slope: float = 0.0, x_mid: float = 0.0, f_mid: float = 0.0) -> None:
+    def __init__(self, k_mid: float, k_slope: float = 0.0, x_mid: float = 0.0, preload: float = 0.0) -> None:
         self.k_mid = _finite(k_mid, "k_mid")
         self.k_slope = _finite(k_slope, "k_slope")
         self.x_mid = _finite(x_mid, "x_mid")
-        self.f_mid = _finite(f_mid, "f_mid")
+        self.preload = _finite(preload, "preload")
 
     def terms(self, ctx: StepContext) -> EffectTerms:
         dx = ctx.x[ctx.axis] - self.x_mid
-        return EffectTerms(force=self.f_mid + self.k_mid * dx + 0.5 * self.k_slope * dx * dx)
+        return EffectTerms(force=self.preload + self.k_mid * dx + 0.5 * self.k_slope * dx * dx)
 
 
 class CoggingFromRest(Effect):
