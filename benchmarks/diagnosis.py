@@ -1,8 +1,18 @@
 """Benchmark: the sim-to-real gap diagnosis on machines whose effects are withheld from it.
 
-    python benchmarks/diagnosis.py [--quick] [--json FILE] [--jobs J] [--seed S]
+    python benchmarks/diagnosis.py [--family own|independent|all] [--quick] [--json FILE] [--jobs J]
+                                   [--seed S] [--cases-dir DIR]
 
-"Measured" trials come from a higher-fidelity simulator (:mod:`gpff_opt.diagnosis.synthetic`):
+Two families of machines, scored by one scorer (:func:`score`) and summarised per family with
+the same keys (:func:`summarise`):
+
+* ``own`` (default): the library's own higher-fidelity simulator, below;
+* ``independent``: machines written with numpy/scipy only (``benchmarks/independent_family.py``,
+  no code shared with the library's simulator or effect classes), handed to the diagnosis the way
+  a user does: a ``gpff-model`` version-2 file and a ``gpff-trials-1`` file (``--cases-dir`` keeps
+  them, with the truth record, one folder per case).
+
+Own family: "measured" trials come from a higher-fidelity simulator (:mod:`gpff_opt.diagnosis.synthetic`):
 the nominal mass–damper machine (PID + low-pass, 5 kHz) with its mass and damping off by up to
 ±5 % and ±20 %, sensor noise of 10–40 nm, and hidden effects whose kind and parameters are
 drawn at random.  The diagnosis sees only the nominal model and the trials.  Cases:
@@ -37,7 +47,10 @@ Scoring (the JSON documents it per case):
   errors likewise (``*_rel_error_max``);
 * ``shrink_median``: median withheld shrink 1 − √(G_final/G_nominal) over in-library cases;
 * ``out_of_library_flag_rate``: out-of-library cases with the verdict "unexplained" and no
-  named effect (``out_of_library_unexplained_rate`` counts the verdict alone).
+  named effect (``out_of_library_unexplained_rate`` counts the verdict alone,
+  ``out_of_library_wrong_named_rate`` those where an in-library effect is also named);
+* ``single_top1_by_kind``: per hidden kind, cases, top-1 hits and what was named instead;
+* ``seconds_per_diagnosis``: median, 95th percentile and maximum of the diagnosis time.
 """
 
 from __future__ import annotations
@@ -54,6 +67,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from gpff_opt.diagnosis import diagnose  # noqa: E402
 from gpff_opt.diagnosis import synthetic as sy  # noqa: E402
@@ -96,7 +110,7 @@ def plan(quick: bool, seed: int) -> list[dict]:
     for j in range(ool):
         cases.append({"kind": "out_of_library", "effects": [sy.OUT_OF_LIBRARY_KINDS[j % 3]], "n_axes": 1,
                       "seed": seed * 100000 + k}); k += 1
-    return cases
+    return [{"family": "own", **c} for c in cases]
 
 
 def _measure(case: dict):
@@ -123,9 +137,11 @@ def _rel(a: float, b: float) -> float:
     return abs(a - b) / max(abs(b), 1e-300)
 
 
-def _param_errors(true_e, found: dict) -> dict:
-    t, f = true_e.parameters, found["parameters"]
-    n = true_e.name
+def _param_errors(true_e: dict, found: dict) -> dict:
+    """Relative errors of a found effect's parameters against the hidden one's (a truth-record
+    entry ``{"name", "axis", "parameters"}``)."""
+    t, f = true_e["parameters"], found["parameters"]
+    n = true_e["name"]
     out = {}
     if n in ("force_constant_ripple", "cogging"):
         out["pitch"] = _rel(f["pitch"], t["pitch"])
@@ -144,7 +160,7 @@ def _param_errors(true_e, found: dict) -> dict:
         out["k_slope"] = _rel(f["k_slope"], t["k_slope"])
     elif n == "position_dependent_mass":
         x = np.linspace(f["center"] - f["half_range"], f["center"] + f["half_range"], 21)
-        xt = (x - t["center"]) / 0.1
+        xt = (x - t["center"]) / t.get("half_range", 0.1)    # the own family's half range is 0.1 m
         xf = (x - f["center"]) / f["half_range"]
         pt = t["slope"] * xt + t["curvature"] * xt**2
         pf = f["slope"] * xf + f["curvature"] * xf**2
@@ -158,15 +174,48 @@ def _param_errors(true_e, found: dict) -> dict:
 
 
 def run_case(case: dict) -> dict:
+    """Generate, diagnose and score one case (of either family)."""
     t0 = time.perf_counter()
     try:
-        nom, truth, recs, noise = _measure(case)
-        t1 = time.perf_counter()
-        d = diagnose(nom, recs)
-        t2 = time.perf_counter()
+        if case.get("family", "own") == "independent":
+            d, truth, n_trials, n_samples, noise, t1, t2 = _run_independent(case)
+        else:
+            nom, truth_obj, recs, noise = _measure(case)
+            truth = truth_obj.to_dict()
+            n_trials, n_samples = len(recs), int(recs[0].n_samples)
+            t1 = time.perf_counter()
+            d = diagnose(nom, recs)
+            t2 = time.perf_counter()
     except Exception as exc:  # a failed case is reported, never scored as a success
         return {**case, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
-    true_names = sorted(e.name for e in truth.effects)
+    return score(case, d, truth, n_trials=n_trials, n_samples=n_samples, noise=noise,
+                 seconds={"measure": t1 - t0, "diagnose": t2 - t1})
+
+
+def _run_independent(case: dict):
+    """An independent-family case through files, as a user runs it: model.json + trials.npz."""
+    import tempfile
+
+    import independent_family as fam
+
+    t0 = time.perf_counter()
+    c = fam.make_case(case)
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(case["cases_dir"]) / c["model"]["name"] if case.get("cases_dir") else Path(tmp)
+        paths = fam.write_case(c, folder)
+        t1 = time.perf_counter()
+        d = diagnose(paths["model"], paths["trials"])
+        t2 = time.perf_counter()
+    tr = c["trials"]
+    del t0
+    return d, c["truth"], int(tr["r"].shape[0]), int(tr["r"].shape[1]), float(c["noise_std"]), t1, t2
+
+
+def score(case: dict, d, truth: dict, *, n_trials: int, n_samples: int, noise: float, seconds: dict) -> dict:
+    """Score one diagnosis against its truth record (rules in the module docstring); one scorer
+    for both families.  ``truth``: ``{"kind", "effects": [{"name", "axis", "parameters"}], …}``."""
+    t_eff = truth["effects"]
+    true_names = sorted(e["name"] for e in t_eff)
     named = sorted(e["name"] for e in d.effects)
     gain_aliased = any("amplifier_gain" in a["effects"] for a in d.aliased)
     eff_aliased = [sorted(a["effects"]) for a in d.aliased if a["kind"] == "effects"]
@@ -181,13 +230,13 @@ def run_case(case: dict) -> dict:
     top = ranked[0]["name"] if ranked else ("amplifier_gain" if gain_aliased and "amplifier_gain" in true_names
                                            else None)
     errors = {}
-    for te in truth.effects:
-        fe = next((e for e in d.effects if e["name"] == te.name and e["axis"] == te.axis), None)
+    for te in t_eff:
+        fe = next((e for e in d.effects if e["name"] == te["name"] and e["axis"] == te["axis"]), None)
         if fe is not None:
-            errors[te.name] = _param_errors(te, fe)
+            errors[te["name"]] = _param_errors(te, fe)
     return {
-        **case, "noise_std": noise, "n_trials": len(recs), "n_samples": int(recs[0].n_samples),
-        "truth": truth.to_dict(), "true_names": true_names, "named": named, "found": sorted(found),
+        **case, "noise_std": noise, "n_trials": n_trials, "n_samples": n_samples,
+        "truth": truth, "true_names": true_names, "named": named, "found": sorted(found),
         "aliased": d.aliased, "top": top, "exact": sorted(found) == true_names,
         "top1": (top in true_names) if true_names else None,
         "verdict": d.verdict, "verdict_text": d.verdict_text, "unexplained_fraction": d.unexplained_fraction,
@@ -197,7 +246,7 @@ def run_case(case: dict) -> dict:
         "rejected": [{k: r.get(k) for k in ("name", "axis", "reason")} for r in d.rejected],
         "recalibration": [{"axis": r["axis"], "mass_relative": r["mass"]["relative"],
                            "damping_relative": r["damping"]["relative"]} for r in d.recalibration],
-        "parameter_errors": errors, "seconds": {"measure": t1 - t0, "diagnose": t2 - t1},
+        "parameter_errors": errors, "seconds": seconds,
     }
 
 
@@ -258,6 +307,16 @@ def summarise(results: list[dict]) -> dict:
 
     shrinks = [r["shrink"] for r in single + pair if r["shrink"] is not None]
     one_axis_times = [r["seconds"]["diagnose"] for r in ok if r["n_axes"] == 1]
+    times = [r["seconds"]["diagnose"] for r in ok]
+    by_kind: dict = {}
+    for r in single:
+        k = by_kind.setdefault(r["true_names"][0], {"n": 0, "top1": 0, "exact": 0, "named_instead": {}})
+        k["n"] += 1
+        k["top1"] += bool(r["top1"])
+        k["exact"] += bool(r["exact"])
+        if not r["top1"]:
+            key = "+".join(r["named"]) or f"nothing ({r['verdict']})"
+            k["named_instead"][key] = k["named_instead"].get(key, 0) + 1
     return {
         "n_cases": len(results), "n_errors": len(results) - len(ok),
         "n_null": len(null), "n_single": len(single), "n_pair": len(pair), "n_out_of_library": len(ool),
@@ -274,9 +333,17 @@ def summarise(results: list[dict]) -> dict:
         "shrink_min": float(np.min(shrinks)) if shrinks else None,
         "out_of_library_flag_rate": rate(ool, lambda r: r["verdict"] == "unexplained" and not r["named"]),
         "out_of_library_unexplained_rate": rate(ool, lambda r: r["verdict"] == "unexplained"),
+        "out_of_library_wrong_named_rate": rate(ool, lambda r: bool(r["named"])),
+        "single_top1_by_kind": dict(sorted(by_kind.items())),
+        "seconds_per_diagnosis": {
+            "median": float(np.median(times)) if times else None,
+            "p95": float(np.percentile(times, 95)) if times else None,
+            "max": float(np.max(times)) if times else None},
         "seconds_per_diagnosis_1axis_20x2000": {
             "median": float(np.median(one_axis_times)) if one_axis_times else None,
             "max": float(np.max(one_axis_times)) if one_axis_times else None},
+        "errors": [{"kind": r["kind"], "effects": r["effects"], "seed": r["seed"], "error": r["error"]}
+                   for r in results if "error" in r],
         "failures": [{"kind": r["kind"], "seed": r["seed"], "true": r["true_names"], "found": r["found"],
                       "verdict": r["verdict"]} for r in ok
                      if (r["kind"] in ("single", "pair") and not r["exact"])
@@ -287,23 +354,34 @@ def summarise(results: list[dict]) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="a reduced run (about a minute)")
+    ap.add_argument("--family", choices=("own", "independent", "all"), default="own",
+                    help="which machines: the library's own simulator, the independent family, or both")
+    ap.add_argument("--quick", action="store_true", help="a reduced run (about a minute per family)")
     ap.add_argument("--json", type=Path, default=None, help="write the results to this file")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--limit", type=int, default=None, help="run only the first LIMIT cases")
+    ap.add_argument("--limit", type=int, default=None, help="run only the first LIMIT cases of each family")
+    ap.add_argument("--cases-dir", type=Path, default=None,
+                    help="keep the independent family's model, trial and truth files here")
     ap.add_argument("--wire-bonder-only", action="store_true", help="run only the wire-bonder case")
     args = ap.parse_args(argv)
-    cases = [] if args.wire_bonder_only else plan(args.quick, args.seed)
-    if args.limit:
-        cases = cases[:args.limit]
+    families = ["own", "independent"] if args.family == "all" else [args.family]
+    cases = []
+    if not args.wire_bonder_only:
+        for fam_name in families:
+            fc = plan(args.quick, args.seed) if fam_name == "own" else _independent_plan(args.quick, args.seed)
+            cases += fc[:args.limit] if args.limit else fc
+    if args.cases_dir:
+        cases = [{**c, "cases_dir": str(args.cases_dir)} if c["family"] == "independent" else c for c in cases]
     t0 = time.perf_counter()
-    try:
-        wb = wire_bonder_case()
-    except Exception as exc:  # reported, not hidden
-        wb = {"error": f"{type(exc).__name__}: {exc}", "ok": False}
-    print(f"[wire bonder] {wb.get('verdict')}: pitch error {wb.get('pitch_rel_error')}, withheld shrink of axis 0 "
-          f"{wb.get('withheld_shrink_axis0')} → {'ok' if wb.get('ok') else 'NOT OK'}", file=sys.stderr)
+    wb = None
+    if "own" in families:
+        try:
+            wb = wire_bonder_case()
+        except Exception as exc:  # reported, not hidden
+            wb = {"error": f"{type(exc).__name__}: {exc}", "ok": False}
+        print(f"[wire bonder] {wb.get('verdict')}: pitch error {wb.get('pitch_rel_error')}, withheld shrink of axis 0 "
+              f"{wb.get('withheld_shrink_axis0')} → {'ok' if wb.get('ok') else 'NOT OK'}", file=sys.stderr)
     results = []
     if args.jobs > 1:
         from multiprocessing import get_context
@@ -317,19 +395,34 @@ def main(argv=None) -> int:
             r = run_case(c)
             results.append(r)
             _progress(r, len(results), len(cases))
-    summary = summarise(results) if results else {}
-    summary["wire_bonder_ok"] = wb.get("ok")
-    summary["wire_bonder_pitch_rel_error"] = wb.get("pitch_rel_error")
-    summary["wire_bonder_withheld_shrink_axis0"] = wb.get("withheld_shrink_axis0")
-    summary["seconds_total"] = time.perf_counter() - t0
-    out = {"summary": summary, "cases": results, "wire_bonder": wb, "quick": args.quick, "seed": args.seed,
+    summaries = {}
+    for fam_name in families:
+        rs = [r for r in results if r.get("family", "own") == fam_name]
+        sm = summarise(rs) if rs else {}
+        if fam_name == "own" and wb is not None:
+            sm["wire_bonder_ok"] = wb.get("ok")
+            sm["wire_bonder_pitch_rel_error"] = wb.get("pitch_rel_error")
+            sm["wire_bonder_withheld_shrink_axis0"] = wb.get("withheld_shrink_axis0")
+        summaries[fam_name] = sm
+    seconds_total = time.perf_counter() - t0
+    summary = summaries[families[0]] if len(families) == 1 else summaries
+    if len(families) == 1:
+        summary["seconds_total"] = seconds_total
+    out = {"summary": summary, "summaries": summaries, "family": args.family, "cases": results, "wire_bonder": wb,
+           "quick": args.quick, "seed": args.seed, "seconds_total": seconds_total,
            "machine": {"python": platform.python_version(), "platform": platform.platform(),
                        "cpus": os.cpu_count()}}
-    print(json.dumps({k: v for k, v in summary.items() if k != "failures"}, indent=2))
-    if summary.get("failures"):
-        print(f"{len(summary['failures'])} case(s) not right:")
-        for f in summary["failures"]:
-            print("  ", f)
+    for fam_name, sm in summaries.items():
+        print(f"== family: {fam_name}")
+        print(json.dumps({k: v for k, v in sm.items() if k not in ("failures", "errors")}, indent=2))
+        if sm.get("failures"):
+            print(f"{len(sm['failures'])} case(s) not right:")
+            for f in sm["failures"]:
+                print("  ", f)
+        if sm.get("errors"):
+            print(f"{len(sm['errors'])} case(s) failed to run:")
+            for f in sm["errors"]:
+                print("  ", f)
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         from gpff_opt.report import to_jsonable
@@ -338,11 +431,18 @@ def main(argv=None) -> int:
     return 0
 
 
+def _independent_plan(quick: bool, seed: int) -> list[dict]:
+    import independent_family as fam
+
+    return fam.plan(quick, seed)
+
+
 def _progress(r: dict, k: int, n: int) -> None:
+    fam_tag = r.get("family", "own")[:5]
     if "error" in r:
-        print(f"[{k}/{n}] {r['kind']} {r['effects']} seed {r['seed']}: ERROR {r['error']}", file=sys.stderr)
+        print(f"[{k}/{n}] {fam_tag} {r['kind']} {r['effects']} seed {r['seed']}: ERROR {r['error']}", file=sys.stderr)
     else:
-        print(f"[{k}/{n}] {r['kind']:15s} {'+'.join(r['true_names']) or '-':45s} → {'+'.join(r['found']) or '-':45s} "
+        print(f"[{k}/{n}] {fam_tag} {r['kind']:15s} {'+'.join(r['true_names']) or '-':45s} → {'+'.join(r['found']) or '-':45s} "
               f"{r['verdict']:16s} shrink {r['shrink'] if r['shrink'] is None else round(r['shrink'], 3)} "
               f"({r['seconds']['diagnose']:.1f} s)", file=sys.stderr)
 
