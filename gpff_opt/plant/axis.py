@@ -210,10 +210,15 @@ class AxisPlant:
         object.__setattr__(self, "effects", effects)
 
     @classmethod
-    def from_tf(cls, tf: DiscreteTF, *, gain: float = 1.0, delay: float = 0.0, effects: Sequence[Effect] = (),
-                mass: float | None = None, damping: float = 0.0) -> "AxisPlant":
-        """An axis whose plant is the discrete force→position system ``tf``."""
-        return cls(mass, damping, gain, tuple(effects), "tf", delay, tf)
+    def from_tf(cls, tf: Any, Ts: float | None = None, *, gain: float = 1.0, delay: float = 0.0,
+                effects: Sequence[Effect] = (), mass: float | None = None, damping: float = 0.0) -> "AxisPlant":
+        """An axis whose plant is the discrete force→position system ``tf``: a DiscreteTF, a
+        python-control discrete SISO TransferFunction/StateSpace, a :class:`scipy.signal.dlti`
+        or ``(num, den)`` in ascending powers of q⁻¹ (:func:`~gpff_opt.plant.lti.as_discrete_tf`;
+        ``Ts`` checks or supplies the sampling time)."""
+        from .lti import as_discrete_tf
+
+        return cls(mass, damping, gain, tuple(effects), "tf", delay, as_discrete_tf(tf, Ts, "tf"))
 
     # ------------------------------------------------------------------ description
     @property

@@ -63,10 +63,17 @@ def sos_of(H: DiscreteTF, cancel: bool = False) -> np.ndarray:
             if d[b] < 1e-9 * max(1.0, abs(z[a])):
                 keep_z[a] = keep_p[b] = False
         z, p = z[keep_z], p[keep_p]
+    # H = g·Π(z − z_i)/Π(z − p_i); a causal H has at most as many zeros as poles, the
+    # difference r being its delay (relative degree): H = z^(−r)·[g·z^r Π(z − z_i)/Π(z − p_i)],
+    # the bracket with r zeros at the origin, the delay as r sections b = [0, 1, 0]
+    r = max(p.size - z.size, 0)
     n = max(z.size, p.size)
     z = np.concatenate([z, np.zeros(n - z.size)])
     p = np.concatenate([p, np.zeros(n - p.size)])
-    return signal.zpk2sos(z, p, g)
+    sos = signal.zpk2sos(z, p, g)
+    if r:
+        sos = np.vstack([sos, np.tile([0.0, 1.0, 0.0, 1.0, 0.0, 0.0], (r, 1))])
+    return sos
 
 
 def sos_dc_gain(sos: np.ndarray) -> float:

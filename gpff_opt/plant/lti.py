@@ -35,7 +35,7 @@ from ..errors import InputError, InputTypeError, ShapeError
 from .._validation import as_float_array, check_finite, check_nonnegative, check_positive
 from ..reference.differences import difference_polynomial
 
-__all__ = ["DiscreteTF", "mass_damper", "mass", "same_Ts"]
+__all__ = ["DiscreteTF", "as_discrete_tf", "mass_damper", "mass", "same_Ts"]
 
 # relative tolerance when comparing sampling times of two systems
 _TS_RTOL = 1e-9
@@ -322,6 +322,22 @@ class DiscreteTF:
             if Ts is None:
                 raise InputError("Ts: a static gain needs the sampling time Ts")
             return cls([float(obj)], [1.0], Ts)
+        if all(hasattr(obj, attr) for attr in ("A", "B", "C", "D", "dt")) and not hasattr(obj, "num"):
+            # a python-control StateSpace (duck-typed)
+            A, B, Cm, D = (np.atleast_2d(np.asarray(getattr(obj, k), dtype=float)) for k in ("A", "B", "C", "D"))
+            if B.shape[1] != 1 or Cm.shape[0] != 1 or D.shape != (1, 1):
+                raise InputError(
+                    f"system: expected a SISO system, got a state space with {B.shape[1]} input(s) and "
+                    f"{Cm.shape[0]} output(s); split the MIMO system into decoupled SISO axes"
+                )
+            if obj.dt is None or obj.dt is True or float(obj.dt) == 0.0:
+                if obj.dt is not None and obj.dt is not True:
+                    raise InputError(f"system: expected a discrete-time {type(obj).__name__}, got a continuous one "
+                                     "(dt = 0); discretise it first (e.g. control.c2d(sys, Ts, 'zoh'))")
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", signal.BadCoefficients)
+                num, den = signal.ss2tf(A, B, Cm, D) if A.size else (D.reshape(1, 1), np.ones(1))
+            return cls._from_z_descending(np.ravel(num), den, obj.dt, Ts, type(obj).__name__)
         if all(hasattr(obj, attr) for attr in ("num", "den", "dt")):
             num = cls._unwrap_siso(obj.num, "num")
             den = cls._unwrap_siso(obj.den, "den")
@@ -626,6 +642,37 @@ class DiscreteTF:
         for _ in range(self._du):
             out = np.cumsum(out, axis=0)
         return out
+
+
+def as_discrete_tf(system: Any, Ts: float | None = None, name: str = "system") -> DiscreteTF:
+    """A discrete SISO transfer function from the forms users have.
+
+    Parameters
+    ----------
+    system
+        A :class:`DiscreteTF`; a python-control discrete SISO ``TransferFunction`` or
+        ``StateSpace``; a :class:`scipy.signal.dlti` (``TransferFunction``, ``ZerosPolesGain``,
+        ``StateSpace``); a tuple ``(num, den)`` in ascending powers of q⁻¹ (needs ``Ts``).
+    Ts : float, optional
+        Expected sampling time (s); a system carrying another one is refused.
+    name : str
+        Name used in error messages (e.g. ``"axes[0].plant"``).
+
+    Raises
+    ------
+    InputError
+        A continuous-time system, a MIMO system, a sampling time other than ``Ts``, or a
+        non-causal (num, den) (den[0] = 0) — the message starts with ``name``.
+    InputTypeError
+        Any other object.
+    """
+    from ..errors import GpffError
+
+    try:
+        return DiscreteTF.from_any(system, Ts)
+    except GpffError as exc:
+        cls = type(exc)
+        raise cls(f"{name}: {exc}") from exc
 
 
 def _delta_poly(order: int, Ts: float) -> np.ndarray:

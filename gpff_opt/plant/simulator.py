@@ -512,38 +512,28 @@ class RestSolver:
             self.aG1.append(_dc(pol["den_factors"]))
             self.bG1.append(float(np.sum(pol["bF"])))
         Y0, U0, X0 = ca.SX.sym("y0", n), ca.SX.sym("u0", n), ca.SX.sym("x0", n)
-        n_st = [[o for o in row] for row in layout.eff]
-        ns_total = sum(k for row in layout.eff for _, k in row)
-        S = ca.SX.sym("s", ns_total)
         th = ca.SX.sym("th", 0) if extra is None else extra
-        kf, F = [], []
+        y0l, u0l, x0l = [Y0[j] for j in range(n)], [U0[j] for j in range(n)], [X0[j] for j in range(n)]
+        kf, F, S_all = [], [], []
         zero = [ca.SX(0.0) for _ in range(n)]
-        k = 0
         for i, (mass, damping, gain, effects) in enumerate(axes):
             terms = EffectTerms()
-            for eff, (_, sz) in zip(effects, n_st[i]):
-                st = [S[k + j] for j in range(sz)]
-                k += sz
-                ctx = StepContext(axis=i, x=[X0[j] + Y0[j] for j in range(n)], v=zero, a=zero,
-                                  u=[U0[j] for j in range(n)], x0=[X0[j] for j in range(n)], state=st, Ts=Ts,
-                                  ops=CASADI_OPS)
+            for eff, (_, sz) in zip(effects, layout.eff[i]):
+                # the effect's state at rest, a function of the rest (y0, u0): part of the Jacobian
+                st = list(eff.rest_state(i, x0l, y0l, u0l)) if sz else []
+                if len(st) != sz:
+                    raise ShapeError(f"{type(eff).__name__}.rest_state: expected {sz} states, got {len(st)}")
+                S_all.extend(st)
+                ctx = StepContext(axis=i, x=[X0[j] + Y0[j] for j in range(n)], v=zero, a=zero, u=u0l, x0=x0l,
+                                  state=st, Ts=Ts, ops=CASADI_OPS)
                 terms = terms + eff.terms(ctx)
             kf.append(gain * (1.0 + terms.gain))
             F.append(terms.force)
         KF, FF = ca.vertcat(*kf), ca.vertcat(*F)
         Z = ca.vertcat(Y0, U0)
-        self._fn = ca.Function("rest_terms", [Y0, U0, X0, S, th], [KF, FF, ca.jacobian(KF, Z), ca.jacobian(FF, Z)])
+        SS = ca.vertcat(*S_all) if S_all else ca.SX(0, 1)
+        self._fn = ca.Function("rest_terms", [Y0, U0, X0, th], [KF, FF, ca.jacobian(KF, Z), ca.jacobian(FF, Z), SS])
         self._extra = extra is not None
-
-    def _effect_states(self, x0: np.ndarray, y0: np.ndarray, u0: np.ndarray) -> np.ndarray:
-        parts = []
-        for i, (_, _, _, effects) in enumerate(self.axes):
-            for eff, (_, sz) in zip(effects, self.layout.eff[i]):
-                s = np.asarray([float(v) for v in eff.rest_state(i, x0, list(y0), list(u0))], float).ravel()
-                if s.size != sz:
-                    raise ShapeError(f"{type(eff).__name__}.rest_state: expected {sz} states, got {s.size}")
-                parts.append(s)
-        return np.concatenate(parts) if parts else np.zeros(0)
 
     def solve(self, x0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
         """(y0, u0), shape (n_axes,) each: the rest displacement and input at ρ = ``x0``.
@@ -562,9 +552,7 @@ class RestSolver:
         aC, bC, aG, bG = (np.array(v) for v in (self.aC1, self.bC1, self.aG1, self.bG1))
         gain0 = np.array([float(a[2]) if isinstance(a[2], (int, float)) else 1.0 for a in self.axes])
         for it in range(60):
-            S = self._effect_states(x0, y0, u0)
-            kf, F, Jk, JF = (np.asarray(v.full() if hasattr(v, "full") else v, float)
-                             for v in self._fn(y0, u0, x0, S, th))
+            kf, F, Jk, JF, _ = (np.asarray(v.full(), float) for v in self._fn(y0, u0, x0, th))
             kf, F = kf.ravel(), F.ravel()
             R1 = aC * u0 + bC * y0
             R2 = aG * y0 - bG * (kf * u0 - F)
@@ -602,13 +590,12 @@ class RestSolver:
         X = np.zeros(lay.nx)
         X[0:n] = y0
         X[3 * n:4 * n] = u0
-        if self.has_effects and (np.any(y0) or np.any(u0)):
+        if self.has_effects:
             th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
-            S = self._effect_states(x0, y0, u0)
-            kf, F = (np.asarray(v.full(), float).ravel() for v in self._fn(y0, u0, x0, S, th)[:2])
+            out = self._fn(y0, u0, x0, th)
+            kf, F, S = (np.asarray(out[j].full(), float).ravel() for j in (0, 1, 4))
         else:
-            S = self._effect_states(x0, y0, u0) if self.has_effects else np.zeros(0)
-            kf, F = np.zeros(n), np.zeros(n)
+            S, kf, F = np.zeros(0), np.zeros(n), np.zeros(n)
         k = 0
         for i in range(n):
             for o, sz in lay.eff[i]:
