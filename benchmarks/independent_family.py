@@ -463,14 +463,19 @@ def _rhs_factory(mach: Machine, L: np.ndarray, gains: np.ndarray):
     return lambda X, u: full(X, u) - L @ X
 
 
-def _rate(mach: Machine, v_lo: np.ndarray, v_hi: np.ndarray) -> float:
+def _rate(mach: Machine, v_lo: np.ndarray, v_hi: np.ndarray, acc: np.ndarray) -> float:
     """Largest rate (1/s) of the nonlinear terms over the trials, for the sub-step size.
 
-    ``v_lo``/``v_hi``: smallest and largest speed |v| a trial may reach in the coming step.
-    A tanh friction is stiff (F_c/(m v_ε)) only near v = 0 (factor sech²(v/v_ε)); Dahl's rate
-    is |v|/x_c plus the friction spring's √(σ/m).
+    ``v_lo``/``v_hi``: smallest and largest speed |v| a trial may reach in the coming step, ``acc``
+    its |acceleration|.  A tanh friction is stiff (F_c/(m v_ε)) only near v = 0 (factor
+    sech²(v/v_ε)), and a trial whose velocity may cross zero in the step crosses the band of
+    width v_ε in v_ε/|a| (rate |a|/v_ε); Dahl's rate is |v|/x_c plus the friction spring's √(σ/m).
     """
     e, lam = mach.effects, 0.0
+    crossing = v_lo <= 0.0
+    for key in ("coulomb_friction", "stribeck_friction"):
+        if key in e and np.any(crossing):
+            lam = max(lam, H_RATE / H_CROSS * float(np.max(acc[crossing])) / e[key]["v_eps"])
     if "coulomb_friction" in e:
         p = e["coulomb_friction"]
         lam = max(lam, float(np.max(p["level"] / (mach.mass * p["v_eps"]) / np.cosh(np.minimum(v_lo / p["v_eps"], 300)) ** 2)))
@@ -484,8 +489,10 @@ def _rate(mach: Machine, v_lo: np.ndarray, v_hi: np.ndarray) -> float:
     return lam
 
 
-#: largest h·rate of an ETD sub-step (tested: the error against solve_ivp is then ~1e-5 of the signal)
+#: largest h·rate of an ETD sub-step, and largest h·|a|/v_ε where the velocity may cross zero
+#: (tested: the error against solve_ivp is then ~1e-6 of the signal)
 H_RATE = 0.15
+H_CROSS = 1.0
 
 
 def controller_c1(ctrl: dict) -> float:
@@ -580,6 +587,8 @@ def simulate(mach: Machine, rho: np.ndarray, r: np.ndarray, f: np.ndarray, rng: 
         return etd[(h, n)]
 
     v_prev = X[I["v"]].copy()
+    a_fric = 2.0 * sum(mach.effects[k][f] for k, f in (("coulomb_friction", "level"), ("stribeck_friction", "static"),
+                                                       ("dahl_friction", "level")) if k in mach.effects) / mach.mass
     noise_s = (rng.standard_normal((K, n_tr)) * mach.noise_std) if (noise and rng is not None) else np.zeros((K, n_tr))
     out_y = np.empty((N, n_tr))
     out_u = np.empty((N, n_tr))
@@ -605,8 +614,9 @@ def simulate(mach: Machine, rho: np.ndarray, r: np.ndarray, f: np.ndarray, rng: 
         held = [u_at(k - nd - 1), u_at(k - nd)] if len(lengths) == 2 else [u_at(k - nd)]
         if adaptive:   # sub-steps from the stiffness the coming step may meet
             v = X[I["v"]]
-            dv = 2.0 * np.abs(v - v_prev) + 1e-12
-            lam = _rate(mach, np.maximum(np.abs(v) - dv, 0.0), np.abs(v) + dv)
+            acc = np.abs(v - v_prev) / Ts + a_fric           # the friction itself may flip in the step
+            dv = 2.0 * acc * Ts
+            lam = _rate(mach, np.maximum(np.abs(v) - dv, 0.0), np.abs(v) + dv, acc)
             n_sub = max(1, int(math.ceil(max(lengths) * lam / H_RATE)))
             n_sub = 1 << (n_sub - 1).bit_length()        # a power of two: few coefficient sets
             v_prev = v.copy()

@@ -81,18 +81,28 @@ def test_linear_loop_equals_cont2discrete_zoh(kind, delay):
 
 def _solve_ivp_reference(mach, rho, r, f, N):
     """One trial integrated interval by interval with solve_ivp (DOP853, rtol 1e-12); the
-    amplifier force of u(j) on [t_j + τ, t_{j+1} + τ), cogging, Coulomb and ripple forces."""
+    amplifier force of u(j) on [t_j + τ, t_{j+1} + τ), ripple, cogging, Coulomb/Stribeck forces."""
     e_ = mach.effects
     Ts = mach.Ts
     nd, al = int(math.floor(mach.delay)), mach.delay - math.floor(mach.delay)
 
     def rhs(t, s, u):
         x, v = s
-        rip = 1 + e_["force_constant_ripple"]["amplitude"] * math.sin(
-            2 * math.pi * x / e_["force_constant_ripple"]["pitch"] + e_["force_constant_ripple"]["phase"])
-        cog = e_["cogging"]["amplitude"] * math.sin(2 * math.pi * x / e_["cogging"]["pitch"] + e_["cogging"]["phase"])
-        fr = e_["coulomb_friction"]["level"] * math.tanh(v / e_["coulomb_friction"]["v_eps"])
-        return [v, (mach.gain * rip * u - cog - fr - mach.damping * v) / mach.mass]
+        F = mach.gain * u
+        if "force_constant_ripple" in e_:
+            p = e_["force_constant_ripple"]
+            F *= 1 + p["amplitude"] * math.sin(2 * math.pi * x / p["pitch"] + p["phase"])
+        if "cogging" in e_:
+            p = e_["cogging"]
+            F -= p["amplitude"] * math.sin(2 * math.pi * x / p["pitch"] + p["phase"])
+        if "coulomb_friction" in e_:
+            p = e_["coulomb_friction"]
+            F -= p["level"] * math.tanh(v / p["v_eps"])
+        if "stribeck_friction" in e_:
+            p = e_["stribeck_friction"]
+            F -= (p["coulomb"] + (p["static"] - p["coulomb"]) * math.exp(-(v / p["v_stribeck"]) ** 2)) \
+                * math.tanh(v / p["v_eps"])
+        return [v, (F - mach.damping * v) / mach.mass]
 
     b, a = mach.controller["num"], mach.controller["den"]
     x0, u0, e0 = fam.equilibrium(mach, np.array([rho]), np.array([mach.gain]))
@@ -113,30 +123,24 @@ def _solve_ivp_reference(mach, rho, r, f, N):
     return np.array(E)
 
 
-def test_nonlinear_machine_with_fractional_delay_matches_solve_ivp():
-    eff = {"force_constant_ripple": {"amplitude": 0.04, "pitch": 0.02, "phase": 0.3},
-           "cogging": {"amplitude": 0.8, "pitch": 0.015, "phase": -1.0},
-           "coulomb_friction": {"level": 0.6, "v_eps": 1e-4}}
-    mach = _machine("pd", Ts=2e-4, delay=0.6, fc=80.0, effects=eff)
-    N = 800
-    R, F = _move(mach, N=N, D=0.005, T=0.03, n_tr=1)
+@pytest.mark.parametrize("case", ["ripple+cogging+coulomb, pd, delay 0.6", "stribeck, pid, delay 1.3"])
+def test_nonlinear_machine_with_fractional_delay_matches_solve_ivp(case):
+    if case.startswith("ripple"):
+        eff = {"force_constant_ripple": {"amplitude": 0.04, "pitch": 0.02, "phase": 0.3},
+               "cogging": {"amplitude": 0.8, "pitch": 0.015, "phase": -1.0},
+               "coulomb_friction": {"level": 0.6, "v_eps": 1e-4}}
+        mach = _machine("pd", Ts=2e-4, delay=0.6, fc=80.0, effects=eff)
+        N, D, T = 800, 0.005, 0.03
+    else:
+        eff = {"stribeck_friction": {"coulomb": 0.5, "static": 1.2, "v_stribeck": 2e-3, "v_eps": 1e-4}}
+        mach = _machine("pid", Ts=2.5e-4, delay=1.3, fc=60.0, effects=eff)
+        N, D, T = 480, 0.003, 0.012
+    R, F = _move(mach, N=N, D=D, T=T, n_tr=1)
     rho = 0.031
     sim = fam.simulate(mach, np.array([rho]), R, F, None, settle=0.0, noise=False, quantise=False)
     ref = _solve_ivp_reference(mach, rho, R[:, 0], F[:, 0], N)
     assert np.max(np.abs(ref)) > 1e-6
-    assert np.max(np.abs(sim["e"][:, 0] - ref)) <= 3e-5 * np.max(np.abs(ref))
-
-
-def test_substeps_converge_for_sharp_friction():
-    eff = {"stribeck_friction": {"coulomb": 0.5, "static": 1.2, "v_stribeck": 2e-3, "v_eps": 1e-4}}
-    mach = _machine("pid", Ts=2.5e-4, delay=1.3, fc=60.0, effects=eff)
-    R, F = _move(mach, N=800, D=0.01, T=0.05)
-    rho = np.array([0.05, 0.12])
-    e1 = fam.simulate(mach, rho, R, F, None, settle=0.0, noise=False, quantise=False, substeps=4)["e"]
-    e2 = fam.simulate(mach, rho, R, F, None, settle=0.0, noise=False, quantise=False, substeps=16)["e"]
-    e0 = fam.simulate(mach, rho, R, F, None, settle=0.0, noise=False, quantise=False)["e"]   # default
-    assert np.max(np.abs(e1 - e2)) <= 1e-6 * np.max(np.abs(e2))
-    assert np.max(np.abs(e0 - e2)) <= 1e-5 * np.max(np.abs(e2))
+    assert np.max(np.abs(sim["e"][:, 0] - ref)) <= 1e-6 * np.max(np.abs(ref))
 
 
 def test_static_error_of_pd_is_force_over_kp():
