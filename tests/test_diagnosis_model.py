@@ -418,3 +418,26 @@ def test_delay_longer_than_a_trial_is_a_named_error(tmp_path):
             for _ in range(2)]
     with pytest.raises(InputError, match="delay_samples"):
         TrialData(recs, model)
+
+
+def test_tf_plant_file_that_is_a_sampled_rigid_body_is_read_as_the_zoh_mass_damper(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b, a, _ = signal.cont2discrete(([1.0], [M, D, 0.0]), TS, "zoh")
+        b3, a3, _ = signal.cont2discrete(([1.0], [M, D, 4.0e4, 0.0]), TS, "zoh")
+    num, den = pd_num_den()
+
+    def doc(bb, aa):
+        d = model_doc()
+        # scipy's descending powers of z with num degree < den degree are ascending q^-1 after padding
+        bb = np.concatenate([np.zeros(aa.size - bb.ravel().size), bb.ravel()])
+        d["axes"][0]["plant"] = {"type": "tf", "num": bb.tolist(), "den": aa.tolist()}
+        return d
+
+    ax = load_model(write(tmp_path, doc(b, a), "rigid.json")).axes[0]
+    assert ax.discretisation == "zoh"
+    np.testing.assert_allclose([ax.mass, ax.damping], [M, D], rtol=1e-6)     # c2d's coefficient rounding
+    other = load_model(write(tmp_path, doc(b3, a3), "third.json")).axes[0]
+    assert other.discretisation == "tf" and other.mass is None

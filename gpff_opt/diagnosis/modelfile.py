@@ -25,7 +25,9 @@ Fields per axis:
   first sample that sees u(k)), "delta" the legacy δ = (1 − q⁻¹)/Ts plant (y(k) responds within
   sample k; what version-1 files mean); or ``{"type": "tf", "num": [...], "den": [...],
   "gain": 1.0}``, any discrete force→position transfer function in ascending powers of q⁻¹
-  (den[0] ≠ 0) applied to the delayed force as written (a ZOH plant from c2d has num[0] = 0);
+  (den[0] ≠ 0) applied to the delayed force as written (a ZOH plant from c2d has num[0] = 0;
+  one that is exactly the ZOH of 1/(m s² + d s) is read as the "zoh" mass-damper with that mass and
+  damping, so that a diagnosis can recalibrate them);
   the factored form ``"tf_gain", "num_factors", "den_factors"`` is written on save (lossless).
 * ``delay_samples``: τ/Ts ≥ 0 (default 0).
 * ``controller``: ``{"num": [...], "den": [...]}`` in ascending powers of q⁻¹ (PD, PI, PID,
@@ -63,7 +65,7 @@ import numpy as np
 from ..errors import GpffError, InputError
 from ..plant import effects as pe
 from ..plant import machine_effects as me
-from ..plant.axis import MAX_DELAY_SAMPLES, AxisPlant
+from ..plant.axis import MAX_DELAY_SAMPLES, AxisPlant, rigid_body_of
 from ..plant.lti import DiscreteTF
 
 __all__ = ["MODEL_FORMAT", "MODEL_VERSION", "MODEL_FORMAT_V1", "ModelFileError", "ModelChecksumError",
@@ -346,6 +348,13 @@ def _plant_parts(d: Any, Ts: float, where: str) -> dict:
         except GpffError as exc:
             raise ModelFileError(f"{where}: {exc}") from exc
         mass = d.get("mass")
+        gain = _number(d.get("gain", 1.0), f"{where}.gain", positive=True)
+        rigid = rigid_body_of(tf, Ts) if mass is None else None
+        if rigid is not None:
+            # the sampled rigid body gain/(m s² + d s) of c2d: the "zoh" mass-damper (mass and
+            # damping then known, so the diagnosis can recalibrate them)
+            return {"mass": rigid[0] / gain, "damping": rigid[1] / gain, "gain": gain, "discretisation": "zoh",
+                    "tf": None}
         return {"mass": None if mass is None else _number(mass, f"{where}.mass", positive=True),
                 "damping": _number(d.get("damping", 0.0), f"{where}.damping", nonneg=True),
                 "gain": _number(d.get("gain", 1.0), f"{where}.gain", positive=True), "discretisation": "tf", "tf": tf}

@@ -46,7 +46,7 @@ from .effects import Effect
 from .lti import DiscreteTF, mass_damper
 
 __all__ = ["AxisPlant", "DISCRETISATIONS", "MAX_DELAY_SAMPLES", "split_delay", "delay_polynomial",
-           "zoh_phi", "zoh_gamma", "zoh_mass_damper"]
+           "zoh_phi", "zoh_gamma", "zoh_mass_damper", "rigid_body_of"]
 
 #: plant kinds of :class:`AxisPlant`
 DISCRETISATIONS = ("delta", "zoh", "tf")
@@ -143,6 +143,34 @@ def zoh_mass_damper(m: float, d: float, Ts: float, delay: float = 0.0, gain: flo
     core = np.array([g2y, g1y + p12 * g2v - p22 * g2y, p12 * g1v - p22 * g1y])
     b0 = gain * np.concatenate([np.zeros(n + 1), core])
     return {"den_factors": [np.array([1.0, -1.0]), np.array([1.0, -p22])], "b0": b0, "bF": bF}
+
+
+def rigid_body_of(tf: DiscreteTF, Ts: float, rtol: float = 1e-6) -> tuple[float, float] | None:
+    """(m, d) when ``tf`` is the exact ZOH sampling of 1/(m s² + d s) (e.g. from ``c2d``), else None.
+
+    The poles are 1 and p = e^{−d Ts/m}; the numerator q⁻¹ (Γ_y + (Φ₁₂Γ_v − Φ₂₂Γ_y) q⁻¹) gives m;
+    the frequency responses must then agree to ``rtol`` (c2d's coefficients carry ~1e-8 rounding).
+    """
+    num, den = np.asarray(tf.num, float), np.asarray(tf.den, float)
+    if den.size != 3 or num.size != 3 or num[0] != 0.0 or not num[1] > 0:
+        return None
+    roots = np.roots(den)                      # z-roots of z² + a1 z + a2
+    if np.any(np.abs(roots.imag) > 0) or np.min(np.abs(roots.real - 1.0)) > 1e-9:
+        return None
+    p = float(roots.real[np.argmax(np.abs(roots.real - 1.0))]) if np.max(np.abs(roots.real - 1.0)) > 1e-9 else 1.0
+    if not 0.0 < p <= 1.0:
+        return None
+    a = -math.log(p) / Ts if p < 1.0 else 0.0
+    unit = zoh_mass_damper(1.0, a, Ts)["bF"]        # the numerator for m = 1, d = a
+    m = float(np.sum(unit) / np.sum(num))
+    d = a * m
+    pol = zoh_mass_damper(m, d, Ts)
+    G = DiscreteTF.from_factors([pol["bF"]], pol["den_factors"], Ts)
+    f = np.array([0.01, 0.1, 0.3, 0.45]) / Ts
+    h0, h1 = tf.freqresp(f), G.freqresp(f)
+    if np.max(np.abs(h1 - h0) / np.abs(h0)) > rtol:
+        return None
+    return float(m), float(d)
 
 
 @dataclass(frozen=True)
