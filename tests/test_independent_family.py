@@ -290,3 +290,23 @@ def test_generator_imports_no_library_code():
     assert not any(m.startswith("gpff_opt") or m.startswith("problems") for m in mods), mods
     assert {m.split(".")[0] for m in mods} <= {"__future__", "argparse", "hashlib", "json", "math", "dataclasses",
                                                "pathlib", "typing", "numpy", "scipy"}
+
+
+@pytest.mark.parametrize("kind,delay,plant", [("pd", 0.0, "zoh"), ("pi-lead", 0.5, "zoh"), ("pid", 1.0, "tf"),
+                                              ("pd", 1.5, "tf")])
+def test_library_model_file_reproduces_the_independent_linear_machine(tmp_path, kind, delay, plant):
+    """The contract's timing convention, checked from both sides: the model file the generator
+    writes, loaded by the library, predicts the generator's linear machine (no effects, no noise)."""
+    from gpff_opt.diagnosis import load_model
+
+    mach = _machine(kind, delay=delay)
+    mach.plant_file = plant
+    R, F = _move(mach, n_tr=1)
+    F = F * 1.1
+    sim = fam.simulate(mach, np.array([0.05]), R, F, None, settle=0.0, noise=False, quantise=False)
+    path = tmp_path / "model.json"
+    path.write_text(json.dumps(fam.model_document(mach, "check")))
+    e, _ = load_model(path).fast_loop().simulate(R[:, None, :], F[:, None, :])
+    # a "tf" plant carries its polynomial coefficients' rounding (poles near z = 1: ~1e-7 of e)
+    tol = 1e-8 if plant == "zoh" else 1e-6
+    assert np.max(np.abs(e[:, 0, 0] - sim["e"][:, 0])) <= tol * np.max(np.abs(sim["e"]))
