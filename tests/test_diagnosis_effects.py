@@ -172,3 +172,47 @@ def test_sharp_coulomb_friction_is_named_coulomb_not_stribeck(pid_model):
     names = [e["name"] for e in d.effects]
     assert names == ["coulomb_friction"], (d.verdict_text, d.rejected)
     assert abs(d.effects[0]["parameters"]["level"] - fc) <= 0.05 * fc
+
+
+def _pd_model(Ts=TS, m=2.0, d=10.0):
+    """Nominal one-axis stage with a PD loop (no integral action): f_n = 60 Hz, ζ = 0.7."""
+    from gpff_opt.diagnosis.model import MachineModel
+    from gpff_opt.plant.lti import DiscreteTF
+    from gpff_opt.plant.simulator import AxisPlant
+
+    wn = 2 * math.pi * 60.0
+    kp, kd = m * wn * wn, 2 * 0.7 * m * wn
+    C = DiscreteTF([kp + kd / Ts, -kd / Ts], [1.0], Ts)
+    return MachineModel((AxisPlant(m, d),), (C,), Ts, name="pd-stage"), (np.array([kp + kd / Ts, -kd / Ts]),
+                                                                          np.array([1.0]))
+
+
+def test_pd_stage_with_cogging_and_cable_started_at_rest_away_from_zero():
+    """PD loop (static error F(ρ)/k_p, settling transient), cogging + cable force as they act,
+    trials starting at rest at 0.03–0.19 m: both found, parameters within 5 %."""
+    model, ctrl = _pd_model()
+    P = np.array([[0.03], [0.07], [0.105], [0.15], [0.19]])
+    A, pitch, phase = 0.35, 0.021, 0.4
+    k_mid, k_slope, x_mid_c, pre = 120.0, 600.0, 0.11, 0.8
+    xm = None
+
+    def force(x, v):
+        dx = x - x_mid_c
+        return A * math.sin(2 * math.pi * x / pitch + phase) + pre + k_mid * dx + 0.5 * k_slope * dx * dx
+
+    conds = sy.design(model, P)
+    recs = measure(conds, force, ctrl, 2e-8, seed=5, m=2.0, d=10.0)
+    assert abs(recs[0].e[0, 0]) > 1e-6          # the trials start with a static error
+    d = diagnose(model, recs)
+    names = sorted(e["name"] for e in d.effects)
+    assert names == ["cable_slab", "cogging"], (d.verdict_text, d.rejected)
+    cg = next(e for e in d.effects if e["name"] == "cogging")["parameters"]
+    assert abs(cg["pitch"] - pitch) <= 0.05 * pitch and abs(cg["amplitude"] - A) <= 0.05 * A
+    cb = next(e for e in d.effects if e["name"] == "cable_slab")["parameters"]
+    xm = cb["x_mid"]
+    # the same force written about the library's x_mid: k(x_mid) and F(x_mid)
+    k_at = k_mid + k_slope * (xm - x_mid_c)
+    f_at = pre + k_mid * (xm - x_mid_c) + 0.5 * k_slope * (xm - x_mid_c) ** 2
+    assert abs(cb["k_mid"] - k_at) <= 0.05 * abs(k_at)
+    assert abs(cb["k_slope"] - k_slope) <= 0.05 * abs(k_slope)
+    assert abs(cb["preload"] - f_at) <= 0.05 * abs(f_at)

@@ -11,7 +11,7 @@ frequency) and linear coefficients β.  It provides
 * a parameter vector p = [β, log η] for the nonlinear fit, with ``force(sig, p)`` and its
   Jacobian;
 * ``apply(spec, p)``: the plant effect (:mod:`gpff_opt.plant.effects`,
-  :mod:`gpff_opt.diagnosis.plant_effects`) that reproduces it in the simulator;
+  :mod:`gpff_opt.plant.machine_effects`) that reproduces it in the simulator;
 * ``physical(p, cov)``: physical parameters with 95 % confidence half-widths (delta method).
 
 To first order the residual of an axis is ε ≈ S·G0·w (paper eq. (10) with the force added to
@@ -32,10 +32,9 @@ import numpy as np
 from scipy import signal
 
 from ..plant import effects as pe
-from ..plant.effects import EffectTerms
-from .plant_effects import (CableSlab, CoggingFromRest, FlexibleMode, InputDelay, SignedCoulomb,
+from ..plant.effects import EffectTerms, FunctionEffect
+from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, SignedCoulomb,
                             StribeckFriction, flexible_mode_filter)
-from .fastsim import SymEffect
 from .residual import AxisSignals
 
 __all__ = ["AxisSpec", "Candidate", "Recalibration", "library_context", "ForceConstantRippleCandidate", "CoggingCandidate",
@@ -255,6 +254,18 @@ class Recalibration(Candidate):
     family = "recalibration"
     n_lin = 2
 
+    def __init__(self, axis: int, damping: float | None = None) -> None:
+        super().__init__(axis)
+        #: nominal damping (N·s/m): the fit keeps the recalibrated damping ≥ 0 (the simulator
+        #: clips a negative damping, so a step past zero would not be seen by the simulation)
+        self.damping = None if damping is None else float(damping)
+
+    def clip(self, p):
+        q = np.array(p, float)
+        if self.damping is not None and math.isfinite(self.damping):
+            q[1] = max(q[1], -self.damping)
+        return q
+
     def columns(self, sig, eta):
         s = sig[self.axis]
         return np.stack([s.a, s.v], axis=2)
@@ -376,7 +387,7 @@ class ForceConstantRippleCandidate(_Periodic):
             x = ctx.x[i]
             return EffectTerms(gain=th[0] * ctx.ops.sin(w * x) + th[1] * ctx.ops.cos(w * x))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def valid(self, p):
         return bool(np.all(np.isfinite(p)) and math.hypot(p[0], p[1]) < 0.95)
@@ -404,7 +415,7 @@ class CoggingCandidate(_Periodic):
         return np.stack([np.sin(th), np.cos(th)], axis=2)
 
     def apply(self, spec, p):
-        spec.effects.append(CoggingFromRest(float(p[0]), float(p[1]), math.exp(p[2])))
+        spec.effects.append(CoggingForce(float(p[0]), float(p[1]), math.exp(p[2])))
 
     def apply_sym(self, spec, th):
         import casadi as ca
@@ -413,10 +424,10 @@ class CoggingCandidate(_Periodic):
         w = 2.0 * np.pi / ca.exp(th[2])
 
         def terms(ctx):
-            x, x0, o = ctx.x[i], ctx.x0[i], ctx.ops
-            return EffectTerms(force=th[0] * (o.sin(w * x) - o.sin(w * x0)) + th[1] * (o.cos(w * x) - o.cos(w * x0)))
+            x, o = ctx.x[i], ctx.ops
+            return EffectTerms(force=th[0] * o.sin(w * x) + th[1] * o.cos(w * x))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def physical(self, p, cov):
         A, phi, pitch, cA, cP, cp = self._amp_phase(p, cov)
@@ -472,7 +483,7 @@ class CoulombCandidate(Candidate):
         import casadi as ca
 
         i, ve = self.axis, ca.fmax(ca.exp(th[1]), 0.5 * self.v_lo)
-        spec.effects.append(SymEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve))))
+        spec.effects.append(FunctionEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve))))
 
     def physical(self, p, cov):
         ve = math.exp(p[1])
@@ -568,7 +579,7 @@ class StribeckCandidate(Candidate):
             v, o = ctx.v[i], ctx.ops
             return EffectTerms(force=(th[0] + th[1] * o.exp(-(v / vs) ** 2)) * o.tanh(v / ve))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def physical(self, p, cov):
         ve, vs = math.exp(p[2]), math.exp(p[3])
@@ -686,7 +697,10 @@ class TimeDelayCandidate(Candidate):
         def nxt(prev, new):
             return [new.u[i]] + list(prev.state)[:-1]
 
-        spec.effects.append(SymEffect(terms, nm, nxt))
+        # at rest the buffer should hold the equilibrium input u0; the rest solver's Newton step
+        # does not yet see a state that depends on u0 (it diverges with a static force), so the
+        # buffer starts empty (exact whenever the machine rests with u0 = 0)
+        spec.effects.append(FunctionEffect(terms, nm, nxt))
 
     def valid(self, p):
         return bool(np.isfinite(p[0]) and math.exp(p[0]) < 200)
@@ -724,16 +738,16 @@ class CableSlabCandidate(Candidate):
         return np.stack(cols, axis=2)
 
     def apply(self, spec, p):
-        spec.effects.append(CableSlab(float(p[0]), float(p[1]), self.x_mid))
+        spec.effects.append(CableForce(float(p[0]), float(p[1]), self.x_mid, float(p[2]) if self.preload else 0.0))
 
     def apply_sym(self, spec, th):
-        i, xm = self.axis, self.x_mid
+        i, xm, pre = self.axis, self.x_mid, self.preload
 
         def terms(ctx):
-            x, x0 = ctx.x[i], ctx.x0[i]
-            return EffectTerms(force=th[0] * (x - x0) + 0.5 * th[1] * ((x - xm) ** 2 - (x0 - xm) ** 2))
+            dx = ctx.x[i] - xm
+            return EffectTerms(force=th[0] * dx + 0.5 * th[1] * dx * dx + (th[2] if pre else 0.0))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def physical(self, p, cov):
         g = np.zeros((3, p.size))
@@ -787,7 +801,7 @@ class PositionDependentMassCandidate(Candidate):
             xi = (ctx.x[j] - xm) / h
             return EffectTerms(mass=th[0] * xi + th[1] * xi * xi)
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def plausible(self, p):
         xi = np.linspace(-1.0, 1.0, 41)
@@ -865,7 +879,10 @@ class FlexibleModeCandidate(Candidate):
             qd_new = qd + new.Ts * acc
             return [dq + new.Ts * qd_new, qd_new, acc]
 
-        spec.effects.append(SymEffect(terms, 3, nxt))
+        def rest(axis, x0, y0, u0):         # the second body rests with the machine
+            return [y0[i], 0.0, 0.0]
+
+        spec.effects.append(FunctionEffect(terms, 3, nxt, rest))
 
     def valid(self, p):
         return bool(np.all(np.isfinite(p)) and p[0] > 0 and 2 * math.pi * math.exp(p[1]) * self.Ts < 1.2 and math.exp(p[2]) < 0.5)
@@ -905,7 +922,7 @@ class CrossAxisCouplingCandidate(Candidate):
 
     def apply_sym(self, spec, th):
         j = self.source_axis
-        spec.effects.append(SymEffect(lambda ctx: EffectTerms(force=th[0] * ctx.a[j])))
+        spec.effects.append(FunctionEffect(lambda ctx: EffectTerms(force=th[0] * ctx.a[j])))
 
     def physical(self, p, cov):
         return ({"coefficient": float(p[0]), "source_axis": self.source_axis},

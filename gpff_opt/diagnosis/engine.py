@@ -181,7 +181,8 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     base = ModelState(nominal)
 
     # -- recalibration of mass and damping, every axis
-    st = ModelState(nominal, [Component(Recalibration(i), np.zeros(2), "recalibration") for i in range(n)])
+    st = ModelState(nominal, [Component(Recalibration(i, nominal.axes[i].damping), np.zeros(2), "recalibration")
+                              for i in range(n)])
     st, run, _ = gauss_newton(st, data, noise)
     if not have_repeats:
         noise = estimate_noise(data, nominal, fallback_residual=residuals(data, run))

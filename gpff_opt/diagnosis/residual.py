@@ -48,6 +48,7 @@ import numpy as np
 from scipy import linalg, signal, stats
 
 from ..errors import InputError
+from ..plant.fast_loop import sos_dc_gain, sos_of
 from ..plant.lti import DiscreteTF
 from .data import PHASES, TrialData
 from .model import MachineModel
@@ -152,19 +153,14 @@ def axis_signals(data: TrialData, run: ModelRun) -> list[list[AxisSignals]]:
             if fa is not None:
                 fa_i = fa[:, :, i]
             elif hasattr(run.model, "delayed_input"):
-                fa_i = ax.gain * run.model.delayed_input(u[:, :, i], i)      # the amplifier's force
+                # the amplifier's force; before k = 0 the input held its rest value u(0)
+                fa_i = ax.gain * run.model.delayed_input(u[:, :, i], i, u_rest=u[0, :, i])
             else:
                 fa_i = None
             row.append(AxisSignals(b.r[:, :, i] - e[:, :, i], u[:, :, i], b.positions[:, i], data.Ts, ax.gain, m,
                                    fa_i))
         out.append(row)
     return out
-
-
-def sos_dc_gain(sos: np.ndarray) -> float:
-    """H(z = 1) of second-order sections (the steady-state gain of a stable filter)."""
-    sos = np.asarray(sos, float)
-    return float(np.prod(np.sum(sos[:, :3], axis=1) / np.sum(sos[:, 3:], axis=1)))
 
 
 def force_filter(loop: Any, axis: int, gain: float) -> np.ndarray:
@@ -183,46 +179,6 @@ def force_filter(loop: Any, axis: int, gain: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------ noise floor
-def sos_of(H: DiscreteTF, cancel: bool = False) -> np.ndarray:
-    """Second-order sections equal to a :class:`DiscreteTF`, from the roots of each of its
-    (small) factors, which keeps the accuracy of the factored closed loop.
-
-    A factor p(q⁻¹) = Σ c_k q⁻ᵏ of degree D is z^(−D)·(c_lead Π (z − r)) in z; the powers of z
-    of numerator and denominator together give zeros or poles at z = 0 (delays).
-    """
-    g, num, den = H.factors()
-    zeros: list = []
-    poles: list = []
-    e = 0
-    for f, sink, sign in [(f, zeros, -1) for f in num] + [(f, poles, 1) for f in den]:
-        f = np.asarray(f, float)
-        nz = np.flatnonzero(f)
-        lead = float(f[nz[0]])
-        g = g * lead if sign < 0 else g / lead
-        sink.extend(np.roots(f).tolist())
-        e += sign * (f.size - 1)
-    if e > 0:
-        zeros.extend([0.0] * e)
-    elif e < 0:
-        poles.extend([0.0] * (-e))
-    z = np.array(zeros, complex)
-    p = np.array(poles, complex)
-    if cancel and z.size and p.size:
-        keep_z = np.ones(z.size, bool)
-        keep_p = np.ones(p.size, bool)
-        for a in range(z.size):
-            d = np.abs(p - z[a])
-            d[~keep_p] = np.inf
-            b = int(np.argmin(d))
-            if d[b] < 1e-9 * max(1.0, abs(z[a])):
-                keep_z[a] = keep_p[b] = False
-        z, p = z[keep_z], p[keep_p]
-    n = max(z.size, p.size)
-    z = np.concatenate([z, np.zeros(n - z.size)])
-    p = np.concatenate([p, np.zeros(n - p.size)])
-    return signal.zpk2sos(z, p, g)
-
-
 def inverse_sensitivity(S: DiscreteTF, rho: float) -> DiscreteTF:
     """W = S⁻¹ with the zeros of S at z = 1 moved to z = ρ (a stable, leaky inverse):
     W·S = Π (1 − q⁻¹)/(1 − ρ q⁻¹), flat above (1 − ρ)/(2π Ts) Hz."""

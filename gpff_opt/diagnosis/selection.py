@@ -73,6 +73,26 @@ class Component:
                          list(self.aliases), self.step)
 
 
+@dataclass
+class _RunAxis:
+    mass: float          # total rigid-body mass (kg), a flexible mode's second body included
+    gain: float
+    effects: tuple = ()
+
+
+class _RunModel:
+    """What :func:`~gpff_opt.diagnosis.residual.axis_signals` reads of the model behind a run
+    (axes' mass and gain, the computational delay) — without building and validating a
+    :class:`MachineModel` for every simulation of a fit."""
+
+    def __init__(self, state: "ModelState") -> None:
+        self.base = state.base
+        self.axes = [_RunAxis(s.mass, s.gain) for s in state.specs()]
+
+    def delayed_input(self, u: np.ndarray, axis: int, u_rest=None) -> np.ndarray:
+        return self.base.delayed_input(u, axis, u_rest=u_rest)
+
+
 class ModelState:
     """The nominal model plus an ordered list of fitted components."""
 
@@ -150,7 +170,7 @@ class ModelState:
                 e[:, sel], u[:, sel] = e_s, u_s
             es.append(e)
             us.append(u)
-        return ModelRun(self.build(), es, us)
+        return ModelRun(_RunModel(self), es, us)
 
     def linear_loop(self) -> FastLoop:
         """The rigid-body linear loop (total mass, damping, gain) used for Jacobians.
