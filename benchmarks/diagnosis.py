@@ -364,8 +364,24 @@ def main(argv=None) -> int:
     ap.add_argument("--cases-dir", type=Path, default=None,
                     help="keep the independent family's model, trial and truth files here")
     ap.add_argument("--wire-bonder-only", action="store_true", help="run only the wire-bonder case")
+    ap.add_argument("--jsonl", type=Path, default=None,
+                    help="also append every case's result to this file as it finishes (one JSON line each)")
+    ap.add_argument("--interleave", action="store_true",
+                    help="run the cases round-robin over (family, kind), so that a partial run is a sample of all")
+    ap.add_argument("--from-jsonl", type=Path, default=None,
+                    help="do not run: summarise the results in this --jsonl file (e.g. of a partial run)")
     args = ap.parse_args(argv)
     families = ["own", "independent"] if args.family == "all" else [args.family]
+    if args.from_jsonl:
+        lines = args.from_jsonl.read_text(encoding="utf-8").splitlines()
+        results = [json.loads(x) for x in lines if x.strip()]
+        summaries = {f: summarise([r for r in results if r.get("family", "own") == f]) for f in families}
+        for fam_name, sm in summaries.items():
+            print(f"== family: {fam_name} ({len([r for r in results if r.get('family', 'own') == fam_name])} cases)")
+            print(json.dumps({k: v for k, v in sm.items() if k not in ("failures", "errors")}, indent=2))
+        if args.json:
+            args.json.write_text(json.dumps({"summaries": summaries, "from_jsonl": str(args.from_jsonl)}, indent=1))
+        return 0
     cases = []
     if not args.wire_bonder_only:
         for fam_name in families:
@@ -373,6 +389,11 @@ def main(argv=None) -> int:
             cases += fc[:args.limit] if args.limit else fc
     if args.cases_dir:
         cases = [{**c, "cases_dir": str(args.cases_dir)} if c["family"] == "independent" else c for c in cases]
+    if args.interleave:
+        groups: dict = {}
+        for c in cases:
+            groups.setdefault((c["family"], c["kind"]), []).append(c)
+        cases = [g[i] for i in range(max(map(len, groups.values()), default=0)) for g in groups.values() if i < len(g)]
     t0 = time.perf_counter()
     wb = None
     if "own" in families:
@@ -389,12 +410,12 @@ def main(argv=None) -> int:
         with get_context("spawn").Pool(args.jobs) as pool:
             for r in pool.imap(run_case, cases):
                 results.append(r)
-                _progress(r, len(results), len(cases))
+                _progress(r, len(results), len(cases), args.jsonl)
     else:
         for c in cases:
             r = run_case(c)
             results.append(r)
-            _progress(r, len(results), len(cases))
+            _progress(r, len(results), len(cases), args.jsonl)
     summaries = {}
     for fam_name in families:
         rs = [r for r in results if r.get("family", "own") == fam_name]
@@ -437,7 +458,12 @@ def _independent_plan(quick: bool, seed: int) -> list[dict]:
     return fam.plan(quick, seed)
 
 
-def _progress(r: dict, k: int, n: int) -> None:
+def _progress(r: dict, k: int, n: int, jsonl: Path | None = None) -> None:
+    if jsonl is not None:
+        from gpff_opt.report import to_jsonable
+
+        with open(jsonl, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps(to_jsonable({k_: v for k_, v in r.items() if k_ != "traceback"}), allow_nan=False) + "\n")
     fam_tag = r.get("family", "own")[:5]
     if "error" in r:
         print(f"[{k}/{n}] {fam_tag} {r['kind']} {r['effects']} seed {r['seed']}: ERROR {r['error']}", file=sys.stderr)
