@@ -136,3 +136,13 @@ def _figure(grid, mean, std, truth, X, Y):
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def diagnosis_model():
+    """The nominal machine model a diagnosis of this problem starts from (``gpff diagnose --model
+    example1``): the rigid mass m̄ (legacy δ plant, no delay) with the problem's PID."""
+    from gpff_opt.diagnosis.model import MachineModel
+    from gpff_opt.plant.axis import AxisPlant
+    from gpff_opt.plant.controllers import pid_lowpass
+
+    return MachineModel((AxisPlant(M_BAR, 0.0),), (pid_lowpass(BANDWIDTH_HZ, M_BAR, TS),), TS, "example1")

@@ -143,3 +143,13 @@ def _figures(out: Path, runs: list) -> list[str]:
     fig.tight_layout()
     names.append(save_figure(fig, out, "convergence"))
     return names
+
+
+def diagnosis_model():
+    """The nominal machine model a diagnosis of this problem starts from (``gpff diagnose --model
+    mass-damper``): the nominal mass–damper (legacy δ plant, no delay) with the problem's PID."""
+    from gpff_opt.diagnosis.model import MachineModel
+    from gpff_opt.plant.axis import AxisPlant
+    from gpff_opt.plant.controllers import pid_lowpass
+
+    return MachineModel((AxisPlant(M_NOM, D_NOM),), (pid_lowpass(BANDWIDTH_HZ, M_NOM, TS),), TS, "mass-damper")

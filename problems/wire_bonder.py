@@ -498,3 +498,11 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
         fig.tight_layout()
         names.append(save_figure(fig, out, "fig10_time_domain"))
     return names
+
+
+def diagnosis_model():
+    """The nominal machine model a diagnosis of this problem starts from (``gpff diagnose --model
+    wire-bonder``): the simulated wire bonder without its force ripple."""
+    from gpff_opt.diagnosis.model import MachineModel
+
+    return MachineModel.from_simulator(build_machine(ripple=False), "wire-bonder")

@@ -23,7 +23,30 @@ from pathlib import Path
 
 from ..errors import GpffError
 
-__all__ = ["add_parser", "run", "main"]
+__all__ = ["add_parser", "run", "main", "resolve_model"]
+
+
+def resolve_model(spec: str):
+    """``--model``: a model file (.json), a registered model name (entry points / register_model)
+    or a catalogue problem of this project (its ``diagnosis_model()``); the catalogue is known
+    here, in the command-line layer, not in the library."""
+    from ..errors import InputError
+    from .model import _as_model, load_model, registered_models
+
+    s = str(spec)
+    if s.endswith(".json") or Path(s).exists() or s in registered_models():
+        return load_model(s)
+    try:
+        import problems
+    except ImportError as exc:
+        raise InputError(f"--model: {s!r} is neither a model file nor a registered model name") from exc
+    try:
+        module = problems.load(s)
+    except (ValueError, ImportError) as exc:
+        raise InputError(f"--model: {s!r} is neither a model file nor a catalogue problem ({exc})") from exc
+    if not hasattr(module, "diagnosis_model"):
+        raise InputError(f"--model: the catalogue problem {s!r} provides no diagnosis_model()")
+    return _as_model(module.diagnosis_model(), s)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -34,7 +57,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                     "once that effect is added (checked on withheld positions). Writes report.json, report.md, "
                     "figures and model.json (the model with the effects added).")
     p.add_argument("--model", required=True,
-                   help="nominal model: a catalogue problem name (see `gpff list`) or a model file (.json, gpff-model-1)")
+                   help="nominal model: a catalogue problem name (see `gpff list`) or a model file (.json, gpff-model "
+                        "version 2 or 1)")
     p.add_argument("--trials", required=True, type=Path, help="measured trials (.npz or .mat, format gpff-trials-1)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default ./gpff_runs/diagnose)")
     p.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level (default 0.01)")
@@ -58,7 +82,7 @@ def run(args) -> int:
     say = None if args.quiet else (lambda s: print(f"[diagnose] {s}", file=sys.stderr))
     t0 = time.perf_counter()
     try:
-        d = diagnose(args.model, args.trials, alpha=args.alpha, n_folds=args.folds, max_effects=args.max_effects,
+        d = diagnose(resolve_model(args.model), args.trials, alpha=args.alpha, n_folds=args.folds, max_effects=args.max_effects,
                      ladder=not args.no_ladder, theta_names=args.theta_names, progress=say)
         rep = write_diagnosis(d, out, figures=not args.no_figures)
     except (GpffError, ValueError, FileNotFoundError) as exc:

@@ -19,7 +19,7 @@ The experiment the diagnosis needs (and the user must run on the machine):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Sequence
 
 import numpy as np
@@ -31,7 +31,7 @@ from ..plant.simulator import AxisPlant
 from ..plant.trial import TrialRecord
 from ..reference.differences import finite_difference
 from ..reference.trajectory import back_and_forth
-from . import plant_effects as de
+from ..plant import machine_effects as de
 from .model import MachineModel
 
 __all__ = ["TS", "test_machine", "Condition", "design", "measure", "TruthEffect", "Truth", "draw_truth",
@@ -224,7 +224,7 @@ def _apply(e: TruthEffect, axis_spec: dict, nominal: MachineModel) -> None:
     if e.name == "force_constant_ripple":
         effs.append(pe.ForceConstantRipple(p["amplitude"], p["pitch"], p["phase"]))
     elif e.name == "cogging":
-        effs.append(de.CoggingFromRest(p["amplitude"] * np.cos(p["phase"]), p["amplitude"] * np.sin(p["phase"]),
+        effs.append(de.CoggingForce(p["amplitude"] * np.cos(p["phase"]), p["amplitude"] * np.sin(p["phase"]),
                                        p["pitch"]))
     elif e.name == "coulomb_friction":
         effs.append(de.SignedCoulomb(p["level"], p["v_eps"]))
@@ -233,9 +233,9 @@ def _apply(e: TruthEffect, axis_spec: dict, nominal: MachineModel) -> None:
     elif e.name == "amplifier_gain":
         axis_spec["gain"] *= 1.0 + p["relative_gain"]
     elif e.name == "time_delay":
-        effs.append(de.InputDelay(p["delay_samples"], axis_spec["gain"]))
+        axis_spec["delay"] += p["delay_samples"]      # the amplifier acts later (ripple on the delayed force)
     elif e.name == "cable_slab":
-        effs.append(de.CableSlab(p["k_mid"], p["k_slope"], p["x_mid"]))
+        effs.append(de.CableForce(p["k_mid"], p["k_slope"], p["x_mid"]))
     elif e.name == "position_dependent_mass":
         effs.append(pe.PositionDependentMass(pe.Polynomial([0.0, p["slope"] / half, p["curvature"] / half ** 2],
                                                            center=p["center"])))
@@ -258,12 +258,13 @@ def build_truth(nominal: MachineModel, effects: Sequence[TruthEffect], mass_erro
                 damping_error: Sequence[float], kind: str = "custom") -> Truth:
     """The nominal machine with relative mass/damping errors and the given effects."""
     specs = [{"mass": ax.mass * (1.0 + mass_error[i]), "damping": ax.damping * (1.0 + damping_error[i]),
-              "gain": ax.gain, "effects": list(ax.effects)} for i, ax in enumerate(nominal.axes)]
+              "gain": ax.gain, "effects": list(ax.effects), "delay": ax.delay} for i, ax in enumerate(nominal.axes)]
     # a gain error first, so that a delay uses the true force constant
     order = sorted(effects, key=lambda e: 0 if e.name == "amplifier_gain" else 1)
     for e in order:
         _apply(e, specs[e.axis], nominal)
-    axes = tuple(AxisPlant(s["mass"], s["damping"], s["gain"], tuple(s["effects"])) for s in specs)
+    axes = tuple(replace(ax, mass=s["mass"], damping=s["damping"], gain=s["gain"], effects=tuple(s["effects"]),
+                         delay=s["delay"]) for ax, s in zip(nominal.axes, specs))
     model = MachineModel(axes, nominal.controllers, nominal.Ts, name=f"truth-{kind}")
     return Truth(model, list(effects), list(map(float, mass_error)), list(map(float, damping_error)), kind)
 
