@@ -23,6 +23,7 @@ import numpy as np
 
 from ..plant.effects import FunctionEffect
 from ..plant.simulator import RestSolver, state_layout, symbolic_step
+from .effects import AxisSpec
 
 __all__ = ["SymEffect", "CompiledSim"]
 
@@ -46,8 +47,6 @@ class CompiledSim:
 
     def __init__(self, base: Any, cands: Sequence[Any], sizes: Sequence[int]) -> None:
         import casadi as ca
-
-        from .effects import AxisSpec
 
         self.base = base
         self.n = n = base.n_axes
