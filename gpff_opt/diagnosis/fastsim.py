@@ -97,7 +97,7 @@ class CompiledSim:
         P = np.concatenate([np.transpose(r, (2, 1, 0)).reshape(n, nb * N),
                             np.transpose(f, (2, 1, 0)).reshape(n, nb * N)], axis=0)
         th = np.asarray(theta, float).reshape(-1) if self.n_theta else np.zeros(1)
-        X0 = np.column_stack([self._rest.state(positions[b], th) for b in range(nb)])
+        X0 = self._rest.states(positions, th)
         x0 = np.repeat(positions.T, N, axis=1)          # mapaccum maps every input over time
         _, yu = fn(X0, P, x0, th)
         out = yu.full()

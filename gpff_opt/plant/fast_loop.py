@@ -138,8 +138,10 @@ class FastLoop:
 
     def __init__(self, axes: Sequence[Any], controllers: Sequence[DiscreteTF], Ts: float,
                  params: Sequence[tuple] | None = None) -> None:
-        self.S, self.SG0, self.SGF, self.C = [], [], [], []
-        self.dc_S, self.dc_SG0, self.dc_SGF, self.poles = [], [], [], []
+        self.Ts = Ts
+        self.poles = []
+        self._parts = []
+        self._sos: dict = {}
         for i, (ax, C) in enumerate(zip(axes, controllers)):
             if not isinstance(ax, AxisPlant):
                 m, d, k = ax
@@ -171,18 +173,58 @@ class FastLoop:
                 raise UnstableClosedLoopError(f"axis {i}: the closed loop with {what}, delay = {ax.delay:g} samples "
                                               f"is unstable (largest |pole| {np.max(np.abs(poles)):.6g})")
             self.poles.append(poles)
-            S = sos_of(DiscreteTF.from_factors(list(aGf) + list(dC), [char], Ts))
-            SG0 = sos_of(DiscreteTF.from_factors([b0] + list(dC), [char], Ts))
-            SGF = sos_of(DiscreteTF.from_factors([bF] + list(dC), [char], Ts))
-            self.S.append(S)
-            self.SG0.append(SG0)
-            self.SGF.append(SGF)
-            self.C.append(sos_of(C))
-            c1 = float(np.sum(char))
+            self._parts.append((list(aGf), b0, bF, list(dC), char, C))
+
+    # the second-order sections are built on first use (zpk2sos dominates the cost)
+    def _filters(self, which: str) -> list:
+        out = self._sos.get(which)
+        if out is None:
+            out = []
+            for aGf, b0, bF, dC, char, C in self._parts:
+                if which == "C":
+                    out.append(sos_of(C))
+                else:
+                    num = {"S": aGf, "SG0": [b0], "SGF": [bF]}[which]
+                    out.append(sos_of(DiscreteTF.from_factors(list(num) + dC, [char], self.Ts)))
+            self._sos[which] = out
+        return out
+
+    def _dc(self, which: str) -> list:
+        out = []
+        for aGf, b0, bF, dC, char, _ in self._parts:
             a1 = float(np.prod([np.sum(f) for f in dC])) if dC else 1.0
-            self.dc_S.append(float(np.prod([np.sum(f) for f in aGf])) * a1 / c1)
-            self.dc_SG0.append(float(np.sum(b0)) * a1 / c1)
-            self.dc_SGF.append(float(np.sum(bF)) * a1 / c1)
+            n1 = {"S": float(np.prod([np.sum(f) for f in aGf])), "SG0": float(np.sum(b0)),
+                  "SGF": float(np.sum(bF))}[which]
+            out.append(n1 * a1 / float(np.sum(char)))
+        return out
+
+    @property
+    def S(self) -> list:
+        return self._filters("S")
+
+    @property
+    def SG0(self) -> list:
+        return self._filters("SG0")
+
+    @property
+    def SGF(self) -> list:
+        return self._filters("SGF")
+
+    @property
+    def C(self) -> list:
+        return self._filters("C")
+
+    @property
+    def dc_S(self) -> list:
+        return self._dc("S")
+
+    @property
+    def dc_SG0(self) -> list:
+        return self._dc("SG0")
+
+    @property
+    def dc_SGF(self) -> list:
+        return self._dc("SGF")
 
     def simulate(self, r: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """e = S r − S G0 f and u = f + C e for arrays (N, n_b, n_axes), from rest at zero."""

@@ -457,13 +457,16 @@ def _dc(factors: Sequence[np.ndarray]) -> float:
     return out
 
 
-def _rest_vector(M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """A solution x of the consistent stacked system M x = rhs (least squares)."""
-    if M.shape[1] == 0:
-        return np.zeros(0)
-    if not np.any(rhs):
-        return np.zeros(M.shape[1])
-    return np.linalg.lstsq(M, rhs, rcond=None)[0]
+def _rest_maps(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P1, P2) with x = P1·w + P2·y the rest state of x(k+1) = A x + B w, y = C x + D w for a
+    constant input w and output y (least squares of the stacked, consistent system)."""
+    k = A.shape[0]
+    if k == 0:
+        return np.zeros(0), np.zeros(0)
+    M = np.vstack([np.eye(k) - A, C])
+    P1 = np.linalg.lstsq(M, np.concatenate([B[:, 0], [-D[0, 0]]]), rcond=None)[0]
+    P2 = np.linalg.lstsq(M, np.concatenate([np.zeros(k), [1.0]]), rcond=None)[0]
+    return P1, P2
 
 
 class RestSolver:
@@ -534,9 +537,32 @@ class RestSolver:
         SS = ca.vertcat(*S_all) if S_all else ca.SX(0, 1)
         self._fn = ca.Function("rest_terms", [Y0, U0, X0, th], [KF, FF, ca.jacobian(KF, Z), ca.jacobian(FF, Z), SS])
         self._extra = extra is not None
+        self._maps: dict = {}
+        # rest states are linear in the rest values: x_c = P1 e0 + P2 u0 from (I − A) x_c = B e0,
+        # C x_c + D e0 = u0 (observable realisation: a unique solution); likewise a tf plant's state
+        self._xc_maps = [_rest_maps(A, B, C, D) for A, B, C, D in self.ss]
+        self._xg_maps = [_rest_maps(*P.tf.to_ss()) if P.discretisation == "tf" else (None, None) for P in plants]
 
-    def solve(self, x0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """(y0, u0), shape (n_axes,) each: the rest displacement and input at ρ = ``x0``.
+    def _mapped(self, nb: int) -> Any:
+        fn = self._maps.get(nb)
+        if fn is None:
+            fn = self._fn if nb == 1 else self._fn.map(nb)
+            self._maps[nb] = fn
+        return fn
+
+    def _eval(self, Y: np.ndarray, U: np.ndarray, X0: np.ndarray, th: np.ndarray) -> tuple:
+        """Effect terms at rest for every trial: kf, F (nb, n), Jk, JF (nb, n, 2n), S (nb, n_s)."""
+        nb, n = Y.shape
+        out = self._mapped(nb)(Y.T, U.T, X0.T, th)
+        kf, F = (np.asarray(out[j].full(), float).reshape(n, nb).T for j in (0, 1))
+        Jk, JF = (np.asarray(out[j].full(), float).reshape(n, nb, 2 * n).transpose(1, 0, 2) for j in (2, 3))
+        S = np.asarray(out[4].full(), float)
+        S = S.reshape(S.shape[0], nb).T if S.size else np.zeros((nb, 0))
+        return kf, F, Jk, JF, S
+
+    def solve_many(self, X0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(y0, u0), shape (n_trials, n_axes) each: rest displacement and input at the start
+        positions ``X0`` (n_trials, n_axes); Newton's method on all trials at once.
 
         Raises
         ------
@@ -544,77 +570,90 @@ class RestSolver:
             If Newton's method finds no equilibrium (e.g. a static force the loop cannot hold).
         """
         n = self.n
-        x0 = np.asarray(x0, float).reshape(n)
+        X0 = np.asarray(X0, float).reshape(-1, n)
+        nb = X0.shape[0]
         th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
-        y0, u0 = np.zeros(n), np.zeros(n)
+        Y, U = np.zeros((nb, n)), np.zeros((nb, n))
         if not self.has_effects:
-            return y0, u0
+            return Y, U
         aC, bC, aG, bG = (np.array(v) for v in (self.aC1, self.bC1, self.aG1, self.bG1))
         gain0 = np.array([float(a[2]) if isinstance(a[2], (int, float)) else 1.0 for a in self.axes])
+        # row scales: R1 in units of the controller's DC output, R2 of the plant force
+        s1 = np.maximum(np.abs(aC) + np.abs(bC) * 1e-6, 1e-300)
+        s2 = np.maximum(np.abs(bG) * gain0, np.abs(aG) * 1e-6) + 1e-300
+        done = np.zeros(nb, bool)
+        eye = np.eye(n)
         for it in range(60):
-            kf, F, Jk, JF, _ = (np.asarray(v.full(), float) for v in self._fn(y0, u0, x0, th))
-            kf, F = kf.ravel(), F.ravel()
-            R1 = aC * u0 + bC * y0
-            R2 = aG * y0 - bG * (kf * u0 - F)
-            # row scales: R1 in units of the controller's DC output, R2 of the plant force
-            s1 = np.maximum(np.abs(aC) + np.abs(bC) * 1e-6, 1e-300)
-            s2 = np.maximum(np.abs(bG) * gain0, np.abs(aG) * 1e-6) + 1e-300
-            res = np.concatenate([R1 / s1, R2 / s2])
-            if not np.all(np.isfinite(res)):
+            kf, F, Jk, JF, _ = self._eval(Y, U, X0, th)
+            R1 = aC * U + bC * Y
+            R2 = aG * Y - bG * (kf * U - F)
+            res = np.concatenate([R1 / s1, R2 / s2], axis=1)
+            if not np.all(np.isfinite(res[~done])):
                 break
-            if np.max(np.abs(res)) <= 1e-13 * (1.0 + np.max(np.abs(u0))) or (it and np.max(np.abs(res)) == 0.0):
-                return y0, u0
-            J = np.zeros((2 * n, 2 * n))
-            J[:n, :n] = np.diag(bC)
-            J[:n, n:] = np.diag(aC)
-            J[n:, :n] = np.diag(aG) - bG[:, None] * (Jk[:, :n] * u0[:, None] - JF[:, :n])
-            J[n:, n:] = -bG[:, None] * (Jk[:, n:] * u0[:, None] + np.diag(kf) - JF[:, n:])
-            J[:n] /= s1[:, None]
-            J[n:] /= s2[:, None]
+            done |= np.max(np.abs(res), axis=1) <= 1e-13 * (1.0 + np.max(np.abs(U), axis=1))
+            if np.all(done):
+                return Y, U
+            J = np.zeros((nb, 2 * n, 2 * n))
+            J[:, :n, :n] = eye * bC
+            J[:, :n, n:] = eye * aC
+            J[:, n:, :n] = eye * aG - bG[None, :, None] * (Jk[:, :, :n] * U[:, :, None] - JF[:, :, :n])
+            J[:, n:, n:] = -bG[None, :, None] * (Jk[:, :, n:] * U[:, :, None] + eye * kf[:, :, None] - JF[:, :, n:])
+            J[:, :n] /= s1[None, :, None]
+            J[:, n:] /= s2[None, :, None]
+            act = ~done
             try:
-                step = np.linalg.solve(J, -res)
+                step = np.linalg.solve(J[act], -res[act][:, :, None])[:, :, 0]
             except np.linalg.LinAlgError:
                 break
-            y0, u0 = y0 + step[:n], u0 + step[n:]
-            if np.all(np.abs(step[:n]) <= 1e-14 * np.abs(y0) + 1e-300) and \
-                    np.all(np.abs(step[n:]) <= 1e-14 * np.abs(u0) + 1e-300):
-                return y0, u0
-        raise InputError(f"position: no static equilibrium of the loop found at ρ = {x0.tolist()} (the effects' static "
+            Y[act] += step[:, :n]
+            U[act] += step[:, n:]
+            small = (np.all(np.abs(step[:, :n]) <= 1e-14 * np.abs(Y[act]) + 1e-300, axis=1)
+                     & np.all(np.abs(step[:, n:]) <= 1e-14 * np.abs(U[act]) + 1e-300, axis=1))
+            done[np.flatnonzero(act)[small]] = True
+            if np.all(done):
+                return Y, U
+        bad = X0[~done][0].tolist() if np.any(~done) else X0[0].tolist()
+        raise InputError(f"position: no static equilibrium of the loop found at ρ = {bad} (the effects' static "
                          "force there cannot be held by the controller, or the rest problem is singular)")
 
-    def state(self, x0: Any, theta: Any = None) -> np.ndarray:
-        """The simulator state X(−1) of the rest at ρ = ``x0`` (see :class:`StateLayout`)."""
+    def solve(self, x0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(y0, u0), shape (n_axes,) each, at one start position (:meth:`solve_many`)."""
+        Y, U = self.solve_many(np.asarray(x0, float).reshape(1, self.n), theta)
+        return Y[0], U[0]
+
+    def states(self, X0: Any, theta: Any = None) -> np.ndarray:
+        """Simulator states X(−1), shape (nx, n_trials), of the rest at the start positions ``X0``."""
         n, lay = self.n, self.layout
-        x0 = np.asarray(x0, float).reshape(n)
-        y0, u0 = self.solve(x0, theta)
-        X = np.zeros(lay.nx)
-        X[0:n] = y0
-        X[3 * n:4 * n] = u0
+        X0 = np.asarray(X0, float).reshape(-1, n)
+        nb = X0.shape[0]
+        Y, U = self.solve_many(X0, theta)
+        X = np.zeros((lay.nx, nb))
+        X[0:n] = Y.T
+        X[3 * n:4 * n] = U.T
         if self.has_effects:
             th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
-            out = self._fn(y0, u0, x0, th)
-            kf, F, S = (np.asarray(out[j].full(), float).ravel() for j in (0, 1, 4))
+            kf, F, _, _, S = self._eval(Y, U, X0, th)
         else:
-            S, kf, F = np.zeros(0), np.zeros(n), np.zeros(n)
+            S, kf, F = np.zeros((nb, 0)), np.zeros((nb, n)), np.zeros((nb, n))
         k = 0
         for i in range(n):
             for o, sz in lay.eff[i]:
-                X[o:o + sz] = S[k:k + sz]
+                X[o:o + sz] = S[:, k:k + sz].T
                 k += sz
-            e0 = -y0[i]
-            A, B, C, D = self.ss[i]
+            e0 = -Y[:, i]
+            P1, P2 = self._xc_maps[i]
             o, sz = lay.xc[i]
             if sz:
-                M = np.vstack([np.eye(sz) - A, C])
-                rhs = np.concatenate([B[:, 0] * e0, [u0[i] - D[0, 0] * e0]])
-                X[o:o + sz] = _rest_vector(M, rhs)
+                X[o:o + sz] = np.outer(P1, e0) + np.outer(P2, U[:, i])
             o, sz = lay.buf[i]
-            X[o:o + sz] = u0[i]
+            X[o:o + sz] = U[:, i]
             o, sz = lay.plant[i]
             if sz:
-                AG, BG, CG, DG = self.plants[i].tf.to_ss()
-                w0 = kf[i] * u0[i] - F[i]
-                M = np.vstack([np.eye(sz) - AG, CG])
-                rhs = np.concatenate([BG[:, 0] * w0, [y0[i] - DG[0, 0] * w0]])
-                X[o:o + sz] = _rest_vector(M, rhs)
+                Q1, Q2 = self._xg_maps[i]
+                w0 = kf[:, i] * U[:, i] - F[:, i]
+                X[o:o + sz] = np.outer(Q1, w0) + np.outer(Q2, Y[:, i])
         return X
+
+    def state(self, x0: Any, theta: Any = None) -> np.ndarray:
+        """The simulator state X(−1) of the rest at ρ = ``x0`` (see :class:`StateLayout`)."""
+        return self.states(np.asarray(x0, float).reshape(1, self.n), theta)[:, 0]
