@@ -441,3 +441,16 @@ def test_tf_plant_file_that_is_a_sampled_rigid_body_is_read_as_the_zoh_mass_damp
     np.testing.assert_allclose([ax.mass, ax.damping], [M, D], rtol=1e-6)     # c2d's coefficient rounding
     other = load_model(write(tmp_path, doc(b3, a3), "third.json")).axes[0]
     assert other.discretisation == "tf" and other.mass is None
+
+
+@pytest.mark.parametrize("make,field", [
+    (lambda: __import__("gpff_opt.plant.effects", fromlist=["x"]).Cogging("big", 0.01), "amplitude"),
+    (lambda: __import__("gpff_opt.plant.effects", fromlist=["x"]).ForceConstantRipple(None, 0.01), "amplitude"),
+    (lambda: CoggingForce("a", 0.0, 0.01), "b_sin"),
+    (lambda: CableForce(1.0, 2.0, 0.0, float("nan")), "preload"),
+])
+def test_non_numeric_effect_parameters_are_named_errors(make, field):
+    from gpff_opt.errors import GpffError
+
+    with pytest.raises(GpffError, match=field):
+        make()

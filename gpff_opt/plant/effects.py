@@ -82,6 +82,18 @@ __all__ = [
 ]
 
 
+def real_number(value: Any, name: str) -> float:
+    """``value`` as a finite float; a named :class:`InputTypeError`/:class:`InputError` otherwise."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+        raise InputTypeError(f"{name}: expected a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise InputError(f"{name}: expected a finite number, got {value!r}")
+    return v
+
+
 def _np_if_else(c: Any, a: Any, b: Any) -> Any:
     return np.where(c, a, b)
 
@@ -316,9 +328,7 @@ class Polynomial(Profile):
 
     def __init__(self, coeffs: Any, center: float = 0.0) -> None:
         self.coeffs = as_vector(coeffs, "coeffs")
-        self.center = float(center)
-        if not np.isfinite(self.center):
-            raise InputError(f"center: expected a finite position, got {center!r}")
+        self.center = real_number(center, "center")
 
     def __call__(self, x: Any, ops: Any = NUMPY_OPS) -> Any:
         s = x - self.center
@@ -335,11 +345,9 @@ class Sinusoid(Profile):
     """p(x) = amplitude · sin(2π x / pitch + phase)."""
 
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0) -> None:
-        self.amplitude = float(amplitude)
+        self.amplitude = real_number(amplitude, "amplitude")
         self.pitch = check_positive(pitch, "pitch")
-        self.phase = float(phase)
-        if not (np.isfinite(self.amplitude) and np.isfinite(self.phase)):
-            raise InputError("amplitude, phase: expected finite numbers")
+        self.phase = real_number(phase, "phase")
 
     def __call__(self, x: Any, ops: Any = NUMPY_OPS) -> Any:
         return self.amplitude * ops.sin(2.0 * np.pi * x / self.pitch + self.phase)
@@ -463,7 +471,7 @@ class ForceConstantRipple(PositionEffect):
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0, *,
                  of_axis: int | None = None, schedule: str = "position") -> None:
         super().__init__(of_axis, schedule)
-        if not (np.isfinite(amplitude) and abs(amplitude) < 1.0):
+        if not abs(real_number(amplitude, "amplitude")) < 1.0:
             raise InputError(f"amplitude: expected a relative ripple with |A| < 1, got {amplitude!r}")
         self.profile = Sinusoid(amplitude, pitch, phase)
 
@@ -517,7 +525,7 @@ class DampingChange(PositionEffect):
     def __init__(self, delta: float, profile: Any = None, *, of_axis: int | None = None,
                  schedule: str = "position") -> None:
         super().__init__(of_axis, schedule)
-        self.delta = float(delta)
+        self.delta = real_number(delta, "delta")
         if not np.isfinite(self.delta):
             raise InputError(f"delta: expected a finite damping change, got {delta!r}")
         self.profile = None if profile is None else as_profile(profile, "profile")
@@ -558,7 +566,7 @@ class CrossAxisCoupling(Effect):
 
     def __init__(self, source_axis: int, coefficient: float) -> None:
         self.source_axis = check_int(source_axis, "source_axis", minimum=0)
-        self.coefficient = float(coefficient)
+        self.coefficient = real_number(coefficient, "coefficient")
         if not np.isfinite(self.coefficient):
             raise InputError(f"coefficient: expected a finite number, got {coefficient!r}")
 

@@ -36,7 +36,7 @@ import numpy as np
 
 from .._validation import check_nonnegative, check_positive
 from ..errors import InputError
-from ..plant.effects import Effect, EffectTerms, StepContext
+from ..plant.effects import Effect, EffectTerms, StepContext, real_number
 
 __all__ = [
     "CoggingForce",
@@ -54,10 +54,7 @@ __all__ = [
 
 
 def _finite(value: Any, name: str) -> float:
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{name}: expected a finite number, got {value!r}")
-    return v
+    return real_number(value, name)
 
 
 class CoggingForce(Effect):
