@@ -103,7 +103,7 @@ def test_out_of_library_drag_is_unexplained_not_misnamed():
     assert d.verdict == "unexplained"
     assert d.effects == []
     u = d.unexplained[0]
-    assert u["axis"] == 0 and u["ratio_to_noise"] > 2 and u["where"]["phases"]
+    assert u["axis"] == 0 and u["F_statistic"] > 2 and u["where"]["phases"]
 
 
 def _single_shot(effects, seed, lead_in):
@@ -172,7 +172,17 @@ def test_report_files_and_the_model_with_effects(ripple_case, tmp_path):
                 "recalibration", "model_file"):
         assert key in js
     e = js["effects"][0]
-    assert set(("name", "axis", "parameters", "ci", "explained_fraction")) <= set(e)
+    assert set(("name", "axis", "parameters", "ci", "ci_joint", "correlation", "explained_fraction")) <= set(e)
+    # one explained_fraction per effect (the other shares are details); the F statistic is named so
+    assert "explained_fraction" not in e["details"]
+    corr = np.array(e["correlation"]["matrix"])
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-3)
+    np.testing.assert_allclose(corr, corr.T, atol=1e-3)
+    # a joint interval over the effect's k parameters is wider than each alone
+    assert all(e["ci_joint"][k] > e["ci"][k] for k in e["ci"] if e["ci"][k])
+    assert "F_statistic" in js["tests"]["nominal"][0] and all(s["sse_unit"] for s in js["selection"])
+    md = (tmp_path / "report.md").read_text()
+    assert "F statistic" in md and "ratio to noise" not in md and "explained fraction" in md
     for fig in ("gap_map.png", "residual_spectrum.png", "ladder.png"):
         assert (tmp_path / fig).stat().st_size > 1000
     assert "Verdict" in (tmp_path / "report.md").read_text()

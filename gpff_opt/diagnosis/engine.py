@@ -83,6 +83,8 @@ class Diagnosis:
     nominal_test: list = field(default_factory=list)
     final_test: list = field(default_factory=list)
     rejected: list = field(default_factory=list)
+    #: periodic effects whose pitch these start positions cannot resolve ("pitch ≥ X")
+    long_pitch: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The ``report.json`` content (documented in :mod:`gpff_opt.diagnosis.report`)."""
@@ -92,8 +94,22 @@ class Diagnosis:
 
 
 def _physical(c: Component) -> dict:
+    """Physical parameters with 95 % half-widths: ``ci`` each parameter alone (delta method with
+    the full covariance of the fit, so correlated parameters widen it), ``ci_joint`` simultaneous
+    for all k parameters of the effect (× √χ²_k(0.95)/1.96), and the correlation matrix of the
+    fitted parameters (β, log η) with the strongest correlation to another component."""
+    from scipy import stats
+
     params, ci, units = c.cand.physical(c.p, c.cov)
-    return {"parameters": params, "ci": ci, "units": units}
+    k = max(1, c.p.size)
+    f = float(np.sqrt(stats.chi2.ppf(0.95, k)) / 1.959963984540054)
+    out = {"parameters": params, "ci": ci, "ci_joint": {key: (None if v is None else v * f) for key, v in ci.items()},
+           "units": units}
+    corr = getattr(c, "corr", None)
+    if corr is not None:
+        out["correlation"] = {"parameters": list(c.cand.param_names), "matrix": np.round(corr, 4).tolist(),
+                              "strongest_with_other_components": getattr(c, "corr_other", [])}
+    return out
 
 
 def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = None, alpha: float = 0.01,
@@ -331,19 +347,22 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         ef = None
         if loo is not None and g_nom is not None and sum(g_nom) > 0:
             ef = float(min(1.0, max(0.0, loo / sum(g_nom))))
+        # one explained_fraction: the withheld gap that returns when the effect is left out of the
+        # final model, over the nominal withheld gap of all axes; the rest are details
         entry = {"name": c.cand.name, "key": c.cand.key, "label": c.cand.label, "axis": c.axis, **phys,
                  "explained_fraction": ef,
-                 "explained_fraction_of_axis": (None if loo is None or g_nom is None or g_nom[c.axis] <= 0
-                                                else float(min(1.0, max(0.0, loo / g_nom[c.axis])))),
-                 "ladder_fraction": None if r is None else r.explained_fraction,
-                 "withheld_share": loo_share.get(c.cand.key),
+                 "details": {
+                     "explained_fraction_of_axis": (None if loo is None or g_nom is None or g_nom[c.axis] <= 0
+                                                    else float(min(1.0, max(0.0, loo / g_nom[c.axis])))),
+                     "ladder_drop_fraction": None if r is None else r.explained_fraction,
+                     "withheld_gap_share_when_left_out": loo_share.get(c.cand.key)},
                  "step": c.step}
         st_step = next((s for s in steps if s.axis == c.axis and s.chosen == c.cand.key), None)
         if st_step is not None:
             row = next((x for x in st_step.candidates if x["key"] == c.cand.key), None)
             if row is not None:
-                entry["p_adjusted"] = row["p_adjusted"]
-                entry["wald"] = row["wald"]
+                entry["details"]["p_adjusted"] = row["p_adjusted"]
+                entry["details"]["wald_statistic"] = row["wald"]
         if c.status == "aliased":
             members = [c.cand] + list(c.aliases)
             aliased_out.append({
@@ -391,7 +410,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             if top is not None and lad.rungs[0].gap_energy[i] > 0:
                 frac_axis = float(min(1.0, max(0.0, top.gap_energy[i]) / lad.rungs[0].gap_energy[i]))
             unexplained.append({
-                "axis": i, "fraction_of_axis": frac_axis, "ratio_to_noise": t.ratio, "p_value": t.p_value,
+                "axis": i, "fraction_of_axis": frac_axis, "F_statistic": t.ratio, "p_value": t.p_value,
                 "gap_rms": m["gap_rms"],
                 "relevant": frac_axis is None or frac_axis >= min_unexplained_share,
                 "where": {"phases": [{"phase": k, "share": v["share"]} for k, v in phases[:3]],
@@ -437,6 +456,49 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     for u in traces:
         text += (f"; a significant trace remains on axis {u['axis']} ({_pct(u['fraction_of_axis'])} of the gap, "
                  f"mostly in {u['where']['phases'][0]['phase'] if u['where']['phases'] else 'all phases'})")
+    experiments: list = []
+    # long pitches: an accepted periodic effect whose pitch the start positions cannot resolve, or a
+    # remainder whose best periodic explanation sits at the longest pitch scanned
+    lib_by_key = {c.key: c for c in library}
+    long_pitch = []
+    for e in effects_out:
+        c = lib_by_key.get(e["key"])
+        if getattr(c, "family", "") != "periodic":
+            continue
+        p, h = e["parameters"]["pitch"], e["ci"].get("pitch")
+        if p >= 0.9 * c.p_max or (h is not None and h > 0.25 * p):
+            long_pitch.append({"axis": e["axis"], "name": e["name"], "pitch_min": float(min(p, c.p_max)),
+                               "resolved": False, "found": True})
+    for u in relevant:
+        last = [st_ for st_ in steps if st_.axis == u["axis"] and st_.candidates]
+        rows = last[-1].candidates if last else []
+        for row in rows:
+            c = lib_by_key.get(row["key"])
+            if getattr(c, "family", "") == "periodic" and row["p_adjusted"] < alpha and row.get("eta") \
+                    and row["eta"]["pitch"] >= 0.9 * c.p_max and not any(x["axis"] == u["axis"] for x in long_pitch):
+                long_pitch.append({"axis": u["axis"], "name": row["name"], "pitch_min": float(c.p_max),
+                                   "resolved": False, "found": False})
+    for lp in long_pitch:
+        ax_span = float(np.ptp(data_full.positions[:, lp["axis"]]))
+        lp["start_span"] = ax_span
+        lp["text"] = (f"periodic in position on axis {lp['axis']} with a pitch ≥ {1e3 * lp['pitch_min']:.3g} mm, "
+                      f"longer than these start positions resolve (span {1e3 * ax_span:.3g} mm) — widen the start "
+                      "positions")
+        text += "; " + lp["text"]
+        experiments.append(f"axis {lp['axis']}: start positions over at least twice the suspected pitch "
+                           f"(≥ {2e3 * lp['pitch_min']:.3g} mm) to resolve a long-pitch periodic effect")
+    # a recalibration that makes the withheld gap larger is said so
+    worse = []
+    if len(lad.rungs) >= 2:
+        for i in range(n):
+            g_n, g_r = lad.rungs[0].gap_energy[i], lad.rungs[1].gap_energy[i]
+            if g_r > g_n * 1.01 and g_r > 0:
+                worse.append(i)
+                sentence = (f"on axis {i} recalibrating mass and damping makes the gap on withheld positions larger "
+                            f"(RMS {lad.rungs[0].gap_rms[i]:.3g} → {lad.rungs[1].gap_rms[i]:.3g} m): the change fitted "
+                            "on the other positions does not carry over, a sign of a position-dependent effect")
+                lad.notes.append(sentence)
+                text += "; " + sentence
     # aliasing said plainly: a recalibration that explains the gap is also an amplifier-gain error
     for a in aliased_out:
         if verdict != "unexplained" and a["kind"] == "recalibration" and a.get("equivalent_gain_error") is not None:
@@ -447,7 +509,6 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
                         (" (their relative changes agree with a pure gain error)" if a["consistent"] else
                          " (their relative changes differ, so not all of it can be a gain error)"))
                      + f" — to separate them: {a['experiment']}")
-    experiments = []
     if not have_repeats:
         experiments.append("repeat every condition at least twice (the noise floor)")
     if data_full.n_speeds < 2:
@@ -466,6 +527,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
                     experiments, nominal_test, final_test)
     out.data_c = data
     out.rejected = rejected
+    out.long_pitch = long_pitch
     return out
 
 

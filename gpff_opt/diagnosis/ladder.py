@@ -49,8 +49,9 @@ class Rung:
         return {"name": self.name, "label": self.label, "axis": self.axis, "gap_energy": self.gap_energy,
                 "gap_rms": self.gap_rms, "rms": self.rms, "significant": self.significant, "p_value": self.p_value,
                 "shrink": self.shrink, "shrink_per_axis": self.shrink_per_axis,
-                "explained_fraction": self.explained_fraction,
-                "explained_fraction_of_axis": self.explained_fraction_axis}
+                "gap_energy_unit": "m²", "gap_rms_unit": "m",
+                "drop_fraction": self.explained_fraction,
+                "drop_fraction_of_axis": self.explained_fraction_axis}
 
 
 @dataclass
@@ -58,6 +59,7 @@ class Ladder:
     rungs: list
     n_folds: int
     residuals: list = field(repr=False, default_factory=list)   # withheld residual blocks per rung
+    notes: list = field(default_factory=list)                    # sentences for the reader (e.g. a rung got worse)
 
     @property
     def shrink(self) -> float | None:
@@ -75,7 +77,7 @@ class Ladder:
 
     def to_dict(self) -> dict:
         return {"rungs": [r.to_dict() for r in self.rungs], "n_folds": self.n_folds, "shrink": self.shrink,
-                "shrink_after_recalibration": self.shrink_after_recalibration,
+                "shrink_after_recalibration": self.shrink_after_recalibration, "notes": list(self.notes),
                 "definition": "withheld gap G = Σε² − nσ² over trials whose positions were left out of the fit; "
                               "shrink = 1 − √(G_rung/G_nominal)"}
 

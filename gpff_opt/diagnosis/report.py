@@ -49,6 +49,10 @@ __all__ = ["diagnosis_to_dict", "diagnosis_markdown", "write_diagnosis", "REPORT
 
 REPORT_FORMAT = "gpff-diagnosis-1"
 
+#: unit of every SSE in the selection tables (``dsse``, ``cv``, ``cv_base``, ``withheld_sse_before``)
+SSE_UNIT = ("σ_w² — the variance of the prewhitened noise floor (an SSE over n samples near n is noise-level; "
+            "dimensionless)")
+
 
 def _strip_map(m: dict) -> dict:
     out = {"axes": []}
@@ -66,7 +70,7 @@ def diagnosis_to_dict(d: Any) -> dict:
     """The JSON content of a :class:`~gpff_opt.diagnosis.engine.Diagnosis` (module docstring)."""
     data = d.data
     steps = [{"axis": s.axis, "step": s.step, "chosen": s.chosen, "accepted": s.accepted, "reason": s.reason,
-              "aliased_with": s.aliased_with, "withheld_sse_before": s.cv_base,
+              "aliased_with": s.aliased_with, "withheld_sse_before": s.cv_base, "sse_unit": SSE_UNIT,
               "candidates": sorted(s.candidates, key=lambda c: c["cv"])} for s in d.steps]
     return {
         "format": REPORT_FORMAT,
@@ -85,6 +89,7 @@ def diagnosis_to_dict(d: Any) -> dict:
         "selection": steps,
         "theta": d.theta,
         "experiments": d.experiments,
+        "long_pitch": getattr(d, "long_pitch", []),
         "data": {"n_trials": data.n_trials, "n_positions": int(data.position_group.max()) + 1,
                  "n_speeds": data.n_speeds, "n_repeated_conditions": len(data.repeated_conditions),
                  "n_samples": [int(b.N) for b in data.batches], "Ts": data.Ts, "n_axes": data.n_axes,
@@ -110,13 +115,13 @@ def diagnosis_markdown(d: Any, figures: list | None = None, model_file: str | No
     L += ["Noise floor from " + "; ".join(f"axis {nz.axis}: {src.get(nz.source, nz.source)}" for nz in d.noise)
           + ".", ""]
     L += ["## Where the gap lies (nominal model)", "",
-          "| axis | residual RMS | noise floor | gap RMS | ratio to noise | largest share (phase) |",
+          "| axis | residual RMS | noise floor | gap RMS | F statistic (1 = noise floor) | largest share (phase) |",
           "|---|---|---|---|---|---|"]
     for a in d.gap_map_nominal["axes"]:
         ph = max(a["by_phase"].items(), key=lambda kv: kv[1]["share"]) if a["by_phase"] else ("—", {"share": 0})
         where = f"{ph[0]} ({100 * ph[1]['share']:.0f} %)" if a["significant"] and ph[1]["share"] > 0 else "— (no gap)"
         L.append(f"| {a['axis']} | {a['rms']:.3g} m | {a['noise_rms']:.3g} m | {a['gap_rms']:.3g} m | "
-                 f"{a['test']['ratio']:.3g} | {where} |")
+                 f"{a['test']['F_statistic']:.3g} | {where} |")
     L += ["", "## Recalibration (reported apart)", "", "| axis | mass [kg] | damping [N·s/m] |", "|---|---|---|"]
     for r in d.recalibration:
         m, c = r["mass"], r["damping"]
@@ -124,13 +129,29 @@ def diagnosis_markdown(d: Any, figures: list | None = None, model_file: str | No
                  f"{c['nominal']:.5g} → {c['fitted']:.5g} ± {_fmt(c['ci'])} |")
     L += ["", "## Effects found", ""]
     if d.effects:
-        L += ["| effect | axis | parameters (± 95 %) | share of the gap |", "|---|---|---|---|"]
+        L += ["| effect | axis | parameters (± 95 %, each alone / all jointly) | explained fraction |",
+              "|---|---|---|---|"]
         for e in d.effects:
-            ps = ", ".join(f"{k} = {_fmt(v)}" + (f" ± {_fmt(e['ci'].get(k))}" if e["ci"].get(k) is not None else "")
+            ps = ", ".join(f"{k} = {_fmt(v)}" + (f" ± {_fmt(e['ci'].get(k))} / {_fmt(e['ci_joint'].get(k))}"
+                                                  if e["ci"].get(k) is not None else "")
                            + (f" {e['units'].get(k, '')}" if e["units"].get(k) else "")
                            for k, v in e["parameters"].items())
             fr = e["explained_fraction"]
             L.append(f"| {e['label']} | {e['axis']} | {ps} | {'—' if fr is None else f'{100 * fr:.1f} %'} |")
+        L += ["", "Explained fraction: the gap on withheld positions that returns when the effect is left out of "
+              "the final model, over the nominal withheld gap.  Intervals use the full covariance of the fit "
+              "(correlated parameters widen them); strongest correlations of the fitted parameters:", ""]
+        for e in d.effects:
+            for c in e.get("correlation", {}).get("strongest_with_other_components", []):
+                if abs(c["correlation"]) >= 0.5:
+                    L.append(f"- {e['key']} {c['parameter']} ↔ {c['with']} {c['with_parameter']}: "
+                             f"r = {c['correlation']:+.2f}")
+            m = np.array(e.get("correlation", {}).get("matrix", [[1.0]]))
+            names = e.get("correlation", {}).get("parameters", [])
+            for a_ in range(m.shape[0]):
+                for b_ in range(a_ + 1, m.shape[0]):
+                    if abs(m[a_, b_]) >= 0.5:
+                        L.append(f"- {e['key']} {names[a_]} ↔ {names[b_]}: r = {m[a_, b_]:+.2f}")
     else:
         L.append("No named effect.")
     if d.rejected:
@@ -142,14 +163,19 @@ def diagnosis_markdown(d: Any, figures: list | None = None, model_file: str | No
         for a in d.aliased:
             L.append(f"- axis {a['axis']}: {' / '.join(a['effects'])} — {a['reason']}. Separate with: {a['experiment']}.")
     L += ["", "## Ladder of the withheld gap", "",
-          "Gap on positions left out of the fit, G = Σε² − nσ² (RMS shown); shrink = 1 − √(G/G_nominal).", "",
+          "Gap on positions left out of the fit, G = Σε² − nσ² (m², RMS shown in m); shrink = 1 − √(G/G_nominal).", "",
           "| rung | gap RMS per axis [m] | shrink |", "|---|---|---|"]
     for r in d.ladder.rungs:
         L.append(f"| {r.label} | {', '.join(f'{g:.3g}' for g in r.gap_rms)} | {_fmt(r.shrink)} |")
+    for note in getattr(d.ladder, "notes", []):
+        L += ["", f"Note: {note}."]
     L += ["", f"Unexplained fraction of the withheld gap: {_fmt(d.unexplained_fraction)}", ""]
+    for lp in getattr(d, "long_pitch", []):
+        L.append(f"- {lp['text']}")
     for u in d.unexplained:
         w = u["where"]
-        L.append(f"- axis {u['axis']}: remainder {u['ratio_to_noise']:.3g}× the noise floor; phases "
+        L.append(f"- axis {u['axis']}: remainder F statistic {u['F_statistic']:.3g} (mean square of the prewhitened "
+                 "residual over the noise floor's); phases "
                  + ", ".join(f"{p['phase']} {100 * p['share']:.0f} %" for p in w["phases"])
                  + "; frequency bands " + ", ".join(f"{b['f_low']:.0f}–{b['f_high']:.0f} Hz" for b in w["frequency_bands"]))
     if d.theta:

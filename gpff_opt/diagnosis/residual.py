@@ -420,8 +420,11 @@ class GapTest:
         return None if self.p_value is None else bool(self.p_value < alpha)
 
     def to_dict(self) -> dict:
-        return {"ratio": self.ratio, "p_value": self.p_value, "excess_fraction": self.excess_fraction,
-                "n_samples": self.n1}
+        return {"F_statistic": self.ratio,
+                "F_statistic_meaning": "mean square of the prewhitened residual over that of the noise floor "
+                                       "(1 = at the noise floor)",
+                "p_value": self.p_value, "excess_fraction": self.excess_fraction, "n_samples": self.n1,
+                "noise_samples": self.n2}
 
 
 def gap_test(data: TrialData, resid: Sequence[np.ndarray], noise: AxisNoise, trial_mask: np.ndarray | None = None,
@@ -501,7 +504,7 @@ def gap_map(data: TrialData, resid: Sequence[np.ndarray], noise: Sequence[AxisNo
             tg = gap_test(data, resid, nz, trial_mask=tm)
             by_pos.append({"position": pos.tolist(), "rms": ge["rms"], "gap_rms": ge["gap_rms"],
                            "share": ge["excess"] / tot["excess"] if tot["excess"] > 0 else 0.0,
-                           "ratio": tg.ratio, "significant": tg.significant(alpha)})
+                           "F_statistic": tg.ratio, "significant": tg.significant(alpha)})
         ph = data.phase_flat(i)
         by_phase = {}
         for k, name in enumerate(PHASES):

@@ -522,10 +522,26 @@ def component_covariances(state: ModelState, data: TrialData, noise: Sequence[Ax
             continue
         J = _jacobian_axis(state, data, sigs, filt, i, comps)[fm]
         C = covariance(J, data.flat_trial[fm], noise[i].acov)
+        sd = np.sqrt(np.maximum(np.diag(C), 0.0))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            R = C / np.outer(sd, sd)
+        names = [(c, j) for c in comps for j in range(c.p.size)]
         off = 0
         for c in comps:
             n = c.p.size
             c.cov = C[off:off + n, off:off + n]
+            # correlations of the fitted parameters: within the component, and the strongest one
+            # with a parameter of another component on this axis (e.g. the recalibration)
+            c.corr = np.nan_to_num(R[off:off + n, off:off + n])
+            others = [k for k in range(len(names)) if names[k][0] is not c]
+            c.corr_other = []
+            for j in range(n):
+                if others:
+                    k = max(others, key=lambda k: abs(np.nan_to_num(R[off + j, k])))
+                    oc, oj = names[k]
+                    c.corr_other.append({"parameter": c.cand.param_names[j], "with": oc.cand.key,
+                                         "with_parameter": oc.cand.param_names[oj],
+                                         "correlation": float(np.nan_to_num(R[off + j, k]))})
             off += n
 
 
@@ -877,7 +893,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         gt = gap_test(data, residuals(data, run), noise[axis])
         if gt.p_value is not None and gt.p_value >= alpha:
             steps.append(SelectionStep(axis, step, None, [], 0.0, False,
-                                       f"the remaining gap is at the repeat-noise floor (ratio {gt.ratio:.4g}, "
+                                       f"the remaining gap is at the repeat-noise floor (F statistic {gt.ratio:.4g}, "
                                        f"p = {gt.p_value:.3g})"))
             break
         excess_w = max(0.0, gt.T / s2 - gt.n1)
