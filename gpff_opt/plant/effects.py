@@ -1,6 +1,7 @@
 """Position-dependent and nonlinear plant effects for :class:`~gpff_opt.plant.simulator.TrialSimulator`.
 
-Per axis i the simulated plant is (paper Section II-B: actuation, mechanics, sensing)
+Per axis i the simulated plant is (paper Section II-B: actuation, mechanics, sensing; shown for
+the legacy δ plant — see :mod:`gpff_opt.plant.simulator` for the "zoh" and "tf" kinds and the delay)
 
     m_i·δ²y_i(k) + d_i·δy_i(k) = k_i·u_i(k) − F_i,
 
@@ -34,10 +35,10 @@ it works on numpy arrays and CasADi symbols alike.
   the CasADi map and calls ``next_state(prev, new)`` after each sample with ``new`` holding
   x(k), v(k), a(k), u(k).  A flexible mode, for example, is a state (q, q̇) of a second
   body driven by the axis, contributing ``force = k_s (x − q) + c_s (v − q̇)``.
-* An input delay removes the current input (``gain = −1``) and supplies the delayed
-  actuator force as ``force = −k0·u(k − τ)`` from a state buffer of past inputs (``ctx.u``
-  gives u(k − 1)); since ``gain`` terms add, other force-constant effects on that axis
-  would then have to be folded into the delayed force.
+* A computational delay belongs to the axis (``AxisPlant.delay``): the simulator then applies
+  the ``gain`` terms (ripple) to the delayed amplifier force.  (The older effect
+  :class:`~gpff_opt.plant.machine_effects.InputDelay` removes the current input, ``gain = −1``,
+  and re-injects a buffered one as a force; kept for existing models.)
 * Explicit evaluation at k−1 means stiff terms must satisfy (stiffness·Ts)/(m/Ts) ≪ 1; for
   friction ``tanh(v/v_eps)`` that is F_c·Ts/(m·v_eps) ≪ 1.
 

@@ -1,23 +1,35 @@
 """Nonlinear, position-dependent closed-loop trial simulator (CasADi ``mapaccum``).
 
-Per axis i the plant is (see :mod:`gpff_opt.plant.effects`)
+Sample-timing convention (:mod:`gpff_opt.plant.axis`): the encoder reads y(k) at t_k = k·Ts,
+e(k) = r(k) − y(k), u(k) = f(k) + (C e)(k), and the amplifier holds gain·u(k) on
+[t_k + τ, t_{k+1} + τ), τ = ``AxisPlant.delay``·Ts.  Per axis the plant is one of
 
-    m_i(·)·δ²y_i(k) + d_i(·)·δy_i(k) = k_i(·)·u_i(k) − F_i(·),
+* ``"delta"`` (legacy, paper Section II-A): m(·)·δ²y(k) + d(·)·δy(k) = k(·)·u_τ(k) − F(·),
+  δ = (1 − q⁻¹)/Ts, written with the velocity state v(k) = δy(k) as
 
-with δ = (1 − q⁻¹)/Ts (paper Section II-A) and every position/velocity-dependent quantity
-evaluated at the previous sample.  Written with the velocity state v(k) = δy(k) the step is
+      v(k) = (k·u_τ(k) − F + m·v(k−1)/Ts) / (m/Ts + d),     y(k) = y(k−1) + Ts·v(k),
 
-    v(k) = (k·u(k) − F + m·v(k−1)/Ts) / (m/Ts + d),     y(k) = y(k−1) + Ts·v(k),
+  u_τ(k) = (1 − α) u(k − n) + α u(k − n − 1) for τ = n + α (u_τ = u(k) without delay);
+* ``"zoh"``: the exact ZOH sampling of m ẍ + d ẋ = k·u(t − τ) − F over [t_{k−1}, t_k), the hold
+  split exactly at α·Ts for a fractional delay, the machine force F held over the interval,
+  the state [y, ẏ] (v is the continuous velocity);
+* ``"tf"``: a discrete force→position G(q⁻¹) in its state space, driven by k·u_τ(k) − F.
 
-(exactly m δ²y + d δy = k u − F), linear in u(k).  The controller runs in its
+Every position/velocity-dependent quantity (the effects' terms) is evaluated at the previous
+sample; the force-constant terms multiply the delayed amplifier force.  The controller runs in its
 transposed-direct-form-II state space (A_c, B_c, C_c, D_c) (:meth:`DiscreteTF.to_ss`) on
 the measured error r − y − n, and the algebraic loop
 
     u(k) = f(k) + C_c x_c(k) + D_c·(r(k) − n(k) − y(k)),   y(k) = β + α·u(k)
 
-is solved exactly per step: u = (f + C_c x_c + D_c (r − n − β)) / (1 + D_c α).  Without
-effects this is exactly the loop of :class:`~gpff_opt.plant.closed_loop.ClosedLoop` with
-G = k0/(m0 δ² + d0 δ).
+is solved exactly per step: u = (f + C_c x_c + D_c (r − n − β)) / (1 + D_c α) (α = 0 when y(k)
+does not depend on u(k): "zoh", or a delay of a sample or more).  Without effects this is
+exactly the loop of :class:`~gpff_opt.plant.closed_loop.ClosedLoop` with G = G0 of
+:meth:`AxisPlant.linear_model`.
+
+Every trial starts from the loop's static equilibrium at its start position ρ
+(:class:`RestSolver`): with the effects' static forces there, integral action holds them with
+y = 0; without it the axis rests with a static error, which the trial then shows.
 
 Positions: ``r`` and ``y`` are displacements from the start position ρ (``position``),
 zero before k = 0; effects see the absolute position x = ρ + y.  Running the same machine
