@@ -52,12 +52,14 @@ def van_loan(m, d, h):
     return E[:2, :2], E[:2, 2]
 
 
-def reference_loop(r, f, *, m=M, d=D, gain=1.0, delay=0.0, Ts=TS, num, den, x0=0.0, force=None, preroll=0):
+def reference_loop(r, f, *, m=M, d=D, gain=1.0, delay=0.0, Ts=TS, num, den, x0=0.0, force=None, preroll=0,
+                   ripple=None):
     """Plain per-sample loop of the contract's timing (written here, independent of the library).
 
     y(k) = x(t_k) − ρ;  e = r − y;  u = f + C e (direct-form difference equation of num/den);
     amplifier gain·u(j) on [t_j + τ, t_{j+1} + τ);  ``force(x)`` (subtracted) held from t_k;
-    ``preroll`` samples at rest first (from zero state), dropped from the output.
+    ``preroll`` samples at rest first (from zero state), dropped from the output;
+    ``ripple(x)`` multiplies the amplifier force (the delayed one) over [t_k, t_{k+1}).
     """
     r = np.concatenate([np.zeros(preroll), r])
     f = np.concatenate([np.zeros(preroll), f])
@@ -83,7 +85,8 @@ def reference_loop(r, f, *, m=M, d=D, gain=1.0, delay=0.0, Ts=TS, num, den, x0=0
         u_hist[k + n + 2] = u
         ua, ub = u_hist[k + 2], u_hist[k + 1]            # u(k − n), u(k − n − 1)
         w = 0.0 if force is None else -force(x0 + y)
-        x = Phi @ x + Gam * w + gain * (Gam2 * ua + G1 * ub)
+        g = gain * (1.0 if ripple is None else 1.0 + ripple(x0 + y))
+        x = Phi @ x + Gam * w + g * (Gam2 * ua + G1 * ub)
         Y[k], U[k] = y, u
     return Y[preroll:], U[preroll:]
 
@@ -291,6 +294,24 @@ def test_equilibrium_start_equals_a_long_settled_simulation(ctrl):
     np.testing.assert_allclose(rec.u[:, 0], u_ref, rtol=0, atol=1e-10 * np.abs(u_ref).max())
     if ctrl == "PD":
         assert abs(rec.e[0, 0] + eq.y0[0, 0]) < 1e-15      # e(0) = −y0 ≠ 0: the static error is predicted
+
+
+def test_ripple_multiplies_the_delayed_amplifier_force():
+    """Force-constant ripple on the force the amplifier produces (after the delay), against the plain loop."""
+    from gpff_opt.plant.effects import ForceConstantRipple
+
+    num, den = pd_num_den()
+    N, rho, A, pitch, phi = 3000, 0.05, 0.04, 0.006, 0.7
+    r = smooth_move(N, 0.012, 100, 1500)
+    f = M * np.gradient(np.gradient(r, TS), TS) + D * np.gradient(r, TS)
+    y_ref, _ = reference_loop(r, f, delay=1.5, num=num, den=den, x0=rho,
+                              ripple=lambda x: A * math.sin(2 * math.pi * x / pitch + phi))
+    ax = AxisPlant(M, D, 1.0, (ForceConstantRipple(A, pitch, phi),), "zoh", 1.5)
+    rec = MachineModel((ax,), (DiscreteTF(num, den, TS),), TS).trial(r, [rho])(f)
+    e_ref = r - y_ref
+    np.testing.assert_allclose(rec.e[:, 0], e_ref, rtol=0, atol=1e-11 * np.abs(e_ref).max())
+    y_flat, _ = reference_loop(r, f, delay=1.5, num=num, den=den, x0=rho)
+    assert np.abs(y_flat - y_ref).max() > 0.05 * np.abs(e_ref).max()       # the ripple is seen in e
 
 
 # ------------------------------------------------------------------------------ model files
