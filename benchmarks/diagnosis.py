@@ -390,10 +390,8 @@ def main(argv=None) -> int:
     if args.cases_dir:
         cases = [{**c, "cases_dir": str(args.cases_dir)} if c["family"] == "independent" else c for c in cases]
     if args.interleave:
-        groups: dict = {}
-        for c in cases:
-            groups.setdefault((c["family"], c["kind"]), []).append(c)
-        cases = [g[i] for i in range(max(map(len, groups.values()), default=0)) for g in groups.values() if i < len(g)]
+        cases = _round_robin([_round_robin(_groups(g, lambda c: tuple(c["effects"])))
+                              for g in _groups(cases, lambda c: (c["family"], c["kind"]))])
     t0 = time.perf_counter()
     wb = None
     if "own" in families:
@@ -450,6 +448,17 @@ def main(argv=None) -> int:
 
         args.json.write_text(json.dumps(to_jsonable(out), indent=1, allow_nan=False))
     return 0
+
+
+def _groups(items: list, key) -> list[list]:
+    out: dict = {}
+    for it in items:
+        out.setdefault(key(it), []).append(it)
+    return list(out.values())
+
+
+def _round_robin(groups: list[list]) -> list:
+    return [g[i] for i in range(max(map(len, groups), default=0)) for g in groups if i < len(g)]
 
 
 def _independent_plan(quick: bool, seed: int) -> list[dict]:
