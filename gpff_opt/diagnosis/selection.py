@@ -845,9 +845,12 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
 def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Sequence[AxisNoise],
                    library: Sequence[Candidate], axis: int, alpha: float = 0.01, max_effects: int = 4,
                    min_share: float = 0.02, progress=None, rejected: list | None = None,
-                   lookahead: bool = True, start_iter: int = 3
+                   lookahead: bool = True, start_iter: int = 3, trace_share: float = 0.005
                    ) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
     """Forward selection of effect groups on one axis (module docstring).
+
+    The selection stops when the remaining gap is at the noise floor, or when it is below
+    ``trace_share`` of the (whitened, above-noise) gap it started from: a trace.
 
     An accepted candidate with several starts (other local maxima of its scan) is fitted
     ``start_iter`` Gauss–Newton iterations from each; only the best is iterated to convergence.
@@ -897,6 +900,16 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                                        f"p = {gt.p_value:.3g})"))
             break
         excess_w = max(0.0, gt.T / s2 - gt.n1)
+        if step == 1:
+            excess_first = excess_w
+        elif excess_w < trace_share * excess_first:
+            # what is left is a trace of the gap the selection started from (e.g. the small
+            # mismatch of a sharp friction's discretisation): naming effects for it would
+            # attribute the model's own approximations to the machine
+            steps.append(SelectionStep(axis, step, None, [], 0.0, False,
+                                       f"the remaining gap is a trace ({100 * excess_w / excess_first:.2g} % of the "
+                                       f"gap the selection started from, below {100 * trace_share:.2g} %)"))
+            break
         results = []
         base_cache = {}
         for c in eligible:
