@@ -475,3 +475,32 @@ def test_non_numeric_effect_parameters_are_named_errors(make, field):
 
     with pytest.raises(GpffError, match=field):
         make()
+
+
+@pytest.mark.parametrize("delay", [0.0, 1.0, 0.6])
+def test_fast_loop_filters_against_cont2discrete_frequency_responses(delay):
+    """S, S·G0 and S·G_F of the fast loop against G0, G_F built here from scipy's ZOH (the delay
+    as e^{-jωτ} split exactly, see van_loan) and C evaluated with numpy.polyval."""
+    num, den = pd_num_den()
+    ax = AxisPlant(M, D, 1.7, discretisation="zoh", delay=delay)
+    fl = MachineModel((ax,), (DiscreteTF(num, den, TS),), TS).fast_loop()
+    f = np.array([0.5, 20.0, 300.0, 2000.0])
+    z = np.exp(2j * np.pi * f * TS)
+    n, al = int(math.floor(delay)), delay - math.floor(delay)
+    Phi, Gam = van_loan(M, D, TS)
+    Phi2, Gam2 = van_loan(M, D, (1 - al) * TS)
+    _, Gam1 = van_loan(M, D, al * TS)
+    c = np.array([1.0, 0.0])
+    res = np.array([np.linalg.solve(zk * np.eye(2) - Phi, np.eye(2)) for zk in z])      # (zI − Φ)^-1
+    GF = np.einsum("i,kij,j->k", c, res, Gam)
+    G0 = 1.7 * np.einsum("i,kij,kj->k", c, res, np.outer(z ** -n, Gam2) + np.outer(z ** (-n - 1), Phi2 @ Gam1))
+    Cz = np.polyval(np.array(num)[::-1], 1 / z) / np.polyval(np.array(den)[::-1], 1 / z)
+    S = 1.0 / (1.0 + G0 * Cz)
+    for sos, ref in ((fl.S[0], S), (fl.SG0[0], S * G0), (fl.SGF[0], S * GF)):
+        _, h = signal.sosfreqz(sos, worN=2 * np.pi * f * TS)
+        np.testing.assert_allclose(h, ref, rtol=1e-8)
+    # DC: a constant force F pushing the PD axis rests with k·u0 = −F, u0 = k_p e0, so −e0 = F/(k k_p);
+    # with a PID the integrator takes it all
+    assert fl.dc_SGF[0] == pytest.approx(1.0 / (1.7 * KP), rel=1e-9)
+    pid = MachineModel((ax,), (DiscreteTF(*pid_num_den(), TS),), TS).fast_loop()
+    assert abs(pid.dc_SGF[0]) < 1e-15 and abs(pid.dc_S[0]) < 1e-15
