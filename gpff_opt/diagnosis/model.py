@@ -43,7 +43,7 @@ from ..plant.simulator import TrialSimulator
 from . import modelfile as mf
 from .modelfile import MODEL_FORMAT, ModelChecksumError, ModelFileError, effect_from_dict, effect_to_dict
 
-__all__ = ["MODEL_FORMAT", "MachineModel", "Equilibrium", "FastLoop", "load_model", "save_model", "register_model",
+__all__ = ["MODEL_FORMAT", "MachineModel", "Equilibrium", "FastLoop", "filter_from_rest", "load_model", "save_model", "register_model",
            "registered_models", "model_from_problem", "effect_to_dict", "effect_from_dict", "ModelFileError",
            "ModelChecksumError", "ENTRY_POINT_GROUP"]
 
@@ -452,6 +452,3 @@ def load_model(spec: Any) -> MachineModel:
         return model_from_problem(s)
     raise InputTypeError(f"model: expected a MachineModel, a model file or a registered name, got {type(spec).__name__}")
 
-
-#: kept for code that filtered from rest through a model's loop
-__all__ += ["filter_from_rest"]
