@@ -849,8 +849,9 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                    ) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
     """Forward selection of effect groups on one axis (module docstring).
 
-    The selection stops when the remaining gap is at the noise floor, or when it is below
-    ``trace_share`` of the (whitened, above-noise) gap it started from: a trace.
+    The selection stops when the remaining gap is at the noise floor, or when it is a trace:
+    below ``trace_share`` of the (whitened, above-noise) gap it started from and less than the
+    noise energy itself (F statistic < 2).
 
     An accepted candidate with several starts (other local maxima of its scan) is fitted
     ``start_iter`` Gauss–Newton iterations from each; only the best is iterated to convergence.
@@ -902,13 +903,14 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         excess_w = max(0.0, gt.T / s2 - gt.n1)
         if step == 1:
             excess_first = excess_w
-        elif excess_w < trace_share * excess_first:
+        elif excess_w < trace_share * excess_first and gt.ratio < 2.0:
             # what is left is a trace of the gap the selection started from (e.g. the small
             # mismatch of a sharp friction's discretisation): naming effects for it would
             # attribute the model's own approximations to the machine
             steps.append(SelectionStep(axis, step, None, [], 0.0, False,
                                        f"the remaining gap is a trace ({100 * excess_w / excess_first:.2g} % of the "
-                                       f"gap the selection started from, below {100 * trace_share:.2g} %)"))
+                                       f"gap the selection started from, below {100 * trace_share:.2g} %, and its F "
+                                       f"statistic {gt.ratio:.3g} < 2)"))
             break
         results = []
         base_cache = {}
