@@ -202,11 +202,12 @@ def draw_machine(rng: np.random.Generator, quick: bool = False) -> Machine:
 
 
 def add_effect(mach: Machine, name: str, rng: np.random.Generator, F_peak: float, v_fast: float,
-               pitch_max: float) -> dict:
+               pitch_max: float, stroke: float) -> dict:
     """Add effect ``name`` with random parameters to ``mach``; returns its truth parameters.
 
     ``F_peak`` (N): peak inertial force of the fast move; ``v_fast`` (m/s): its peak speed;
-    ``pitch_max`` (m): the span of the start positions (longest pitch drawn).
+    ``pitch_max`` (m): the span of the start positions (longest pitch drawn); ``stroke`` (m): the
+    move distance (a cable's stiffness is scaled to give 2–6 % of F_peak over it).
     """
     sgn = float(rng.choice([-1.0, 1.0]))
     S = mach.x_hi - mach.x_lo
@@ -230,7 +231,7 @@ def add_effect(mach: Machine, name: str, rng: np.random.Generator, F_peak: float
         p = {"delay_samples": rng.uniform(0.4, 1.5)}
         mach.delay += p["delay_samples"]
     elif name == "cable_slab":
-        D = mach.effects.get("_stroke", 0.01)
+        D = stroke
         k_mid = rng.uniform(0.02, 0.06) * F_peak / D
         x_mid = c + rng.uniform(-0.25, 0.25) * S
         far = max(abs(mach.x_hi + D - x_mid), abs(mach.x_lo - D - x_mid))
@@ -752,12 +753,10 @@ def make_case(spec: dict) -> dict:
         F_peak = mach.mass * a_peak
         if mach.integral:
             mach.offset_force = float(rng.uniform(-0.02, 0.02) * F_peak)
-        mach.effects["_stroke"] = D
         truth_eff = []
         for name in spec["effects"]:
             truth_eff.append({"name": name, "axis": 0,
-                              "parameters": add_effect(mach, name, rng, F_peak, v_fast, float(np.ptp(P)))})
-        mach.effects.pop("_stroke")
+                              "parameters": add_effect(mach, name, rng, F_peak, v_fast, float(np.ptp(P)), D)})
         poles = closed_loop_poles(mach)
         if np.max(np.abs(poles)) < 0.999:
             break
