@@ -82,6 +82,10 @@ class LibraryContext:
 
     #: (n_axes,) peak |S·G_F| over frequency (m/N), the scale static_gain is compared with
     peak_gain: np.ndarray | None = None
+    #: (n_axes,) samples an input-delay *effect* lags behind the plant's own delay convention:
+    #: 0 for the legacy δ plant (y(k) responds to u(k)), 1 for ZOH and transfer-function plants
+    #: (y(k + 1) first sees u(k), and an effect's force acts one sample after it is formed)
+    delay_offset: np.ndarray | None = None
 
     def integral_action(self, axis: int) -> bool:
         """Whether the loop of ``axis`` holds a constant force without a static error
@@ -655,12 +659,15 @@ class TimeDelayCandidate(Candidate):
         super().__init__(axis)
         self.Ts = ctx.Ts
         self._grid = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0]
+        #: the effect is simulated with τ + offset samples so that τ is the extra delay of the
+        #: amplifier force (see :attr:`LibraryContext.delay_offset`)
+        self.lag_offset = 0.0 if ctx.delay_offset is None else float(ctx.delay_offset[axis])
 
     def grid(self):
         return [{"delay": d} for d in self._grid]
 
     def bounds(self):
-        return {"delay": (0.02, self.n_max - 1.0)}
+        return {"delay": (0.02, self.n_max - 1.0 - self.lag_offset)}
 
     def multiplicity(self):
         return 3.0
@@ -678,7 +685,7 @@ class TimeDelayCandidate(Candidate):
         return np.array([math.log(min(max(tau, 0.05), 50.0))])
 
     def apply(self, spec, p):
-        spec.effects.append(InputDelay(math.exp(p[0]), spec.gain))
+        spec.effects.append(InputDelay(math.exp(p[0]) + self.lag_offset, spec.gain))
 
     #: buffer length of the compiled delay (samples)
     n_max = 10
@@ -687,7 +694,7 @@ class TimeDelayCandidate(Candidate):
         import casadi as ca
 
         i, k0, nm = self.axis, spec.gain, self.n_max
-        tau = ca.fmin(ca.exp(th[0]), nm - 1.0)
+        tau = ca.fmin(ca.exp(th[0]) + self.lag_offset, nm - 1.0)
         w = [ca.fmax(0.0, 1.0 - ca.fabs(tau - j)) for j in range(nm + 1)]
 
         def terms(ctx):
@@ -1028,5 +1035,8 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
     v_res = None
     if noise is not None:
         v_res = np.array([float(nz.sigma) / data.Ts for nz in noise])
+    offset = None
+    if model is not None:
+        offset = np.array([0.0 if getattr(ax, "discretisation", "delta") == "delta" else 1.0 for ax in model.axes])
     return LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
-                          start_span, peak_gain)
+                          start_span, peak_gain, offset)
