@@ -368,13 +368,15 @@ def main(argv=None) -> int:
                     help="also append every case's result to this file as it finishes (one JSON line each)")
     ap.add_argument("--interleave", action="store_true",
                     help="run the cases round-robin over (family, kind), so that a partial run is a sample of all")
+    ap.add_argument("--reverse", action="store_true",
+                    help="run the (interleaved) case list from its end: a second process can share a long run")
     ap.add_argument("--from-jsonl", type=Path, default=None,
                     help="do not run: summarise the results in this --jsonl file (e.g. of a partial run)")
     args = ap.parse_args(argv)
     families = ["own", "independent"] if args.family == "all" else [args.family]
     if args.from_jsonl:
         lines = args.from_jsonl.read_text(encoding="utf-8").splitlines()
-        results = [json.loads(x) for x in lines if x.strip()]
+        results = list({(r.get("family", "own"), r["seed"]): r for r in map(json.loads, filter(str.strip, lines))}.values())
         summaries = {f: summarise([r for r in results if r.get("family", "own") == f]) for f in families}
         for fam_name, sm in summaries.items():
             print(f"== family: {fam_name} ({len([r for r in results if r.get('family', 'own') == fam_name])} cases)")
@@ -392,6 +394,8 @@ def main(argv=None) -> int:
     if args.interleave:
         cases = _round_robin([_round_robin(_groups(g, lambda c: tuple(c["effects"])))
                               for g in _groups(cases, lambda c: (c["family"], c["kind"]))])
+    if args.reverse:
+        cases = cases[::-1]
     t0 = time.perf_counter()
     wb = None
     if "own" in families:
