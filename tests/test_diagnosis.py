@@ -263,3 +263,35 @@ def test_wire_bonder_section_iv_c_automatic():
     assert len(ripple) == 1 and ripple[0]["axis"] == 0
     assert abs(ripple[0]["parameters"]["pitch"] - cfg.magnet_pitch) / cfg.magnet_pitch < 0.02
     assert d.ladder.rungs[-1].shrink_per_axis[0] >= 0.9      # the withheld gap of axis 0
+
+
+def test_demo_data_set_is_reproducible_and_runs_from_the_cli(tmp_path, capsys):
+    """The shipped demo (package data) regenerates bit-identically from its seeded script, and
+    ``gpff diagnose --demo`` names the demo's hidden effects."""
+    import argparse
+
+    from gpff_opt.diagnosis import cli
+    from gpff_opt.diagnosis.demo import demo_files
+    from gpff_opt.diagnosis.demo.generate import build
+    from gpff_opt.io import load_trials
+
+    model_file, trials_file = demo_files()
+    assert trials_file.stat().st_size < 300_000
+    truth = build(tmp_path / "regen")
+    shipped, regen = load_trials(trials_file), load_trials(tmp_path / "regen" / "trials.npz")
+    assert len(shipped) == len(regen)
+    for a, b in zip(shipped, regen):
+        np.testing.assert_array_equal(a.e, b.e)
+        np.testing.assert_array_equal(a.r, b.r)
+    assert json.loads(model_file.read_text()) == json.loads((tmp_path / "regen" / "model.json").read_text())
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    cli.add_parser(sub)
+    args = parser.parse_args(["diagnose", "--demo", "--out", str(tmp_path / "out"), "--quiet", "--no-figures"])
+    assert cli.run(args) == 0
+    js = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert sorted(e["name"] for e in js["effects"]) == sorted(e["name"] for e in truth["effects"])
+    # neither --demo nor --model/--trials: a named error
+    args = parser.parse_args(["diagnose", "--out", str(tmp_path / "out3"), "--quiet"])
+    assert cli.run(args) == 2
+    assert "--model and --trials" in capsys.readouterr().err

@@ -56,10 +56,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         description="Where the sim-to-real gap lies, which unmodelled effect causes it, and how far it shrinks "
                     "once that effect is added (checked on withheld positions). Writes report.json, report.md, "
                     "figures and model.json (the model with the effects added).")
-    p.add_argument("--model", required=True,
+    p.add_argument("--model", default=None,
                    help="nominal model: a catalogue problem name (see `gpff list`) or a model file (.json, gpff-model "
                         "version 2 or 1)")
-    p.add_argument("--trials", required=True, type=Path, help="measured trials (.npz or .mat, format gpff-trials-1)")
+    p.add_argument("--trials", default=None, type=Path, help="measured trials (.npz or .mat, format gpff-trials-1)")
+    p.add_argument("--demo", action="store_true",
+                   help="diagnose the shipped demo data set (a stage with cogging and Coulomb friction; "
+                        "gpff_opt/diagnosis/demo) instead of --model/--trials")
     p.add_argument("--out", type=Path, default=None, help="output folder (default ./gpff_runs/diagnose)")
     p.add_argument("--alpha", type=float, default=0.01, help="family-wise significance level (default 0.01)")
     p.add_argument("--folds", type=int, default=3, help="folds of withheld positions (default 3)")
@@ -78,7 +81,21 @@ def run(args) -> int:
     from .engine import diagnose
     from .report import write_diagnosis
 
-    out = args.out if args.out is not None else default_output_dir("diagnose")
+    if getattr(args, "demo", False):
+        if args.model is not None or args.trials is not None:
+            print("gpff diagnose: error: --demo: give either --demo or --model and --trials, not both", file=sys.stderr)
+            return 2
+        from .demo import demo_files
+
+        model_file, trials_file = demo_files()
+        args.model, args.trials = str(model_file), trials_file
+        print(f"gpff diagnose: demo data set: model {model_file}, trials {trials_file}")
+    elif args.model is None or args.trials is None:
+        missing = " and ".join(f"--{k}" for k in ("model", "trials") if getattr(args, k) is None)
+        print(f"gpff diagnose: error: {missing}: required (a nominal model and measured trials), or --demo",
+              file=sys.stderr)
+        return 2
+    out = args.out if args.out is not None else default_output_dir("diagnose-demo" if args.demo else "diagnose")
     say = None if args.quiet else (lambda s: print(f"[diagnose] {s}", file=sys.stderr))
     t0 = time.perf_counter()
     try:
