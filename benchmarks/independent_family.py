@@ -253,7 +253,10 @@ def add_effect(mach: Machine, name: str, rng: np.random.Generator, F_peak: float
     elif name == "dahl_friction":
         p = {"level": rng.uniform(0.01, 0.04) * F_peak, "x_c": rng.uniform(2e-5, 6e-5)}
     elif name == "encoder_error":
-        p = {"amplitude": rng.uniform(3e-7, 1e-6), "pitch": _loguniform(rng, 2e-3, 2e-2),
+        # a periodic measurement error the loop cannot follow: at the fast speed its frequency
+        # v/pitch lies between the crossover and 4x it (a slower one is tracked, invisible in e)
+        p = {"amplitude": rng.uniform(3e-7, 1e-6),
+             "pitch": v_fast / (mach.controller["fc"] * _loguniform(rng, 1.0, 4.0)),
              "phase": rng.uniform(-np.pi, np.pi)}
     elif name == "gain_drift":
         p = {"total": sgn * rng.uniform(0.04, 0.08)}
