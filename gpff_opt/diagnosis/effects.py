@@ -1,22 +1,33 @@
 """The library of candidate unmodelled effects (and the recalibration of mass and damping).
 
-Every candidate is a physical model of a force acting at the plant input of one axis, with
+Every candidate is a physical model of a force acting on the machine of one axis, with
 few nonlinear parameters η (scanned on a grid, then refined: pitch, velocity scales, delay,
 frequency) and linear coefficients β.  It provides
 
-* ``screen(sig, η)`` — regressor columns w_j(η) of the equivalent input force
-  w = F/k (units of the plant input), built from the *model's* motion (its simulated
-  position, velocity, acceleration and input for the trial's reference and feedforward —
-  never from the measured closed-loop signals, which would bias least squares);
+* ``screen(sig, η)`` — regressor columns w_j(η) of that force (N), built from the *model's*
+  motion (its simulated position, velocity, acceleration and amplifier force for the trial's
+  reference and feedforward — never from the measured closed-loop signals, which would bias
+  least squares);
 * a parameter vector p = [β, log η] for the nonlinear fit, with ``force(sig, p)`` and its
   Jacobian;
 * ``apply(spec, p)``: the plant effect (:mod:`gpff_opt.plant.effects`,
   :mod:`gpff_opt.plant.machine_effects`) that reproduces it in the simulator;
 * ``physical(p, cov)``: physical parameters with 95 % confidence half-widths (delta method).
 
-To first order the residual of an axis is ε ≈ S·G0·w (paper eq. (10) with the force added to
-the input).  Conventions follow :mod:`gpff_opt.plant.effects`: forces evaluated one sample
-late (x(k−1), v(k−1)), force-constant changes multiplying the current input u(k).
+Forces act as they are (issue #10): static forces (cogging A·sin(2πx/p + φ), a cable force
+F_0 + k (x − x_m) + ½ k' (x − x_m)², friction) are absolute, not "relative to the start".  To
+first order the residual of an axis is ε ≈ S·G_F·w (paper eq. (10) with a force on the
+machine; S·G_F = S·G0/k without a computational delay), with the filter in its steady state for
+w(0) — every trial starts at rest at the loop's static equilibrium, so a loop without integral
+action shows the static error S·G_F(1)·w(0) and its settling transient, and a loop with integral
+action shows nothing of a constant force.  Force-constant changes (ripple, gain, an extra delay)
+act on the force the amplifier produces, after the model's computational delay
+(:attr:`~gpff_opt.diagnosis.residual.AxisSignals.fa`).  Position and velocity forces are
+evaluated one sample late (x(k−1), v(k−1)), as in :mod:`gpff_opt.plant.effects`.
+
+Friction is sharp down to the data's velocity resolution (σ/max(Ts, 0.1 ms)); Stribeck friction is screened
+as a nested increment over an accepted Coulomb friction (a test of nested models), with its
+velocity from 1 mm/s.  Pitches are scanned up to 1.5 × the span of the start positions.
 
 Like PySINDy's feature libraries, a library is a list of candidates; :func:`default_library`
 builds the one used by default from the data's ranges of position and speed.
@@ -1001,7 +1012,8 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
                     noise: Sequence[Any] | None = None) -> LibraryContext:
     """Position and speed ranges of a :class:`~gpff_opt.diagnosis.data.TrialData`, the static
     gain of every axis' loop (from ``data.model``) and, with the noise floor ``noise``
-    (:class:`~gpff_opt.diagnosis.residual.AxisNoise` per axis), the velocity resolution σ/Ts."""
+    (:class:`~gpff_opt.diagnosis.residual.AxisNoise` per axis), the velocity resolution
+    σ/max(Ts, 0.1 ms)."""
     from .residual import force_filter, sos_dc_gain
 
     n = data.n_axes
@@ -1034,7 +1046,9 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
             static_gain = peak_gain = None
     v_res = None
     if noise is not None:
-        v_res = np.array([float(nz.sigma) / data.Ts for nz in noise])
+        # the velocity a position noise σ resolves over one sample, the sample taken at least
+        # 0.1 ms long (so that the resolution does not get coarser as the rate grows)
+        v_res = np.array([float(nz.sigma) / max(data.Ts, 1e-4) for nz in noise])
     offset = None
     if model is not None:
         offset = np.array([0.0 if getattr(ax, "discretisation", "delta") == "delta" else 1.0 for ax in model.axes])

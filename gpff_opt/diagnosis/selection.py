@@ -28,6 +28,11 @@ compromise).  Candidates whose regressors lie in the span of the model, or that 
 same part equally well, are reported as aliased.  Each accepted candidate is fitted by
 Gauss–Newton from several starts and must be physically plausible (:meth:`Candidate.plausible`).
 :func:`stability_test` is the Chow test of the engine's last check.
+
+A candidate that refines another (Stribeck friction over Coulomb friction) is screened as a
+nested model: its increment column is tested with the refined component kept in the design.
+The selection also stops at a *trace*: a remainder below 0.5 % of the gap it started from and
+below the noise energy (F < 2) is not attributed to further effects.
 """
 
 from __future__ import annotations
@@ -669,7 +674,9 @@ def _periodic_scan(cand, data: TrialData, columns, dsse_of, Q, eps_p, fm) -> lis
 
     1. *Local*: on a coarse grid of spatial frequencies κ (step 1/(4·stroke)), fit the two
        columns with separate coefficients at every start position (no phase coherence
-       across positions needed, so the score is smooth in κ).
+       across positions needed, so the score is smooth in κ).  The fit is formed from sums
+       over the rows of every trial (:func:`_grouped_fit`), never as the dense
+       (samples × 2·positions) matrix: O(n·(q + 2)) per κ, linear in the data.
     2. *Coherent*: at the best local κ_c, the local complex amplitudes a_g rotate with the
        start position as a_g ∝ exp(i 2π δκ x̄_g) when the true frequency is κ_c + δκ; the
        periodogram |Σ_g w_g a_g exp(−i 2π δκ x̄_g)|² over δκ ∈ [−step, step] gives δκ, which
