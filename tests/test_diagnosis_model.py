@@ -504,3 +504,32 @@ def test_fast_loop_filters_against_cont2discrete_frequency_responses(delay):
     assert fl.dc_SGF[0] == pytest.approx(1.0 / (1.7 * KP), rel=1e-9)
     pid = MachineModel((ax,), (DiscreteTF(*pid_num_den(), TS),), TS).fast_loop()
     assert abs(pid.dc_SGF[0]) < 1e-15 and abs(pid.dc_S[0]) < 1e-15
+
+
+def test_sharp_friction_on_a_zoh_plant_against_continuous_integration():
+    """Coulomb friction tanh(v/1e-4) (F_c Ts/(m v_ε) ≈ 1.25: stiff for an explicit step) on the ZOH
+    plant with a 1-sample delay, against scipy's solve_ivp of the continuous machine between samples."""
+    from scipy.integrate import solve_ivp
+
+    from gpff_opt.plant.machine_effects import SignedCoulomb
+
+    Fc, ve, N = 2.0, 1e-4, 2600
+    num, den = pd_num_den()
+    k = np.arange(N)
+    r = smooth_move(N, 0.01, 100, 1100) - smooth_move(N, 0.01, 1300, 2300)     # there and back
+    f = M * np.gradient(np.gradient(r, TS), TS) + D * np.gradient(r, TS)
+    ax = AxisPlant(M, D, 1.0, (SignedCoulomb(Fc, ve),), "zoh", 1.0)
+    rec = MachineModel((ax,), (DiscreteTF(num, den, TS),), TS).trial(r, [0.0])(f)
+    x, u_prev, e_prev = np.zeros(2), 0.0, 0.0
+    e_ref = np.zeros(N)
+    for j in k:
+        e = r[j] - x[0]
+        u = f[j] + num[0] * e + num[1] * e_prev
+        e_prev, e_ref[j] = e, e
+        F = u_prev                                    # [t_j, t_{j+1}) holds u(j − 1)
+        sol = solve_ivp(lambda t, z: [z[1], (F - D * z[1] - Fc * math.tanh(z[1] / ve)) / M], (0.0, TS), x,
+                        rtol=1e-10, atol=1e-14, method="LSODA")
+        x, u_prev = sol.y[:, -1], u
+    # the force is evaluated at v(k−1) and held over the interval (explicit): 4.5e-8 m off against
+    # 6.4e-5 m of error (7e-4); a linearly implicit step (the slope as damping) gave 5e-9 m at 2.6x the cost
+    assert np.abs(rec.e[:, 0] - e_ref).max() < 1e-3 * np.abs(e_ref).max()
