@@ -1,5 +1,7 @@
-"""Plant side of the data flow: discrete models (δ = (1 − q⁻¹)/Ts), controllers, the closed loop
-(S, SG0), linear and nonlinear position-dependent trial simulators, and the trial interface."""
+"""Plant side of the data flow: discrete models (the paper's δ = (1 − q⁻¹)/Ts, exact ZOH, any discrete
+transfer function; computational delay), controllers, the closed loop (S, SG0, SGF), linear and
+nonlinear position-dependent trial simulators starting from the loop's static equilibrium, the
+machine effects, and the trial interface.  Timing convention: :mod:`gpff_opt.plant.axis`."""
 
 from .closed_loop import ClosedLoop, LinearTrial, StabilityMargins
 from .controllers import as_controller, pid_lowpass, tustin
@@ -18,13 +20,15 @@ from .effects import (
     StepContext,
     Tabulated,
 )
-from .lti import DiscreteTF, mass, mass_damper
-from .simulator import AxisPlant, TrialSimulator
+from .axis import AxisPlant
+from .fast_loop import FastLoop
+from .lti import DiscreteTF, as_discrete_tf, mass, mass_damper
+from .simulator import RestSolver, TrialSimulator
 from .trial import CallableTrial, Trial, TrialRecord, as_trial
 
 __all__ = [
     "ClosedLoop", "LinearTrial", "StabilityMargins", "as_controller", "pid_lowpass", "tustin", "Cogging",
     "CoulombFriction", "CrossAxisCoupling", "DampingChange", "Effect", "EffectTerms", "ForceConstantRipple",
     "PositionDependentMass", "PositionEffect", "Polynomial", "Sinusoid", "StepContext", "Tabulated", "DiscreteTF",
-    "mass", "mass_damper", "AxisPlant", "TrialSimulator", "CallableTrial", "Trial", "TrialRecord", "as_trial",
+    "mass", "mass_damper", "as_discrete_tf", "AxisPlant", "FastLoop", "RestSolver", "TrialSimulator", "CallableTrial", "Trial", "TrialRecord", "as_trial",
 ]
