@@ -533,3 +533,24 @@ def test_sharp_friction_on_a_zoh_plant_against_continuous_integration():
     # the force is evaluated at v(k−1) and held over the interval (explicit): 4.5e-8 m off against
     # 6.4e-5 m of error (7e-4); a linearly implicit step (the slope as damping) gave 5e-9 m at 2.6x the cost
     assert np.abs(rec.e[:, 0] - e_ref).max() < 1e-3 * np.abs(e_ref).max()
+
+
+def test_round_trip_of_a_tf_plant_and_a_factored_controller_is_bit_identical(tmp_path):
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        b3, a3, _ = signal.cont2discrete(([1.0], [M, D, 4.0e4, 0.0]), TS, "zoh")
+    G = DiscreteTF(np.concatenate([np.zeros(a3.size - b3.ravel().size), b3.ravel()]), a3, TS)
+    num, den = pid_num_den()
+    tf_ax = AxisPlant.from_tf(G, TS, gain=1.3, delay=0.25)
+    md_ax = AxisPlant(M, D, 1.0, (CoggingForce(0.2, 0.1, 0.01),), "delta", 2.0)
+    m1 = MachineModel((tf_ax, md_ax), (DiscreteTF(*pd_num_den(), TS), DiscreteTF(num, den, TS)), TS, "two",
+                      {"who": "test"})
+    m1.save(tmp_path / "a.json")
+    m2 = load_model(tmp_path / "a.json")
+    m2.save(tmp_path / "b.json")
+    assert (tmp_path / "a.json").read_bytes() == (tmp_path / "b.json").read_bytes()
+    assert m2.axes[0].discretisation == "tf" and m2.axes[0].delay == 0.25 and m2.axes[1].delay == 2.0
+    r = np.column_stack([smooth_move(1200), smooth_move(1200, -0.005)])
+    np.testing.assert_array_equal(m1.trial(r, [0.0, 0.05])(None).e, m2.trial(r, [0.0, 0.05])(None).e)
