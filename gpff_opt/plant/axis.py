@@ -255,6 +255,14 @@ class AxisPlant:
         return self.discretisation == "delta" and self.delay == 0.0
 
     @property
+    def input_lag(self) -> float:
+        """Samples between u(k) and the input the plant applies in the step that computes y(k):
+        ``delay`` for "delta"/"tf" (u_τ(k) = u(k − τ)), ``1 + delay`` for "zoh" (the interval
+        [t_{k−1}, t_k) holds u(k − 1 − τ)).  An extra delay τ' of the amplifier makes it
+        u(k − input_lag − τ')."""
+        return self.delay + (1.0 if self.discretisation == "zoh" else 0.0)
+
+    @property
     def buffer_length(self) -> int:
         """Past inputs u(k−1), …, u(k−L) the simulator keeps for the delay."""
         n, al = split_delay(self.delay)

@@ -181,6 +181,10 @@ class StribeckFriction(Effect):
 class InputDelay(Effect):
     """Input (transport) delay: the actuator force is k0·u(k − τ), τ ≥ 0 samples (fractional).
 
+    Written in the δ convention of a "delta" axis without its own delay.  On other axes use the
+    axis' own delay instead (``dataclasses.replace(axis, delay=axis.delay + τ)``): on a "zoh"
+    axis this effect adds τ − 1 samples (see :attr:`gpff_opt.plant.axis.AxisPlant.input_lag`).
+
     u(k − τ) is interpolated linearly between whole-sample delays.  Implemented through the
     effect seam as ``gain = −1`` (the current input does not act; ``−α`` for τ = α < 1) and
     ``force = −k0·u_delayed`` from a buffer of the last ⌊τ⌋ + 1 inputs.
