@@ -58,6 +58,7 @@ Run ``python benchmarks/independent_family.py --out DIR [--quick]`` to write the
 from __future__ import annotations
 
 import argparse
+import copy
 import hashlib
 import json
 import math
@@ -730,7 +731,11 @@ def _jittered(n: int, lo: float, hi: float, rng: np.random.Generator) -> np.ndar
 
 
 def make_case(spec: dict) -> dict:
-    """Build one case from ``{"kind", "effects", "seed", "quick"}``.
+    """Build one case from ``{"kind", "effects", "seed", "quick", "signatures"}``.
+
+    With ``signatures`` (default True) every hidden effect's truth entry also gets its signature:
+    the rms/max change it makes in the noise-free measured error (m), to compare with
+    ``truth["noise_std"]`` (an effect far below the noise cannot be expected to be found).
 
     Returns a dict with ``model`` (the model document), ``trials`` (dict of stacked arrays:
     position (n_tr, 1), r, f, e, u, y (n_tr, N, 1), repeat (n_tr,), Ts), ``truth`` (JSON-able)
@@ -784,6 +789,9 @@ def make_case(spec: dict) -> dict:
         tot = mach.effects["gain_drift"]["total"]
         gains = mach.gain * (1.0 + tot * (np.arange(len(rho)) / (len(rho) - 1) - 0.5))
     sim = simulate(mach, rho, R, Fw, rng, gains)
+    if spec.get("signatures", True):
+        for te in truth_eff:
+            te.update(_signature(mach, te["name"], rho, R, Fw, gains))
     trials = {"position": rho[:, None], "Ts": mach.Ts, "r": R.T[:, :, None], "f": Fw.T[:, :, None],
               "e": sim["e"].T[:, :, None], "u": sim["u"].T[:, :, None], "y": sim["y"].T[:, :, None],
               "repeat": np.array(rep, dtype=np.int64)}
@@ -791,9 +799,40 @@ def make_case(spec: dict) -> dict:
     truth = {"family": "independent", "kind": spec["kind"], "effects": truth_eff,
              "mass_error": mach.mass / mach.m_nom - 1.0, "damping_error": mach.damping / mach.d_nom - 1.0,
              "machine": _machine_record(mach), "reference": ref_kind, "stroke": D, "n_samples": N,
-             "speeds": sorted(set(map(float, spd))), "equilibrium_static_error_max": float(np.max(np.abs(sim["e0"])))}
+             "speeds": sorted(set(map(float, spd))), "noise_std": mach.noise_std, "resolution": mach.resolution,
+             "equilibrium_static_error_max": float(np.max(np.abs(sim["e0"])))}
     return {"model": model_document(mach, name), "trials": trials, "truth": truth, "machine": mach,
             "noise_std": mach.noise_std}
+
+
+def _without(mach: Machine, name: str, gains: np.ndarray) -> tuple[Machine, np.ndarray]:
+    """The machine with effect ``name`` removed (and the per-trial gains it then has)."""
+    m = copy.deepcopy(mach)
+    p = m.effects.pop(name)
+    if name == "amplifier_gain":
+        m.gain /= 1.0 + p["relative_gain"]
+        gains = gains / (1.0 + p["relative_gain"])
+    elif name == "time_delay":
+        m.delay -= p["delay_samples"]
+    elif name == "gain_drift":
+        gains = np.full_like(gains, m.gain)
+    return m, gains
+
+
+def _signature(mach: Machine, name: str, rho, R, Fw, gains) -> dict:
+    """How visible effect ``name`` is: rms and max over all samples of the change it makes in the
+    measured error (noise-free, unquantised), in m; for Stribeck friction also the change of its
+    excess over Coulomb friction at the same Coulomb level (what tells the two apart)."""
+    full = simulate(mach, rho, R, Fw, None, gains, noise=False, quantise=False)["e"]
+    m0, g0 = _without(mach, name, gains)
+    d = full - simulate(m0, rho, R, Fw, None, g0, noise=False, quantise=False)["e"]
+    out = {"signature_rms": float(np.sqrt(np.mean(d * d))), "signature_max": float(np.max(np.abs(d)))}
+    if name == "stribeck_friction":
+        p = mach.effects[name]
+        m0.effects["coulomb_friction"] = {"level": p["coulomb"], "v_eps": p["v_eps"]}
+        d = full - simulate(m0, rho, R, Fw, None, g0, noise=False, quantise=False)["e"]
+        out.update(excess_signature_rms=float(np.sqrt(np.mean(d * d))), excess_signature_max=float(np.max(np.abs(d))))
+    return out
 
 
 def _machine_record(mach: Machine) -> dict:
@@ -848,8 +887,8 @@ def plan(quick: bool, seed: int) -> list[dict]:
         groups = ([("null", [])] * 100 + [("single", [k]) for k in IN_LIBRARY for _ in range(11)]
                   + [("pair", list(p)) for p in pairs]
                   + [("out_of_library", [OUT_OF_LIBRARY[j % 5]]) for j in range(27)])
-    return [{"family": "independent", "kind": k, "effects": e, "n_axes": 1, "seed": base + i, "quick": quick}
-            for i, (k, e) in enumerate(groups)]
+    return [{"family": "independent", "kind": k, "effects": e, "n_axes": 1, "seed": base + i, "quick": quick,
+             "signatures": not quick} for i, (k, e) in enumerate(groups)]
 
 
 def main(argv=None) -> int:

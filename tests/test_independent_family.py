@@ -288,7 +288,7 @@ def test_generator_imports_no_library_code():
         elif isinstance(node, ast.ImportFrom):
             mods.add(node.module or "")
     assert not any(m.startswith("gpff_opt") or m.startswith("problems") for m in mods), mods
-    assert {m.split(".")[0] for m in mods} <= {"__future__", "argparse", "hashlib", "json", "math", "dataclasses",
+    assert {m.split(".")[0] for m in mods} <= {"__future__", "argparse", "copy", "hashlib", "json", "math", "dataclasses",
                                                "pathlib", "typing", "numpy", "scipy"}
 
 
