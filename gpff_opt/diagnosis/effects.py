@@ -98,9 +98,14 @@ class LibraryContext:
     #: (y(k + 1) first sees u(k), and an effect's force acts one sample after it is formed)
     delay_offset: np.ndarray | None = None
 
+    #: (n_axes,) whether the controller has a pole at z = 1 (its denominator vanishes at DC)
+    controller_integrates: np.ndarray | None = None
+
     def integral_action(self, axis: int) -> bool:
-        """Whether the loop of ``axis`` holds a constant force without a static error
-        (|S·G_F(1)| below 10⁻⁶ of its peak)."""
+        """Whether the loop of ``axis`` holds a constant force without a static error: the
+        controller integrates, or |S·G_F(1)| is below 10⁻⁶ of its peak."""
+        if self.controller_integrates is not None and bool(self.controller_integrates[axis]):
+            return True
         if self.static_gain is None or self.peak_gain is None:
             return True
         return bool(abs(float(self.static_gain[axis])) < 1e-6 * float(self.peak_gain[axis]))
@@ -1049,8 +1054,17 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
         # the velocity a position noise σ resolves over one sample, the sample taken at least
         # 0.1 ms long (so that the resolution does not get coarser as the rate grows)
         v_res = np.array([float(nz.sigma) / max(data.Ts, 1e-4) for nz in noise])
+    integ = None
+    if model is not None:
+        integ = np.zeros(n, bool)
+        for i, C in enumerate(model.controllers):
+            _, _, den = C.factors()
+            integ[i] = any(np.asarray(f).size > 1 and abs(float(np.sum(f))) <= 1e-12 * float(np.sum(np.abs(f)))
+                           for f in den)
     offset = None
     if model is not None:
         offset = np.array([0.0 if getattr(ax, "discretisation", "delta") == "delta" else 1.0 for ax in model.axes])
-    return LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
-                          start_span, peak_gain, offset)
+    ctx = LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
+                         start_span, peak_gain, offset)
+    ctx.controller_integrates = integ
+    return ctx

@@ -318,14 +318,15 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     s = np.sqrt(np.einsum("ij,ij->j", X, X))
     s = np.where(s > 0, s, 1.0)
     G = (X.T @ X) / np.outer(s, s)
-    g = (X.T @ y) / s
+    g = (X.T @ y) / (s[:, None] if np.ndim(y) == 2 else s)
     try:
         if np.linalg.cond(G) < 1e7:
-            return linalg.solve(G, g, assume_a="pos", check_finite=False) / s, s
+            b = linalg.solve(G, g, assume_a="pos", check_finite=False)
+            return (b / s[:, None] if np.ndim(b) == 2 else b / s), s
     except (linalg.LinAlgError, ValueError):
         pass
     b, *_ = linalg.lstsq(X / s, y, lapack_driver="gelsy", check_finite=False)
-    return b / s, s
+    return (b / s[:, None] if np.ndim(b) == 2 else b / s), s
 
 
 def covariance(X: np.ndarray, flat_trial: np.ndarray, acov: np.ndarray) -> np.ndarray:
