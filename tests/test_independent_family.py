@@ -256,7 +256,8 @@ def test_scurve_and_poly7_references():
 def test_cases_are_deterministic_and_readable_by_the_library(tmp_path):
     from gpff_opt.io import load_trials
 
-    spec = {"family": "independent", "kind": "pair", "effects": ["cogging", "cable_slab"], "seed": 12, "quick": True}
+    spec = {"family": "independent", "kind": "pair", "effects": ["cogging", "cable_slab"], "seed": 12, "quick": True,
+            "signatures": False}
     a, b = fam.make_case(spec), fam.make_case(spec)
     for k in ("e", "u", "r", "f", "position"):
         assert np.array_equal(a["trials"][k], b["trials"][k])
