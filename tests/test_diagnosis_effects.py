@@ -194,7 +194,6 @@ def test_pd_stage_with_cogging_and_cable_started_at_rest_away_from_zero():
     P = np.array([[0.03], [0.07], [0.105], [0.15], [0.19]])
     A, pitch, phase = 0.35, 0.021, 0.4
     k_mid, k_slope, x_mid_c, pre = 120.0, 600.0, 0.11, 0.8
-    xm = None
 
     def force(x, v):
         dx = x - x_mid_c
@@ -216,3 +215,30 @@ def test_pd_stage_with_cogging_and_cable_started_at_rest_away_from_zero():
     assert abs(cb["k_mid"] - k_at) <= 0.05 * abs(k_at)
     assert abs(cb["k_slope"] - k_slope) <= 0.05 * abs(k_slope)
     assert abs(cb["preload"] - f_at) <= 0.05 * abs(f_at)
+
+
+def test_pitch_scan_reaches_one_and_a_half_times_the_span_of_start_positions(pid_model):
+    from gpff_opt.diagnosis import effects as ef
+    from gpff_opt.diagnosis.data import TrialData
+
+    P = np.array([[0.02], [0.06], [0.1], [0.14]])
+    conds = sy.design(pid_model, P, speeds=(0.2,))
+    recs = [TrialRecord(c.position, TS, c.r, c.f, np.zeros_like(c.r)) for c in conds]
+    ctx = ef.library_context(TrialData(recs, pid_model))
+    cog = ef.CoggingCandidate(0, ctx)
+    assert cog.p_max == pytest.approx(1.5 * 0.12)
+    assert max(g["pitch"] for g in cog.grid()) == pytest.approx(1.5 * 0.12)
+
+
+def test_stribeck_friction_is_named_stribeck_by_the_nested_test(pid_model):
+    """(F_c + (F_s − F_c) e^{−(v/v_s)²}) tanh(v/2e-4) with F_s = 2 F_c, v_s = 8 mm/s: Stribeck."""
+    P = sy.jittered_positions(5, 1, np.random.default_rng(7))
+    conds = sy.design(pid_model, P, speeds=(0.08, 0.3), distance=0.012)
+    fc, fs, vs = 0.5, 1.0, 8e-3
+    force = lambda x, v: (fc + (fs - fc) * math.exp(-(v / vs) ** 2)) * math.tanh(v / 2e-4)   # noqa: E731
+    recs = measure(conds, force, _poly_coeffs(pid_model.controllers[0]), 2e-8, seed=3, m=2.0, d=10.0)
+    d = diagnose(pid_model, recs)
+    assert [e["name"] for e in d.effects] == ["stribeck_friction"], (d.verdict_text, d.rejected)
+    got = d.effects[0]["parameters"]
+    assert abs(got["coulomb"] - fc) <= 0.05 * fc and abs(got["static"] - fs) <= 0.05 * fs
+    assert abs(got["v_stribeck"] - vs) <= 0.1 * vs
