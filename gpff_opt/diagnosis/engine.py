@@ -392,6 +392,11 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             "experiment": "; ".join(sorted({_experiment(sa["name"], s.split("[")[0]) for s in spanned})),
             "explained_fraction": None})
 
+    # -- a ripple modulates the force the amplifier holds at rest: with a static force the loop
+    #    holds (invisible with integral action) that part is a position-periodic static force of
+    #    the ripple's pitch and phase (or opposite phase), which the cogging candidate takes up
+    effects_out = _merge_ripple_holding_force(effects_out)
+
     # -- remainder
     unexplained = []
     final_map = gap_map(data, res, noise, alpha)
@@ -528,6 +533,38 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     out.data_c = data
     out.rejected = rejected
     out.long_pitch = long_pitch
+    return out
+
+
+def _merge_ripple_holding_force(effects: list) -> list:
+    """A cogging force with the pitch and the phase (or opposite phase) of an accepted
+    force-constant ripple on the same axis is the ripple acting on a static holding force
+    F_hold = ±A_cogging/A_ripple: reported as that, on the ripple, not as a second effect
+    (``holding_force`` in its parameters: the force the amplifier produces at rest, N, equal to
+    the static force it holds — e.g. an offset force that integral action hides; the fitted
+    model keeps both terms, which together are exactly that).  Same pitch within 3 × the larger CI (at least 1e-4 relative), phase
+    difference within 3 × the CIs (at least 0.05 rad) of 0 or π."""
+    out = list(effects)
+    for r in [e for e in effects if e["name"] == "force_constant_ripple"]:
+        for c in [e for e in out if e["name"] == "cogging" and e["axis"] == r["axis"]]:
+            pr, pc = r["parameters"]["pitch"], c["parameters"]["pitch"]
+            tol_p = max(3.0 * max(r["ci"].get("pitch") or 0.0, c["ci"].get("pitch") or 0.0), 1e-4 * pr)
+            d_phi = (c["parameters"]["phase"] - r["parameters"]["phase"]) % (2 * np.pi)
+            sign = 1.0 if min(d_phi, 2 * np.pi - d_phi) < 0.5 * np.pi else -1.0
+            off = min(d_phi, 2 * np.pi - d_phi) if sign > 0 else abs(d_phi - np.pi)
+            tol_f = max(3.0 * float(np.hypot(r["ci"].get("phase") or 0.0, c["ci"].get("phase") or 0.0)), 0.05)
+            if abs(pr - pc) <= tol_p and off <= tol_f and r["parameters"]["amplitude"] > 0:
+                # the cogging term b·sin(θ + φ) = −A_r·F_hold·sin(θ + φ_r) (ripple w = −A sin·F_amp)
+                f_hold = -sign * c["parameters"]["amplitude"] / r["parameters"]["amplitude"]
+                r["parameters"]["holding_force"] = float(f_hold)
+                r["units"]["holding_force"] = "N"
+                r["ci"]["holding_force"] = None
+                r.setdefault("ci_joint", {})["holding_force"] = None
+                r["label"] = "force-constant ripple (also on a static holding force)"
+                r["merged"] = {"cogging": c["parameters"], "explained_fraction": c["explained_fraction"]}
+                if r["explained_fraction"] is not None and c["explained_fraction"] is not None:
+                    r["explained_fraction"] = float(min(1.0, r["explained_fraction"] + c["explained_fraction"]))
+                out.remove(c)
     return out
 
 
