@@ -117,8 +117,8 @@ def main(argv=None) -> int:
     ts = np.array([r["seconds"] for r in target]) if target else np.full(1, np.nan)
     summary = {"target_40x2000": {"median_s": float(np.median(ts)), "p95_s": float(np.percentile(ts, 95)),
                                   "max_s": float(np.max(ts)), "n": len(target)},
-               "same_verdict_all_rates": len({(r["verdict"], tuple(r["found"])) for r in rows
-                                              if r["label"] == "rate"}) == 1}
+               "same_verdict_all_rates": (len({(r["verdict"], tuple(r["found"])) for r in rows if r["label"] == "rate"}) == 1
+                                          if any(r["label"] == "rate" for r in rows) else None)}
     print(json.dumps(summary, indent=1))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "summary": summary, "quick": args.quick}, indent=1))
