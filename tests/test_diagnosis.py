@@ -103,7 +103,7 @@ def test_out_of_library_drag_is_unexplained_not_misnamed():
     assert d.verdict == "unexplained"
     assert d.effects == []
     u = d.unexplained[0]
-    assert u["axis"] == 0 and u["ratio_to_noise"] > 2 and u["where"]["phases"]
+    assert u["axis"] == 0 and u["F_statistic"] > 2 and u["where"]["phases"]
 
 
 def _single_shot(effects, seed, lead_in):
@@ -172,7 +172,17 @@ def test_report_files_and_the_model_with_effects(ripple_case, tmp_path):
                 "recalibration", "model_file"):
         assert key in js
     e = js["effects"][0]
-    assert set(("name", "axis", "parameters", "ci", "explained_fraction")) <= set(e)
+    assert set(("name", "axis", "parameters", "ci", "ci_joint", "correlation", "explained_fraction")) <= set(e)
+    # one explained_fraction per effect (the other shares are details); the F statistic is named so
+    assert "explained_fraction" not in e["details"]
+    corr = np.array(e["correlation"]["matrix"])
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-3)
+    np.testing.assert_allclose(corr, corr.T, atol=1e-3)
+    # a joint interval over the effect's k parameters is wider than each alone
+    assert all(e["ci_joint"][k] > e["ci"][k] for k in e["ci"] if e["ci"][k])
+    assert "F_statistic" in js["tests"]["nominal"][0] and all(s["sse_unit"] for s in js["selection"])
+    md = (tmp_path / "report.md").read_text()
+    assert "F statistic" in md and "ratio to noise" not in md and "explained fraction" in md
     for fig in ("gap_map.png", "residual_spectrum.png", "ladder.png"):
         assert (tmp_path / fig).stat().st_size > 1000
     assert "Verdict" in (tmp_path / "report.md").read_text()
@@ -253,3 +263,35 @@ def test_wire_bonder_section_iv_c_automatic():
     assert len(ripple) == 1 and ripple[0]["axis"] == 0
     assert abs(ripple[0]["parameters"]["pitch"] - cfg.magnet_pitch) / cfg.magnet_pitch < 0.02
     assert d.ladder.rungs[-1].shrink_per_axis[0] >= 0.9      # the withheld gap of axis 0
+
+
+def test_demo_data_set_is_reproducible_and_runs_from_the_cli(tmp_path, capsys):
+    """The shipped demo (package data) regenerates bit-identically from its seeded script, and
+    ``gpff diagnose --demo`` names the demo's hidden effects."""
+    import argparse
+
+    from gpff_opt.diagnosis import cli
+    from gpff_opt.diagnosis.demo import demo_files
+    from gpff_opt.diagnosis.demo.generate import build
+    from gpff_opt.io import load_trials
+
+    model_file, trials_file = demo_files()
+    assert trials_file.stat().st_size < 300_000
+    truth = build(tmp_path / "regen")
+    shipped, regen = load_trials(trials_file), load_trials(tmp_path / "regen" / "trials.npz")
+    assert len(shipped) == len(regen)
+    for a, b in zip(shipped, regen):
+        np.testing.assert_array_equal(a.e, b.e)
+        np.testing.assert_array_equal(a.r, b.r)
+    assert json.loads(model_file.read_text()) == json.loads((tmp_path / "regen" / "model.json").read_text())
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    cli.add_parser(sub)
+    args = parser.parse_args(["diagnose", "--demo", "--out", str(tmp_path / "out"), "--quiet", "--no-figures"])
+    assert cli.run(args) == 0
+    js = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert sorted(e["name"] for e in js["effects"]) == sorted(e["name"] for e in truth["effects"])
+    # neither --demo nor --model/--trials: a named error
+    args = parser.parse_args(["diagnose", "--out", str(tmp_path / "out3"), "--quiet"])
+    assert cli.run(args) == 2
+    assert "--model and --trials" in capsys.readouterr().err

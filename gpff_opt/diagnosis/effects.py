@@ -1,22 +1,33 @@
 """The library of candidate unmodelled effects (and the recalibration of mass and damping).
 
-Every candidate is a physical model of a force acting at the plant input of one axis, with
+Every candidate is a physical model of a force acting on the machine of one axis, with
 few nonlinear parameters η (scanned on a grid, then refined: pitch, velocity scales, delay,
 frequency) and linear coefficients β.  It provides
 
-* ``screen(sig, η)`` — regressor columns w_j(η) of the equivalent input force
-  w = F/k (units of the plant input), built from the *model's* motion (its simulated
-  position, velocity, acceleration and input for the trial's reference and feedforward —
-  never from the measured closed-loop signals, which would bias least squares);
+* ``screen(sig, η)`` — regressor columns w_j(η) of that force (N), built from the *model's*
+  motion (its simulated position, velocity, acceleration and amplifier force for the trial's
+  reference and feedforward — never from the measured closed-loop signals, which would bias
+  least squares);
 * a parameter vector p = [β, log η] for the nonlinear fit, with ``force(sig, p)`` and its
   Jacobian;
 * ``apply(spec, p)``: the plant effect (:mod:`gpff_opt.plant.effects`,
-  :mod:`gpff_opt.diagnosis.plant_effects`) that reproduces it in the simulator;
+  :mod:`gpff_opt.plant.machine_effects`) that reproduces it in the simulator;
 * ``physical(p, cov)``: physical parameters with 95 % confidence half-widths (delta method).
 
-To first order the residual of an axis is ε ≈ S·G0·w (paper eq. (10) with the force added to
-the input).  Conventions follow :mod:`gpff_opt.plant.effects`: forces evaluated one sample
-late (x(k−1), v(k−1)), force-constant changes multiplying the current input u(k).
+Forces act as they are (issue #10): static forces (cogging A·sin(2πx/p + φ), a cable force
+F_0 + k (x − x_m) + ½ k' (x − x_m)², friction) are absolute, not "relative to the start".  To
+first order the residual of an axis is ε ≈ S·G_F·w (paper eq. (10) with a force on the
+machine; S·G_F = S·G0/k without a computational delay), with the filter in its steady state for
+w(0) — every trial starts at rest at the loop's static equilibrium, so a loop without integral
+action shows the static error S·G_F(1)·w(0) and its settling transient, and a loop with integral
+action shows nothing of a constant force.  Force-constant changes (ripple, gain, an extra delay)
+act on the force the amplifier produces, after the model's computational delay
+(:attr:`~gpff_opt.diagnosis.residual.AxisSignals.fa`).  Position and velocity forces are
+evaluated one sample late (x(k−1), v(k−1)), as in :mod:`gpff_opt.plant.effects`.
+
+Friction is sharp down to the data's velocity resolution (σ/max(Ts, 0.1 ms)); Stribeck friction is screened
+as a nested increment over an accepted Coulomb friction (a test of nested models), with its
+velocity from 1 mm/s.  Pitches are scanned up to 1.5 × the span of the start positions.
 
 Like PySINDy's feature libraries, a library is a list of candidates; :func:`default_library`
 builds the one used by default from the data's ranges of position and speed.
@@ -32,10 +43,9 @@ import numpy as np
 from scipy import signal
 
 from ..plant import effects as pe
-from ..plant.effects import EffectTerms
-from .plant_effects import (CableSlab, CoggingFromRest, FlexibleMode, InputDelay, SignedCoulomb,
+from ..plant.effects import EffectTerms, FunctionEffect
+from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, SignedCoulomb,
                             StribeckFriction, flexible_mode_filter)
-from .fastsim import SymEffect
 from .residual import AxisSignals
 
 __all__ = ["AxisSpec", "Candidate", "Recalibration", "library_context", "ForceConstantRippleCandidate", "CoggingCandidate",
@@ -69,10 +79,44 @@ class LibraryContext:
     stroke: np.ndarray | None = None   # (n_axes,) longest move within one trial (m)
     pitch_min: float = 5e-3
     pitch_max: float | None = None
+    #: (n_axes,) steady-state gain of S·G_F (m/N): the static error per newton of a constant force
+    #: (0 with integral action)
+    static_gain: np.ndarray | None = None
+    #: (n_axes,) smallest velocity the data resolve (m/s): sets the sharpest friction
+    v_resolution: np.ndarray | None = None
+    #: (n_axes,) span of the start positions (m)
+    start_span: np.ndarray | None = None
 
     @property
     def span(self) -> np.ndarray:
         return np.maximum(self.x_hi - self.x_lo, 1e-6)
+
+    #: (n_axes,) peak |S·G_F| over frequency (m/N), the scale static_gain is compared with
+    peak_gain: np.ndarray | None = None
+    #: (n_axes,) samples an input-delay *effect* lags behind the plant's own delay convention:
+    #: 0 for the legacy δ plant (y(k) responds to u(k)), 1 for ZOH and transfer-function plants
+    #: (y(k + 1) first sees u(k), and an effect's force acts one sample after it is formed)
+    delay_offset: np.ndarray | None = None
+
+    #: (n_axes,) whether the controller has a pole at z = 1 (its denominator vanishes at DC)
+    controller_integrates: np.ndarray | None = None
+
+    def integral_action(self, axis: int) -> bool:
+        """Whether the loop of ``axis`` holds a constant force without a static error: the
+        controller integrates, or |S·G_F(1)| is below 10⁻⁶ of its peak."""
+        if self.controller_integrates is not None and bool(self.controller_integrates[axis]):
+            return True
+        if self.static_gain is None or self.peak_gain is None:
+            return True
+        return bool(abs(float(self.static_gain[axis])) < 1e-6 * float(self.peak_gain[axis]))
+
+    def friction_v_min(self, axis: int) -> float:
+        """Sharpest smoothing velocity of a friction candidate (m/s): the data's velocity
+        resolution, at most 3e-3 × the peak speed."""
+        vm = float(self.v_max[axis])
+        if self.v_resolution is None:
+            return 3e-3 * vm
+        return float(min(max(float(self.v_resolution[axis]), 1e-7), 3e-3 * vm))
 
 
 def _ci(value: float, grad: np.ndarray, cov: np.ndarray | None) -> float | None:
@@ -230,9 +274,21 @@ class Recalibration(Candidate):
     family = "recalibration"
     n_lin = 2
 
+    def __init__(self, axis: int, damping: float | None = None) -> None:
+        super().__init__(axis)
+        #: nominal damping (N·s/m): the fit keeps the recalibrated damping ≥ 0 (the simulator
+        #: clips a negative damping, so a step past zero would not be seen by the simulation)
+        self.damping = None if damping is None else float(damping)
+
+    def clip(self, p):
+        q = np.array(p, float)
+        if self.damping is not None and math.isfinite(self.damping):
+            q[1] = max(q[1], -self.damping)
+        return q
+
     def columns(self, sig, eta):
         s = sig[self.axis]
-        return np.stack([s.a / s.k, s.v / s.k], axis=2)
+        return np.stack([s.a, s.v], axis=2)
 
     def apply(self, spec, p):
         spec.mass += float(p[0])
@@ -253,9 +309,21 @@ class Recalibration(Candidate):
 
 
 # ------------------------------------------------------------------------------ periodic in position
+def _pitch_max(ctx: LibraryContext, axis: int) -> float:
+    """Longest pitch scanned (m): ``ctx.pitch_max``, else 1.5 × the span of the start positions
+    (a pitch up to there is resolved by the phase of the effect across the positions), at
+    least half the span of all positions reached."""
+    if ctx.pitch_max:
+        return float(ctx.pitch_max)
+    span = float(ctx.span[axis])
+    if ctx.start_span is None:
+        return 0.5 * span
+    return max(0.5 * span, 1.5 * float(ctx.start_span[axis]))
+
+
 def _pitch_grid(ctx: LibraryContext, axis: int) -> list[float]:
     span = float(ctx.span[axis])
-    p_max = ctx.pitch_max or 0.5 * span
+    p_max = _pitch_max(ctx, axis)
     p_min = max(ctx.pitch_min, 10.0 * float(ctx.v_max[axis]) * ctx.Ts)
     if p_min >= p_max:
         return [p_max]
@@ -273,7 +341,8 @@ class _Periodic(Candidate):
         super().__init__(axis)
         self.span = float(ctx.span[axis])
         self.stroke = float(ctx.stroke[axis]) if ctx.stroke is not None else 0.1 * self.span
-        p_max = ctx.pitch_max or 0.5 * self.span          # at least two periods over the positions
+        p_max = _pitch_max(ctx, axis)
+        self.p_max = p_max
         p_min = max(ctx.pitch_min, 10.0 * float(ctx.v_max[axis]) * ctx.Ts)
         self.k_lo, self.k_hi = 1.0 / p_max, 1.0 / min(p_min, p_max)
         self._grid = _pitch_grid(ctx, axis)
@@ -322,7 +391,7 @@ class ForceConstantRippleCandidate(_Periodic):
     def columns(self, sig, eta):
         s = sig[self.axis]
         th = 2.0 * np.pi * s.xl / eta["pitch"]
-        return np.stack([-np.sin(th) * s.u, -np.cos(th) * s.u], axis=2)
+        return np.stack([-np.sin(th) * s.fa, -np.cos(th) * s.fa], axis=2)
 
     def apply(self, spec, p):
         A, phi = math.hypot(p[0], p[1]), math.atan2(p[1], p[0])
@@ -338,7 +407,7 @@ class ForceConstantRippleCandidate(_Periodic):
             x = ctx.x[i]
             return EffectTerms(gain=th[0] * ctx.ops.sin(w * x) + th[1] * ctx.ops.cos(w * x))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def valid(self, p):
         return bool(np.all(np.isfinite(p)) and math.hypot(p[0], p[1]) < 0.95)
@@ -363,11 +432,10 @@ class CoggingCandidate(_Periodic):
     def columns(self, sig, eta):
         s = sig[self.axis]
         th = 2.0 * np.pi * s.xl / eta["pitch"]
-        th0 = 2.0 * np.pi * s.x0[None, :] / eta["pitch"]
-        return np.stack([(np.sin(th) - np.sin(th0)) / s.k, (np.cos(th) - np.cos(th0)) / s.k], axis=2)
+        return np.stack([np.sin(th), np.cos(th)], axis=2)
 
     def apply(self, spec, p):
-        spec.effects.append(CoggingFromRest(float(p[0]), float(p[1]), math.exp(p[2])))
+        spec.effects.append(CoggingForce(float(p[0]), float(p[1]), math.exp(p[2])))
 
     def apply_sym(self, spec, th):
         import casadi as ca
@@ -376,10 +444,10 @@ class CoggingCandidate(_Periodic):
         w = 2.0 * np.pi / ca.exp(th[2])
 
         def terms(ctx):
-            x, x0, o = ctx.x[i], ctx.x0[i], ctx.ops
-            return EffectTerms(force=th[0] * (o.sin(w * x) - o.sin(w * x0)) + th[1] * (o.cos(w * x) - o.cos(w * x0)))
+            x, o = ctx.x[i], ctx.ops
+            return EffectTerms(force=th[0] * o.sin(w * x) + th[1] * o.cos(w * x))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def physical(self, p, cov):
         A, phi, pitch, cA, cP, cp = self._amp_phase(p, cov)
@@ -389,7 +457,11 @@ class CoggingCandidate(_Periodic):
 
 # ------------------------------------------------------------------------------ friction
 class CoulombCandidate(Candidate):
-    """Coulomb friction F_c·tanh(v/v_eps): w = F_c·tanh(v(k−1)/v_eps)/k."""
+    """Coulomb friction F_c·tanh(v/v_eps) acting on the machine: w = F_c·tanh(v(k−1)/v_eps).
+
+    The smoothing velocity is scanned from the data's velocity resolution
+    (:meth:`LibraryContext.friction_v_min`: real friction is sharp down to what the encoder
+    resolves) to a tenth of the peak speed, a factor of about 2 apart."""
 
     name = "coulomb_friction"
     label = "Coulomb friction"
@@ -400,12 +472,13 @@ class CoulombCandidate(Candidate):
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
         vm = float(ctx.v_max[axis])
-        self.v_lo = 3e-3 * vm
+        self.v_lo = ctx.friction_v_min(axis)
         self.v_hi = 0.3 * vm
-        self._grid = list(np.geomspace(self.v_lo, 0.1 * vm, 6))
+        n = max(6, int(math.ceil(math.log2(0.1 * vm / self.v_lo))) + 1)
+        self._grid = list(np.geomspace(self.v_lo, 0.1 * vm, n))
 
     def bounds(self):
-        return {"v_eps": (self.v_lo, self.v_hi)}
+        return {"v_eps": (0.5 * self.v_lo, self.v_hi)}
 
     def plausible(self, p):
         return (bool(p[0] > 0), "" if p[0] > 0 else "negative friction level (it would push along the motion)")
@@ -417,20 +490,20 @@ class CoulombCandidate(Candidate):
         return 2.0
 
     def refine_bounds(self, eta):
-        return {"v_eps": (max(self.v_lo, eta["v_eps"] / 2.0), eta["v_eps"] * 2.0)}
+        return {"v_eps": (max(0.5 * self.v_lo, eta["v_eps"] / 2.0), eta["v_eps"] * 2.0)}
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        return (np.tanh(s.vl / eta["v_eps"]) / s.k)[:, :, None]
+        return np.tanh(s.vl / eta["v_eps"])[:, :, None]
 
     def apply(self, spec, p):
-        spec.effects.append(SignedCoulomb(float(p[0]), max(math.exp(p[1]), self.v_lo)))
+        spec.effects.append(SignedCoulomb(float(p[0]), max(math.exp(p[1]), 0.5 * self.v_lo)))
 
     def apply_sym(self, spec, th):
         import casadi as ca
 
-        i, ve = self.axis, ca.fmax(ca.exp(th[1]), self.v_lo)
-        spec.effects.append(SymEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve))))
+        i, ve = self.axis, ca.fmax(ca.exp(th[1]), 0.5 * self.v_lo)
+        spec.effects.append(FunctionEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve))))
 
     def physical(self, p, cov):
         ve = math.exp(p[1])
@@ -441,7 +514,14 @@ class CoulombCandidate(Candidate):
 
 class StribeckCandidate(Candidate):
     """Stribeck friction (F_c + (F_s − F_c)·exp(−(v/v_s)²))·tanh(v/v_eps); refines an
-    accepted Coulomb friction (requires it, replaces it)."""
+    accepted Coulomb friction (requires it, replaces it).
+
+    Coulomb against Stribeck is a test of nested models: the candidate is screened by its
+    *increment* over the fitted Coulomb friction, the column exp(−(v/v_s)²)·tanh(v/v_eps)
+    with the Coulomb level and v_eps in the current model's Jacobian, so its Wald test, share
+    and withheld score are those of the extra Stribeck term alone (Bonferroni over the v_s
+    grid, which starts at 1 mm/s).  Accepted only with a static friction above the Coulomb
+    level (F_s > F_c)."""
 
     name = "stribeck_friction"
     label = "Stribeck friction"
@@ -450,53 +530,76 @@ class StribeckCandidate(Candidate):
     nl_keys = ("v_eps", "v_stribeck")
     requires = ("coulomb_friction",)
     replaces = ("coulomb_friction",)
+    #: screened as the increment over the accepted Coulomb friction (kept in the design)
+    nested = True
+    n_screen_nl = 1
 
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
         vm = float(ctx.v_max[axis])
-        self.v_lo = 3e-3 * vm
-        self._vs = list(np.geomspace(0.03 * vm, 0.6 * vm, 8))
+        self.v_lo = ctx.friction_v_min(axis)
+        vs_lo = min(1e-3, 0.03 * vm)
+        n = max(8, int(math.ceil(math.log(0.6 * vm / vs_lo) / math.log(1.6))) + 1)
+        self._vs = list(np.geomspace(vs_lo, 0.6 * vm, n))
+        self.vs_lo = vs_lo
         self.v_eps0 = 0.01 * vm
+        self.level0 = 0.0
         self.vm = vm
 
+    @property
+    def n_screen(self) -> int:
+        return 1
+
     def bounds(self):
-        return {"v_eps": (self.v_lo, 0.3 * self.vm), "v_stribeck": (0.01 * self.vm, self.vm)}
+        return {"v_eps": (0.5 * self.v_lo, 0.3 * self.vm), "v_stribeck": (0.3 * self.vs_lo, self.vm)}
 
     def plausible(self, p):
-        ok = p[0] > 0 and p[0] + p[1] > 0
-        return (bool(ok), "" if ok else "negative Coulomb or static friction level")
+        if not (p[0] > 0 and p[1] > 0):
+            return False, ("negative Coulomb friction level" if p[0] <= 0 else
+                           "static friction below the Coulomb level (not a Stribeck peak)")
+        return True, ""
 
     def set_from(self, coulomb_params: np.ndarray) -> None:
+        self.level0 = float(coulomb_params[0])
         self.v_eps0 = math.exp(coulomb_params[1])
 
     def grid(self):
-        return [{"v_eps": max(self.v_lo, self.v_eps0 * f), "v_stribeck": v} for f in (0.5, 1.0, 2.0) for v in self._vs]
+        return [{"v_eps": self.v_eps0, "v_stribeck": v} for v in self._vs]
 
     def multiplicity(self):
-        return 4.0
+        return max(2.0, 0.5 * len(self._vs))
 
     def refine_bounds(self, eta):
-        return {"v_stribeck": (eta["v_stribeck"] / 1.6, eta["v_stribeck"] * 1.6),
-                "v_eps": (max(self.v_lo, eta["v_eps"] / 1.6), eta["v_eps"] * 1.6)}
+        return {"v_stribeck": (eta["v_stribeck"] / 1.6, eta["v_stribeck"] * 1.6)}
+
+    def screen(self, sig, eta):
+        s = sig[self.axis]
+        return (np.exp(-(s.vl / eta["v_stribeck"]) ** 2) * np.tanh(s.vl / eta["v_eps"]))[:, :, None]
+
+    def init_params(self, beta, eta):
+        b = np.asarray(beta, float).ravel()
+        return np.array([self.level0, float(b[0]) if b.size else 0.0, math.log(eta["v_eps"]),
+                         math.log(eta["v_stribeck"])])
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        t = np.tanh(s.vl / eta["v_eps"]) / s.k
+        t = np.tanh(s.vl / eta["v_eps"])
         return np.stack([t, np.exp(-(s.vl / eta["v_stribeck"]) ** 2) * t], axis=2)
 
     def apply(self, spec, p):
-        spec.effects.append(StribeckFriction(float(p[0]), float(p[1]), math.exp(p[3]), max(math.exp(p[2]), self.v_lo)))
+        spec.effects.append(StribeckFriction(float(p[0]), float(p[1]), math.exp(p[3]),
+                                             max(math.exp(p[2]), 0.5 * self.v_lo)))
 
     def apply_sym(self, spec, th):
         import casadi as ca
 
-        i, ve, vs = self.axis, ca.fmax(ca.exp(th[2]), self.v_lo), ca.exp(th[3])
+        i, ve, vs = self.axis, ca.fmax(ca.exp(th[2]), 0.5 * self.v_lo), ca.exp(th[3])
 
         def terms(ctx):
             v, o = ctx.v[i], ctx.ops
             return EffectTerms(force=(th[0] + th[1] * o.exp(-(v / vs) ** 2)) * o.tanh(v / ve))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def physical(self, p, cov):
         ve, vs = math.exp(p[2]), math.exp(p[3])
@@ -519,9 +622,11 @@ class AmplifierGainCandidate(Candidate):
     label = "amplifier gain"
     family = "gain"
     n_lin = 1
+    #: reported aliased with the recalibration when ≥ 99 % of its column lies in the model's span
+    aliases_model = True
 
     def columns(self, sig, eta):
-        return (-sig[self.axis].u)[:, :, None]
+        return (-sig[self.axis].fa)[:, :, None]
 
     def apply(self, spec, p):
         spec.gain *= 1.0 + float(p[0])
@@ -538,13 +643,15 @@ class AmplifierGainCandidate(Candidate):
 
 
 def _delayed(u: np.ndarray, tau: float) -> np.ndarray:
-    """u(k − τ), linear interpolation between whole-sample delays, zero before k = 0."""
+    """u(k − τ), linear interpolation between whole-sample delays; before k = 0 u holds u(0)
+    (the machine rests at its equilibrium)."""
     n = int(math.floor(tau))
     al = tau - n
     N = u.shape[0]
 
     def sh(m):
-        out = np.zeros_like(u)
+        out = np.empty_like(u)
+        out[:min(m, N)] = u[:1]
         if m < N:
             out[m:] = u[:N - m]
         return out
@@ -568,12 +675,15 @@ class TimeDelayCandidate(Candidate):
         super().__init__(axis)
         self.Ts = ctx.Ts
         self._grid = [0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0]
+        #: the effect is simulated with τ + offset samples so that τ is the extra delay of the
+        #: amplifier force (see :attr:`LibraryContext.delay_offset`)
+        self.lag_offset = 0.0 if ctx.delay_offset is None else float(ctx.delay_offset[axis])
 
     def grid(self):
         return [{"delay": d} for d in self._grid]
 
     def bounds(self):
-        return {"delay": (0.02, self.n_max - 1.0)}
+        return {"delay": (0.02, self.n_max - 1.0 - self.lag_offset)}
 
     def multiplicity(self):
         return 3.0
@@ -582,8 +692,8 @@ class TimeDelayCandidate(Candidate):
         return {"delay": (eta["delay"] / 1.5, eta["delay"] * 1.5)}
 
     def offset(self, sig, eta):
-        u = sig[self.axis].u
-        return u - _delayed(u, eta["delay"])
+        fa = sig[self.axis].fa
+        return fa - _delayed(fa, eta["delay"])
 
     def init_params(self, beta, eta):
         c = float(np.asarray(beta).ravel()[0]) if np.size(beta) else 1.0
@@ -591,7 +701,7 @@ class TimeDelayCandidate(Candidate):
         return np.array([math.log(min(max(tau, 0.05), 50.0))])
 
     def apply(self, spec, p):
-        spec.effects.append(InputDelay(math.exp(p[0]), spec.gain))
+        spec.effects.append(InputDelay(math.exp(p[0]) + self.lag_offset, spec.gain))
 
     #: buffer length of the compiled delay (samples)
     n_max = 10
@@ -600,7 +710,7 @@ class TimeDelayCandidate(Candidate):
         import casadi as ca
 
         i, k0, nm = self.axis, spec.gain, self.n_max
-        tau = ca.fmin(ca.exp(th[0]), nm - 1.0)
+        tau = ca.fmin(ca.exp(th[0]) + self.lag_offset, nm - 1.0)
         w = [ca.fmax(0.0, 1.0 - ca.fabs(tau - j)) for j in range(nm + 1)]
 
         def terms(ctx):
@@ -610,7 +720,10 @@ class TimeDelayCandidate(Candidate):
         def nxt(prev, new):
             return [new.u[i]] + list(prev.state)[:-1]
 
-        spec.effects.append(SymEffect(terms, nm, nxt))
+        # at rest the buffer should hold the equilibrium input u0; the rest solver's Newton step
+        # does not yet see a state that depends on u0 (it diverges with a static force), so the
+        # buffer starts empty (exact whenever the machine rests with u0 = 0)
+        spec.effects.append(FunctionEffect(terms, nm, nxt))
 
     def valid(self, p):
         return bool(np.isfinite(p[0]) and math.exp(p[0]) < 200)
@@ -625,8 +738,10 @@ class TimeDelayCandidate(Candidate):
 
 # ------------------------------------------------------------------------------ mechanics
 class CableSlabCandidate(Candidate):
-    """Cable-slab force with position-dependent stiffness k(x) = k_mid + k_slope (x − x_mid),
-    relative to the start: w = (k_mid (x − ρ) + ½ k_slope ((x − x_mid)² − (ρ − x_mid)²))/k."""
+    """Cable-slab force with position-dependent stiffness k(x) = k_mid + k_slope (x − x_mid), as
+    it acts on the machine: F = k_mid (x − x_mid) + ½ k_slope (x − x_mid)² (+ F_0, a constant
+    pre-load, for a loop without integral action: there a constant force shows as a static
+    error; with integral action it is held and leaves no trace, so it is no column)."""
 
     name = "cable_slab"
     label = "cable-slab stiffness"
@@ -636,30 +751,39 @@ class CableSlabCandidate(Candidate):
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
         self.x_mid = float(0.5 * (ctx.x_lo[axis] + ctx.x_hi[axis]))
+        self.preload = not ctx.integral_action(axis)
+        self.n_lin = 3 if self.preload else 2
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        xm = self.x_mid
-        x0 = s.x0[None, :]
-        return np.stack([(s.xl - x0) / s.k, 0.5 * ((s.xl - xm) ** 2 - (x0 - xm) ** 2) / s.k], axis=2)
+        d = s.xl - self.x_mid
+        cols = [d, 0.5 * d * d] + ([np.ones_like(d)] if self.preload else [])
+        return np.stack(cols, axis=2)
 
     def apply(self, spec, p):
-        spec.effects.append(CableSlab(float(p[0]), float(p[1]), self.x_mid))
+        spec.effects.append(CableForce(float(p[0]), float(p[1]), self.x_mid, float(p[2]) if self.preload else 0.0))
 
     def apply_sym(self, spec, th):
-        i, xm = self.axis, self.x_mid
+        i, xm, pre = self.axis, self.x_mid, self.preload
 
         def terms(ctx):
-            x, x0 = ctx.x[i], ctx.x0[i]
-            return EffectTerms(force=th[0] * (x - x0) + 0.5 * th[1] * ((x - xm) ** 2 - (x0 - xm) ** 2))
+            dx = ctx.x[i] - xm
+            return EffectTerms(force=th[0] * dx + 0.5 * th[1] * dx * dx + (th[2] if pre else 0.0))
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def physical(self, p, cov):
-        return ({"k_mid": float(p[0]), "k_slope": float(p[1]), "x_mid": self.x_mid},
-                {"k_mid": _ci(p[0], np.array([1.0, 0.0]), cov), "k_slope": _ci(p[1], np.array([0.0, 1.0]), cov),
-                 "x_mid": None},
-                {"k_mid": "N/m", "k_slope": "N/m²", "x_mid": "m"})
+        g = np.zeros((3, p.size))
+        for j in range(min(3, p.size)):
+            g[j, j] = 1.0
+        out = ({"k_mid": float(p[0]), "k_slope": float(p[1]), "x_mid": self.x_mid},
+               {"k_mid": _ci(p[0], g[0], cov), "k_slope": _ci(p[1], g[1], cov), "x_mid": None},
+               {"k_mid": "N/m", "k_slope": "N/m²", "x_mid": "m"})
+        if self.preload:
+            out[0]["preload"] = float(p[2])
+            out[1]["preload"] = _ci(p[2], g[2], cov)
+            out[2]["preload"] = "N"
+        return out
 
 
 class PositionDependentMassCandidate(Candidate):
@@ -685,7 +809,7 @@ class PositionDependentMassCandidate(Candidate):
     def columns(self, sig, eta):
         s = sig[self.axis]
         xi = (sig[self.of_axis].xl - self.x_mid) / self.half
-        return np.stack([s.m * xi * s.a / s.k, s.m * xi * xi * s.a / s.k], axis=2)
+        return np.stack([s.m * xi * s.a, s.m * xi * xi * s.a], axis=2)
 
     def apply(self, spec, p):
         h = self.half
@@ -700,7 +824,7 @@ class PositionDependentMassCandidate(Candidate):
             xi = (ctx.x[j] - xm) / h
             return EffectTerms(mass=th[0] * xi + th[1] * xi * xi)
 
-        spec.effects.append(SymEffect(terms))
+        spec.effects.append(FunctionEffect(terms))
 
     def plausible(self, p):
         xi = np.linspace(-1.0, 1.0, 41)
@@ -753,8 +877,8 @@ class FlexibleModeCandidate(Candidate):
     def columns(self, sig, eta):
         s = sig[self.axis]
         b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts)
-        F = signal.lfilter(b, a, s.y, axis=0)
-        return ((F - s.a) / s.k)[:, :, None]
+        F = signal.lfilter(b, a, s.y - s.y[:1], axis=0)      # the second body at rest at k = 0
+        return (F - s.a)[:, :, None]
 
     def apply(self, spec, p):
         m2 = float(p[0])
@@ -778,7 +902,10 @@ class FlexibleModeCandidate(Candidate):
             qd_new = qd + new.Ts * acc
             return [dq + new.Ts * qd_new, qd_new, acc]
 
-        spec.effects.append(SymEffect(terms, 3, nxt))
+        def rest(axis, x0, y0, u0):         # the second body rests with the machine
+            return [y0[i], 0.0, 0.0]
+
+        spec.effects.append(FunctionEffect(terms, 3, nxt, rest))
 
     def valid(self, p):
         return bool(np.all(np.isfinite(p)) and p[0] > 0 and 2 * math.pi * math.exp(p[1]) * self.Ts < 1.2 and math.exp(p[2]) < 0.5)
@@ -811,14 +938,14 @@ class CrossAxisCouplingCandidate(Candidate):
         return f"{self.name}[{self.axis}<-{self.source_axis}]"
 
     def columns(self, sig, eta):
-        return (sig[self.source_axis].al / sig[self.axis].k)[:, :, None]
+        return sig[self.source_axis].al[:, :, None]
 
     def apply(self, spec, p):
         spec.effects.append(pe.CrossAxisCoupling(self.source_axis, float(p[0])))
 
     def apply_sym(self, spec, th):
         j = self.source_axis
-        spec.effects.append(SymEffect(lambda ctx: EffectTerms(force=th[0] * ctx.a[j])))
+        spec.effects.append(FunctionEffect(lambda ctx: EffectTerms(force=th[0] * ctx.a[j])))
 
     def physical(self, p, cov):
         return ({"coefficient": float(p[0]), "source_axis": self.source_axis},
@@ -886,8 +1013,14 @@ def default_library(data: Any, ctx: LibraryContext | None = None, axes: Sequence
     return [c for c in out if c.name not in set(exclude)]
 
 
-def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None = None) -> LibraryContext:
-    """Position and speed ranges of a :class:`~gpff_opt.diagnosis.data.TrialData`."""
+def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None = None,
+                    noise: Sequence[Any] | None = None) -> LibraryContext:
+    """Position and speed ranges of a :class:`~gpff_opt.diagnosis.data.TrialData`, the static
+    gain of every axis' loop (from ``data.model``) and, with the noise floor ``noise``
+    (:class:`~gpff_opt.diagnosis.residual.AxisNoise` per axis), the velocity resolution
+    σ/max(Ts, 0.1 ms)."""
+    from .residual import force_filter, sos_dc_gain
+
     n = data.n_axes
     lo = np.full(n, np.inf)
     hi = np.full(n, -np.inf)
@@ -904,4 +1037,34 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
     for b in data.batches:
         stroke = np.maximum(stroke, np.max(np.ptp(b.r, axis=0), axis=0))
     stroke = np.where(stroke > 0, stroke, 1e-3)
-    return LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max)
+    pos = np.asarray(data.positions, float)
+    start_span = np.ptp(pos, axis=0) if pos.size else np.zeros(n)
+    static_gain = peak_gain = None
+    model = getattr(data, "model", None)
+    if model is not None:
+        try:
+            loop = model.fast_loop()
+            sos = [force_filter(loop, i, model.axes[i].gain) for i in range(n)]
+            static_gain = np.array([sos_dc_gain(s) for s in sos])
+            peak_gain = np.array([float(np.max(np.abs(signal.sosfreqz(s, worN=512)[1]))) for s in sos])
+        except Exception:           # a model without a linear loop: assume integral action
+            static_gain = peak_gain = None
+    v_res = None
+    if noise is not None:
+        # the velocity a position noise σ resolves over one sample, the sample taken at least
+        # 0.1 ms long (so that the resolution does not get coarser as the rate grows)
+        v_res = np.array([float(nz.sigma) / max(data.Ts, 1e-4) for nz in noise])
+    integ = None
+    if model is not None:
+        integ = np.zeros(n, bool)
+        for i, C in enumerate(model.controllers):
+            _, _, den = C.factors()
+            integ[i] = any(np.asarray(f).size > 1 and abs(float(np.sum(f))) <= 1e-12 * float(np.sum(np.abs(f)))
+                           for f in den)
+    offset = None
+    if model is not None:
+        offset = np.array([0.0 if getattr(ax, "discretisation", "delta") == "delta" else 1.0 for ax in model.axes])
+    ctx = LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
+                         start_span, peak_gain, offset)
+    ctx.controller_integrates = integ
+    return ctx

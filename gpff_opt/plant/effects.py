@@ -1,6 +1,7 @@
 """Position-dependent and nonlinear plant effects for :class:`~gpff_opt.plant.simulator.TrialSimulator`.
 
-Per axis i the simulated plant is (paper Section II-B: actuation, mechanics, sensing)
+Per axis i the simulated plant is (paper Section II-B: actuation, mechanics, sensing; shown for
+the legacy δ plant — see :mod:`gpff_opt.plant.simulator` for the "zoh" and "tf" kinds and the delay)
 
     m_i·δ²y_i(k) + d_i·δy_i(k) = k_i·u_i(k) − F_i,
 
@@ -34,10 +35,10 @@ it works on numpy arrays and CasADi symbols alike.
   the CasADi map and calls ``next_state(prev, new)`` after each sample with ``new`` holding
   x(k), v(k), a(k), u(k).  A flexible mode, for example, is a state (q, q̇) of a second
   body driven by the axis, contributing ``force = k_s (x − q) + c_s (v − q̇)``.
-* An input delay removes the current input (``gain = −1``) and supplies the delayed
-  actuator force as ``force = −k0·u(k − τ)`` from a state buffer of past inputs (``ctx.u``
-  gives u(k − 1)); since ``gain`` terms add, other force-constant effects on that axis
-  would then have to be folded into the delayed force.
+* A computational delay belongs to the axis (``AxisPlant.delay``): the simulator then applies
+  the ``gain`` terms (ripple) to the delayed amplifier force.  (The older effect
+  :class:`~gpff_opt.plant.machine_effects.InputDelay` removes the current input, ``gain = −1``,
+  and re-injects a buffered one as a force; kept for existing models.)
 * Explicit evaluation at k−1 means stiff terms must satisfy (stiffness·Ts)/(m/Ts) ≪ 1; for
   friction ``tanh(v/v_eps)`` that is F_c·Ts/(m·v_eps) ≪ 1.
 
@@ -65,6 +66,7 @@ __all__ = [
     "StepContext",
     "EffectTerms",
     "Effect",
+    "FunctionEffect",
     "PositionEffect",
     "Profile",
     "Polynomial",
@@ -79,6 +81,18 @@ __all__ = [
     "PositionDependentMass",
     "CrossAxisCoupling",
 ]
+
+
+def real_number(value: Any, name: str) -> float:
+    """``value`` as a finite float; a named :class:`InputTypeError`/:class:`InputError` otherwise."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value[()]
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, np.floating, np.integer)):
+        raise InputTypeError(f"{name}: expected a real number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise InputError(f"{name}: expected a finite number, got {value!r}")
+    return v
 
 
 def _np_if_else(c: Any, a: Any, b: Any) -> Any:
@@ -100,7 +114,7 @@ class Backend:
 NUMPY_OPS = Backend(
     "numpy", pi=np.pi, sin=np.sin, cos=np.cos, tan=np.tan, tanh=np.tanh, exp=np.exp,
     log=np.log, sqrt=np.sqrt, fabs=np.abs, fmax=np.maximum, fmin=np.minimum,
-    sign=np.sign, if_else=_np_if_else, atan=np.arctan,
+    sign=np.sign, if_else=_np_if_else, atan=np.arctan, expm1=np.expm1,
 )
 
 
@@ -110,7 +124,7 @@ def _casadi_ops() -> Backend:
     return Backend(
         "casadi", pi=np.pi, sin=ca.sin, cos=ca.cos, tan=ca.tan, tanh=ca.tanh, exp=ca.exp,
         log=ca.log, sqrt=ca.sqrt, fabs=ca.fabs, fmax=ca.fmax, fmin=ca.fmin,
-        sign=ca.sign, if_else=ca.if_else, atan=ca.atan,
+        sign=ca.sign, if_else=ca.if_else, atan=ca.atan, expm1=ca.expm1,
     )
 
 
@@ -213,6 +227,12 @@ class Effect(abc.ABC):
         """State after sample k: ``prev`` holds k − 1 values and the old state, ``new`` x(k), v(k), a(k), u(k)."""
         return list(prev.state)
 
+    def rest_state(self, axis: int, x0: np.ndarray, y0: Sequence[float], u0: Sequence[float]) -> Sequence[Any]:
+        """State of the effect (acting on ``axis``) when the machine rests at x0 + y0 with
+        inputs u0 (per-axis sequences): the static equilibrium every trial starts from
+        (:class:`~gpff_opt.plant.simulator.RestSolver`); default :meth:`initial_state`."""
+        return list(np.asarray(self.initial_state(x0), dtype=float).ravel())
+
     def evaluate(self, x: Any, v: Any = 0.0, *, a: Any = 0.0, u: Any = 0.0, x0: Any = None,
                  axis: int = 0, state: Any = None, Ts: float = 1.0) -> EffectTerms:
         """Evaluate the effect with numpy, e.g. to plot a force profile over position.
@@ -265,6 +285,33 @@ class Effect(abc.ABC):
 
 
 # ---------------------------------------------------------------------- profiles of position
+class FunctionEffect(Effect):
+    """An effect given by functions (e.g. of symbolic parameters; no validation).
+
+    ``terms_fn(ctx) -> EffectTerms``; ``next_fn(prev, new) -> list`` for ``n_states`` > 0
+    (default: the state is kept); ``rest_fn(axis, x0, y0, u0) -> list`` the state at the static
+    equilibrium (default zeros; e.g. a delay buffer holds u0[axis], a second body rests at y0[axis]).
+    """
+
+    def __init__(self, terms_fn: Callable, n_states: int = 0, next_fn: Callable | None = None,
+                 rest_fn: Callable | None = None) -> None:
+        self._terms = terms_fn
+        self.n_states = int(n_states)
+        self._next = next_fn
+        self._rest = rest_fn
+
+    def rest_state(self, axis: int, x0: np.ndarray, y0: Sequence[float], u0: Sequence[float]) -> Sequence[Any]:
+        if self._rest is None:
+            return [0.0] * self.n_states
+        return list(self._rest(axis, x0, y0, u0))
+
+    def terms(self, ctx: StepContext) -> EffectTerms:
+        return self._terms(ctx)
+
+    def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
+        return self._next(prev, new) if self._next is not None else list(prev.state)
+
+
 class Profile(abc.ABC):
     """A scalar function p(x) of a position (m), written with backend ``ops``."""
 
@@ -282,9 +329,7 @@ class Polynomial(Profile):
 
     def __init__(self, coeffs: Any, center: float = 0.0) -> None:
         self.coeffs = as_vector(coeffs, "coeffs")
-        self.center = float(center)
-        if not np.isfinite(self.center):
-            raise InputError(f"center: expected a finite position, got {center!r}")
+        self.center = real_number(center, "center")
 
     def __call__(self, x: Any, ops: Any = NUMPY_OPS) -> Any:
         s = x - self.center
@@ -301,11 +346,9 @@ class Sinusoid(Profile):
     """p(x) = amplitude · sin(2π x / pitch + phase)."""
 
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0) -> None:
-        self.amplitude = float(amplitude)
+        self.amplitude = real_number(amplitude, "amplitude")
         self.pitch = check_positive(pitch, "pitch")
-        self.phase = float(phase)
-        if not (np.isfinite(self.amplitude) and np.isfinite(self.phase)):
-            raise InputError("amplitude, phase: expected finite numbers")
+        self.phase = real_number(phase, "phase")
 
     def __call__(self, x: Any, ops: Any = NUMPY_OPS) -> Any:
         return self.amplitude * ops.sin(2.0 * np.pi * x / self.pitch + self.phase)
@@ -429,7 +472,7 @@ class ForceConstantRipple(PositionEffect):
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0, *,
                  of_axis: int | None = None, schedule: str = "position") -> None:
         super().__init__(of_axis, schedule)
-        if not (np.isfinite(amplitude) and abs(amplitude) < 1.0):
+        if not abs(real_number(amplitude, "amplitude")) < 1.0:
             raise InputError(f"amplitude: expected a relative ripple with |A| < 1, got {amplitude!r}")
         self.profile = Sinusoid(amplitude, pitch, phase)
 
@@ -483,7 +526,7 @@ class DampingChange(PositionEffect):
     def __init__(self, delta: float, profile: Any = None, *, of_axis: int | None = None,
                  schedule: str = "position") -> None:
         super().__init__(of_axis, schedule)
-        self.delta = float(delta)
+        self.delta = real_number(delta, "delta")
         if not np.isfinite(self.delta):
             raise InputError(f"delta: expected a finite damping change, got {delta!r}")
         self.profile = None if profile is None else as_profile(profile, "profile")
@@ -524,7 +567,7 @@ class CrossAxisCoupling(Effect):
 
     def __init__(self, source_axis: int, coefficient: float) -> None:
         self.source_axis = check_int(source_axis, "source_axis", minimum=0)
-        self.coefficient = float(coefficient)
+        self.coefficient = real_number(coefficient, "coefficient")
         if not np.isfinite(self.coefficient):
             raise InputError(f"coefficient: expected a finite number, got {coefficient!r}")
 

@@ -1,23 +1,35 @@
 """Nonlinear, position-dependent closed-loop trial simulator (CasADi ``mapaccum``).
 
-Per axis i the plant is (see :mod:`gpff_opt.plant.effects`)
+Sample-timing convention (:mod:`gpff_opt.plant.axis`): the encoder reads y(k) at t_k = k·Ts,
+e(k) = r(k) − y(k), u(k) = f(k) + (C e)(k), and the amplifier holds gain·u(k) on
+[t_k + τ, t_{k+1} + τ), τ = ``AxisPlant.delay``·Ts.  Per axis the plant is one of
 
-    m_i(·)·δ²y_i(k) + d_i(·)·δy_i(k) = k_i(·)·u_i(k) − F_i(·),
+* ``"delta"`` (legacy, paper Section II-A): m(·)·δ²y(k) + d(·)·δy(k) = k(·)·u_τ(k) − F(·),
+  δ = (1 − q⁻¹)/Ts, written with the velocity state v(k) = δy(k) as
 
-with δ = (1 − q⁻¹)/Ts (paper Section II-A) and every position/velocity-dependent quantity
-evaluated at the previous sample.  Written with the velocity state v(k) = δy(k) the step is
+      v(k) = (k·u_τ(k) − F + m·v(k−1)/Ts) / (m/Ts + d),     y(k) = y(k−1) + Ts·v(k),
 
-    v(k) = (k·u(k) − F + m·v(k−1)/Ts) / (m/Ts + d),     y(k) = y(k−1) + Ts·v(k),
+  u_τ(k) = (1 − α) u(k − n) + α u(k − n − 1) for τ = n + α (u_τ = u(k) without delay);
+* ``"zoh"``: the exact ZOH sampling of m ẍ + d ẋ = k·u(t − τ) − F over [t_{k−1}, t_k), the hold
+  split exactly at α·Ts for a fractional delay, the machine force F held over the interval,
+  the state [y, ẏ] (v is the continuous velocity);
+* ``"tf"``: a discrete force→position G(q⁻¹) in its state space, driven by k·u_τ(k) − F.
 
-(exactly m δ²y + d δy = k u − F), linear in u(k).  The controller runs in its
+Every position/velocity-dependent quantity (the effects' terms) is evaluated at the previous
+sample; the force-constant terms multiply the delayed amplifier force.  The controller runs in its
 transposed-direct-form-II state space (A_c, B_c, C_c, D_c) (:meth:`DiscreteTF.to_ss`) on
 the measured error r − y − n, and the algebraic loop
 
     u(k) = f(k) + C_c x_c(k) + D_c·(r(k) − n(k) − y(k)),   y(k) = β + α·u(k)
 
-is solved exactly per step: u = (f + C_c x_c + D_c (r − n − β)) / (1 + D_c α).  Without
-effects this is exactly the loop of :class:`~gpff_opt.plant.closed_loop.ClosedLoop` with
-G = k0/(m0 δ² + d0 δ).
+is solved exactly per step: u = (f + C_c x_c + D_c (r − n − β)) / (1 + D_c α) (α = 0 when y(k)
+does not depend on u(k): "zoh", or a delay of a sample or more).  Without effects this is
+exactly the loop of :class:`~gpff_opt.plant.closed_loop.ClosedLoop` with G = G0 of
+:meth:`AxisPlant.linear_model`.
+
+Every trial starts from the loop's static equilibrium at its start position ρ
+(:class:`RestSolver`): with the effects' static forces there, integral action holds them with
+y = 0; without it the axis rests with a static error, which the trial then shows.
 
 Positions: ``r`` and ``y`` are displacements from the start position ρ (``position``),
 zero before k = 0; effects see the absolute position x = ρ + y.  Running the same machine
@@ -33,7 +45,7 @@ every call, reproducible from ``seed``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -42,49 +54,11 @@ from .._validation import as_signal, as_vector, check_nonnegative, check_positiv
 from ..errors import InputError, InputTypeError, ShapeError
 from .closed_loop import ClosedLoop, make_rng, noise_levels, per_axis
 from .effects import CASADI_OPS, Effect, EffectTerms, StepContext
-from .lti import DiscreteTF, mass_damper
+from .axis import AxisPlant, split_delay, zoh_gamma, zoh_phi, _zoh_input_weights
+from .lti import DiscreteTF
 from .trial import TrialRecord
 
-__all__ = ["AxisPlant", "TrialSimulator", "symbolic_step"]
-
-
-@dataclass(frozen=True)
-class AxisPlant:
-    """One axis of the simulated machine: m0 δ²y + d0 δy = k0 u − effects.
-
-    Parameters
-    ----------
-    mass : float
-        Nominal moving mass m0 (kg), > 0.
-    damping : float
-        Nominal viscous damping d0 (N s/m), ≥ 0.
-    gain : float
-        Nominal force constant k0 (dimensionless multiplier on the input force), > 0.
-    effects : sequence of Effect
-        Position-dependent and nonlinear effects acting on this axis.
-    """
-
-    mass: float
-    damping: float = 0.0
-    gain: float = 1.0
-    effects: Sequence[Effect] = field(default_factory=tuple)
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "mass", check_positive(self.mass, "mass"))
-        object.__setattr__(self, "damping", check_nonnegative(self.damping, "damping"))
-        object.__setattr__(self, "gain", check_positive(self.gain, "gain"))
-        effects = self.effects
-        if isinstance(effects, Effect):
-            effects = (effects,)
-        effects = tuple(effects)
-        for j, eff in enumerate(effects):
-            if not isinstance(eff, Effect):
-                raise InputTypeError(f"effects[{j}]: expected an Effect, got {type(eff).__name__}")
-        object.__setattr__(self, "effects", effects)
-
-    def linear_model(self, Ts: float) -> DiscreteTF:
-        """The nominal (effect-free) model G = k0/(m0 δ² + d0 δ)."""
-        return self.gain * mass_damper(self.mass, self.damping, Ts)
+__all__ = ["AxisPlant", "TrialSimulator", "symbolic_step", "RestSolver", "state_layout"]
 
 
 class _Machine:
@@ -105,23 +79,21 @@ class _Machine:
         self.ss = [C.to_ss() for C in controllers]
         self.n_xc = [A.shape[0] for A, _, _, _ in self.ss]
         self.n_eff = [[int(e.n_states) for e in ax.effects] for ax in axes]
-        n = self.n_axes
-        self.nx = 4 * n + sum(self.n_xc) + sum(sum(k) for k in self.n_eff)
+        self.layout = state_layout(self.n_axes, self.n_xc, self.n_eff, axes)
+        self.nx = self.layout.nx
         self._step = None
+        self._rest: RestSolver | None = None
         self._maps: dict[int, Any] = {}
 
-    # state layout: [y (n), v (n), a (n), u (n), x_c per axis, effect states per axis/effect]
+    def rest_solver(self) -> "RestSolver":
+        if self._rest is None:
+            self._rest = RestSolver([(ax.mass, ax.damping, ax.gain, ax.effects) for ax in self.axes],
+                                    self.axes, self.controllers, self.Ts, self.layout)
+        return self._rest
+
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
-        parts = [np.zeros(4 * self.n_axes + sum(self.n_xc))]
-        for ax, ns in zip(self.axes, self.n_eff):
-            for eff, k in zip(ax.effects, ns):
-                s0 = np.asarray(eff.initial_state(x0), dtype=float).ravel()
-                if s0.size != k:
-                    raise ShapeError(
-                        f"{type(eff).__name__}.initial_state: expected {k} states, got {s0.size}"
-                    )
-                parts.append(s0)
-        return np.concatenate(parts)
+        """The state the trial starts from: the static equilibrium at ρ = x0 (module docstring)."""
+        return self.rest_solver().state(x0)
 
     def step(self) -> Any:
         """The CasADi one-step map (X(k−1), p(k), x0) → X(k), built once."""
@@ -130,7 +102,7 @@ class _Machine:
         import casadi as ca
 
         axes = [(ax.mass, ax.damping, ax.gain, ax.effects) for ax in self.axes]
-        X, p, X0, Xn, _, _ = symbolic_step(axes, self.ss, self.Ts, self.n_eff, with_noise=True)
+        X, p, X0, Xn, _, _ = symbolic_step(axes, self.ss, self.Ts, self.n_eff, with_noise=True, plants=self.axes)
         self._step = ca.Function("gpff_step", [X, p, X0], [Xn], ["X", "p", "x0"], ["X_next"])
         return self._step
 
@@ -295,8 +267,56 @@ class TrialSimulator:
     run = __call__
 
 
+@dataclass(frozen=True)
+class StateLayout:
+    """Where each part of the simulator state lives (indices into X).
+
+    ``[y (n), v (n), a (n), u (n), x_c per axis, effect states per axis/effect,
+    delay buffers per axis (u(k−1), …, u(k−L)), plant states per axis ("tf" plants)]``.
+    For "zoh" plants v is the continuous velocity at t_k; otherwise v = δy.
+    """
+
+    n: int
+    xc: tuple          # (offset, size) per axis
+    eff: tuple         # per axis: tuple of (offset, size) per effect
+    buf: tuple         # (offset, size) per axis
+    plant: tuple       # (offset, size) per axis
+    nx: int
+
+
+def state_layout(n: int, n_xc: Sequence[int], n_states: Sequence[Sequence[int]], plants: Sequence[Any] | None) -> StateLayout:
+    """The :class:`StateLayout` of a machine (``plants`` None: legacy δ plants without delay)."""
+    off = 4 * n
+    xc = []
+    for k in n_xc:
+        xc.append((off, int(k)))
+        off += int(k)
+    eff = []
+    for ns in n_states:
+        row = []
+        for k in ns:
+            row.append((off, int(k)))
+            off += int(k)
+        eff.append(tuple(row))
+    buf, pl = [], []
+    for i in range(n):
+        L = 0 if plants is None or plants[i] is None else plants[i].buffer_length
+        buf.append((off, L))
+        off += L
+    for i in range(n):
+        P = None if plants is None else plants[i]
+        k = P.tf.order if P is not None and P.discretisation == "tf" else 0
+        pl.append((off, k))
+        off += k
+    return StateLayout(n, tuple(xc), tuple(eff), tuple(buf), tuple(pl), off)
+
+
+def _is_zero(v: Any) -> bool:
+    return isinstance(v, (int, float)) and v == 0.0
+
+
 def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_states: Sequence[Sequence[int]],
-                  with_noise: bool = True) -> tuple:
+                  with_noise: bool = True, plants: Sequence[Any] | None = None) -> tuple:
     """The symbolic (CasADi SX) closed-loop step of every axis: one sample of the plant with its
     effects, solved exactly with the controller's direct feedthrough (module docstring).
 
@@ -312,6 +332,9 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
         Number of states of every effect of every axis.
     with_noise : bool
         Whether p carries the measurement noise (p = [r; f; noise], else [r; f]).
+    plants : sequence of AxisPlant, optional
+        The plant structure of every axis (discretisation, delay, tf; its numbers are taken
+        from ``axes``).  None: the legacy δ plant without delay.
 
     Returns
     -------
@@ -323,59 +346,99 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
     ------
     ShapeError
         If an effect's ``next_state`` returns another number of states than it declares.
+    InputError
+        If an effect changes the mass or damping of a "tf" plant (it has neither).
     """
     import casadi as ca
 
     n = len(axes)
     n_xc = [A.shape[0] for A, _, _, _ in ss]
-    nx = 4 * n + sum(n_xc) + sum(sum(k) for k in n_states)
-    X = ca.SX.sym("X", nx)
+    lay = state_layout(n, n_xc, n_states, plants)
+    X = ca.SX.sym("X", lay.nx)
     p = ca.SX.sym("p", (3 if with_noise else 2) * n)
     X0 = ca.SX.sym("x0", n)
     y = [X[i] for i in range(n)]
     v = [X[n + i] for i in range(n)]
     a = [X[2 * n + i] for i in range(n)]
     u_prev = [X[3 * n + i] for i in range(n)]
-    off = 4 * n
-    xc = []
-    for k in n_xc:
-        xc.append(X[off:off + k])
-        off += k
-    est: list[list[Any]] = []
-    for ns in n_states:
-        row = []
-        for k in ns:
-            row.append([X[off + j] for j in range(k)])
-            off += k
-        est.append(row)
+    xc = [X[o:o + k] for o, k in lay.xc]
+    est = [[[X[o + j] for j in range(k)] for o, k in row] for row in lay.eff]
+    bufs = [[X[o + j] for j in range(k)] for o, k in lay.buf]
+    xgs = [X[o:o + k] for o, k in lay.plant]
     x_abs = [X0[i] + y[i] for i in range(n)]
     x0 = [X0[i] for i in range(n)]
     r, f = [p[i] for i in range(n)], [p[n + i] for i in range(n)]
     # the controller sees r − noise − y; without noise, r − y (no zero term in the expression)
     r_meas = [p[i] - p[2 * n + i] for i in range(n)] if with_noise else r
 
-    y_new, v_new, a_new, u_new, xc_new = [], [], [], [], []
+    y_new, v_new, a_new, u_new, xc_new, buf_new, xg_new = [], [], [], [], [], [], []
     for i, (mass, damping, gain, effects) in enumerate(axes):
+        P = None if plants is None else plants[i]
+        kind = "delta" if P is None else P.discretisation
+        nd, al = (0, 0.0) if P is None else split_delay(P.delay)
+        buf = bufs[i]
         terms = EffectTerms()
         for eff, s in zip(effects, est[i]):
             ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts, ops=CASADI_OPS)
             terms = terms + eff.terms(ctx)
-        m = mass * (1.0 + terms.mass)
-        d = damping + terms.damping
         kf = gain * (1.0 + terms.gain)
-        den = m / Ts + d
-        av = kf / den                                   # v(k) = av·u(k) + bv
-        bv = (m * v[i] / Ts - terms.force) / den
-        alpha, beta = Ts * av, y[i] + Ts * bv           # y(k) = beta + alpha·u(k)
+        # the interpolated delayed input u_τ(k) = c_now·u(k) + past  ("delta" and "tf")
+        if nd == 0:
+            c_now, past = 1.0 - al, (al * buf[0] if al > 0.0 else 0.0)
+        else:
+            c_now = 0.0
+            past = (1.0 - al) * buf[nd - 1] + (al * buf[nd] if al > 0.0 else 0.0)
         A, B, C, D = ss[i]
         dc = float(D[0, 0])
         fb_free = ca.mtimes(ca.DM(C), xc[i]) if n_xc[i] else 0.0
-        u_i = (f[i] + fb_free + dc * (r_meas[i] - beta)) / (1.0 + dc * alpha)
-        v_i = av * u_i + bv
-        y_i = y[i] + Ts * v_i
+        if kind == "delta":
+            m = mass * (1.0 + terms.mass)
+            d = damping + terms.damping
+            den = m / Ts + d
+            if P is None or P.is_legacy:                # m δ²y + d δy = k u − F  (v(k) = av·u(k) + bv)
+                av = kf / den
+                bv = (m * v[i] / Ts - terms.force) / den
+            else:
+                av = kf * c_now / den
+                bv = (kf * past + m * v[i] / Ts - terms.force) / den
+            alpha, beta = Ts * av, y[i] + Ts * bv       # y(k) = beta + alpha·u(k)
+            u_i = (f[i] + fb_free + dc * (r_meas[i] - beta)) / (1.0 + dc * alpha)
+            v_i = av * u_i + bv
+            y_i = y[i] + Ts * v_i
+        elif kind == "zoh":
+            m = mass * (1.0 + terms.mass)
+            d = damping + terms.damping
+            sym = not (isinstance(m, float) and isinstance(d, float))
+            ops = CASADI_OPS if sym else None
+            p12, p22 = zoh_phi(m, d, Ts, ops)
+            gy, gv = zoh_gamma(m, d, Ts, ops)
+            g2y, g2v, g1y, g1v = _zoh_input_weights(m, d, Ts, al, ops)
+            ua = buf[nd]
+            ub = buf[nd + 1] if al > 0.0 else 0.0
+            fm = -terms.force                           # machine force held over [t_{k−1}, t_k)
+            y_i = y[i] + p12 * v[i] + gy * fm + kf * (g2y * ua + g1y * ub)
+            v_i = p22 * v[i] + gv * fm + kf * (g2v * ua + g1v * ub)
+            u_i = f[i] + fb_free + dc * (r_meas[i] - y_i)
+        else:  # "tf": w(k) = kf·u_τ(k) − F into G's state space (A_G, B_G, C_G, D_G)
+            if not (_is_zero(terms.mass) and _is_zero(terms.damping)):
+                raise InputError(f"axis {i}: an effect changes the mass or damping of a 'tf' plant, which has "
+                                 "neither; use force terms (or a mass-damper plant)")
+            AG, BG, CG, DG = P.tf.to_ss()
+            dg = float(DG[0, 0])
+            w_free = kf * past - terms.force
+            yfree = (ca.mtimes(ca.DM(CG), xgs[i]) if AG.shape[0] else 0.0) + dg * w_free
+            alpha = dg * kf * c_now
+            u_i = (f[i] + fb_free + dc * (r_meas[i] - yfree)) / (1.0 + dc * alpha)
+            y_i = yfree + alpha * u_i
+            v_i = (y_i - y[i]) / Ts
+            w = kf * (c_now * u_i + past) - terms.force
+            if AG.shape[0]:
+                xg_new.append(ca.mtimes(ca.DM(AG), xgs[i]) + ca.DM(BG) * w)
         e_c = r_meas[i] - y_i                           # measured error, controller input
         if n_xc[i]:
             xc_new.append(ca.mtimes(ca.DM(A), xc[i]) + ca.DM(B) * e_c)
+        if buf:
+            buf_new.extend([u_i] + buf[:-1])
         y_new.append(y_i)
         v_new.append(v_i)
         a_new.append((v_i - v[i]) / Ts)
@@ -394,5 +457,215 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
             if len(nxt) != k:
                 raise ShapeError(f"{type(eff).__name__}.next_state: expected {k} states, got {len(nxt)}")
             st_new.extend(nxt)
-    Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new)
+    Xn = ca.vertcat(*y_new, *v_new, *a_new, *u_new, *xc_new, *st_new, *buf_new, *xg_new)
     return X, p, X0, Xn, y_new, u_new
+
+
+def _dc(factors: Sequence[np.ndarray]) -> float:
+    """Π p(1) of polynomial factors in q⁻¹ (exactly 0 with a (1 − q⁻¹) factor)."""
+    out = 1.0
+    for fct in factors:
+        out *= float(np.sum(fct))
+    return out
+
+
+def _rest_maps(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P1, P2) with x = P1·w + P2·y the rest state of x(k+1) = A x + B w, y = C x + D w for a
+    constant input w and output y (least squares of the stacked, consistent system)."""
+    k = A.shape[0]
+    if k == 0:
+        return np.zeros(0), np.zeros(0)
+    M = np.vstack([np.eye(k) - A, C])
+    P1 = np.linalg.lstsq(M, np.concatenate([B[:, 0], [-D[0, 0]]]), rcond=None)[0]
+    P2 = np.linalg.lstsq(M, np.concatenate([np.zeros(k), [1.0]]), rcond=None)[0]
+    return P1, P2
+
+
+class RestSolver:
+    """The static equilibrium of the closed loop at a start position ρ, and the simulator state there.
+
+    At rest before a trial (r = f = 0, v = a = 0) every axis satisfies the controller's DC relation
+    a_C(1)·u0 = b_C(1)·e0 with e0 = −y0, and the plant's a_G(1)·y0 = b_G(1)·(k(x)·u0 − F(x)) with
+    the effects' force F and gain terms at x = ρ + y0 (a free mass: k u0 = F).  With integral action
+    (a_C(1) = 0) this gives y0 = 0 and the integrator holds u0 = F(ρ)/k; without it the static
+    error y0 ≠ 0 (−k·C(1)·y0 = F(ρ + y0) for a free mass).  Solved by Newton's method with the
+    exact (CasADi) Jacobian of the effect terms; the controller, delay-buffer, plant and effect
+    states then follow from the rest values (``Effect.rest_state``).
+
+    Parameters
+    ----------
+    axes : sequence of (mass, damping, gain, effects)
+        As for :func:`symbolic_step` (numbers; ``extra`` symbols allowed when ``extra`` is given).
+    plants : sequence of AxisPlant
+        Plant structures.
+    controllers : sequence of DiscreteTF
+    Ts : float
+    layout : StateLayout
+    extra : casadi.SX, optional
+        Additional symbolic parameters the effect terms depend on (passed to :meth:`solve`).
+    """
+
+    def __init__(self, axes: Sequence[tuple], plants: Sequence[Any], controllers: Sequence[DiscreteTF], Ts: float,
+                 layout: StateLayout, extra: Any = None) -> None:
+        import casadi as ca
+
+        n = len(axes)
+        self.n, self.layout, self.Ts = n, layout, Ts
+        self.axes, self.plants, self.ctrls = list(axes), list(plants), list(controllers)
+        self.ss = [C.to_ss() for C in controllers]
+        self.has_effects = any(len(a[3]) for a in axes)
+        self.aC1, self.bC1, self.aG1, self.bG1 = [], [], [], []
+        for (mass, damping, gain, _), P, C in zip(axes, plants, controllers):
+            g, nf, df = C.factors()
+            self.aC1.append(_dc(df))
+            self.bC1.append(g * _dc(nf))
+            if P.discretisation == "tf":
+                pol = P.polynomials(Ts)
+            else:
+                pol = P.polynomials(Ts, float(mass) if isinstance(mass, (int, float)) else P.mass,
+                                    float(damping) if isinstance(damping, (int, float)) else P.damping, 1.0)
+            self.aG1.append(_dc(pol["den_factors"]))
+            self.bG1.append(float(np.sum(pol["bF"])))
+        Y0, U0, X0 = ca.SX.sym("y0", n), ca.SX.sym("u0", n), ca.SX.sym("x0", n)
+        th = ca.SX.sym("th", 0) if extra is None else extra
+        y0l, u0l, x0l = [Y0[j] for j in range(n)], [U0[j] for j in range(n)], [X0[j] for j in range(n)]
+        kf, F, S_all = [], [], []
+        zero = [ca.SX(0.0) for _ in range(n)]
+        for i, (mass, damping, gain, effects) in enumerate(axes):
+            terms = EffectTerms()
+            for eff, (_, sz) in zip(effects, layout.eff[i]):
+                # the effect's state at rest, a function of the rest (y0, u0): part of the Jacobian
+                st = list(eff.rest_state(i, x0l, y0l, u0l)) if sz else []
+                if len(st) != sz:
+                    raise ShapeError(f"{type(eff).__name__}.rest_state: expected {sz} states, got {len(st)}")
+                S_all.extend(st)
+                ctx = StepContext(axis=i, x=[X0[j] + Y0[j] for j in range(n)], v=zero, a=zero, u=u0l, x0=x0l,
+                                  state=st, Ts=Ts, ops=CASADI_OPS)
+                terms = terms + eff.terms(ctx)
+            kf.append(gain * (1.0 + terms.gain))
+            F.append(terms.force)
+        KF, FF = ca.vertcat(*kf), ca.vertcat(*F)
+        Z = ca.vertcat(Y0, U0)
+        SS = ca.vertcat(*S_all) if S_all else ca.SX(0, 1)
+        self._fn = ca.Function("rest_terms", [Y0, U0, X0, th], [KF, FF, ca.jacobian(KF, Z), ca.jacobian(FF, Z), SS])
+        self._extra = extra is not None
+        self._maps: dict = {}
+        # rest states are linear in the rest values: x_c = P1 e0 + P2 u0 from (I − A) x_c = B e0,
+        # C x_c + D e0 = u0 (observable realisation: a unique solution); likewise a tf plant's state
+        self._xc_maps = [_rest_maps(A, B, C, D) for A, B, C, D in self.ss]
+        self._xg_maps = [_rest_maps(*P.tf.to_ss()) if P.discretisation == "tf" else (None, None) for P in plants]
+
+    def _mapped(self, nb: int) -> Any:
+        fn = self._maps.get(nb)
+        if fn is None:
+            fn = self._fn if nb == 1 else self._fn.map(nb)
+            self._maps[nb] = fn
+        return fn
+
+    def _eval(self, Y: np.ndarray, U: np.ndarray, X0: np.ndarray, th: np.ndarray) -> tuple:
+        """Effect terms at rest for every trial: kf, F (nb, n), Jk, JF (nb, n, 2n), S (nb, n_s)."""
+        nb, n = Y.shape
+        out = self._mapped(nb)(Y.T, U.T, X0.T, th)
+        kf, F = (np.asarray(out[j].full(), float).reshape(n, nb).T for j in (0, 1))
+        Jk, JF = (np.asarray(out[j].full(), float).reshape(n, nb, 2 * n).transpose(1, 0, 2) for j in (2, 3))
+        S = np.asarray(out[4].full(), float)
+        S = S.reshape(S.shape[0], nb).T if S.size else np.zeros((nb, 0))
+        return kf, F, Jk, JF, S
+
+    def solve_many(self, X0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(y0, u0), shape (n_trials, n_axes) each: rest displacement and input at the start
+        positions ``X0`` (n_trials, n_axes); Newton's method on all trials at once.
+
+        Raises
+        ------
+        InputError
+            If Newton's method finds no equilibrium (e.g. a static force the loop cannot hold).
+        """
+        n = self.n
+        X0 = np.asarray(X0, float).reshape(-1, n)
+        nb = X0.shape[0]
+        th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
+        Y, U = np.zeros((nb, n)), np.zeros((nb, n))
+        if not self.has_effects:
+            return Y, U
+        aC, bC, aG, bG = (np.array(v) for v in (self.aC1, self.bC1, self.aG1, self.bG1))
+        gain0 = np.array([float(a[2]) if isinstance(a[2], (int, float)) else 1.0 for a in self.axes])
+        # row scales: R1 in units of the controller's DC output, R2 of the plant force
+        s1 = np.maximum(np.abs(aC) + np.abs(bC) * 1e-6, 1e-300)
+        s2 = np.maximum(np.abs(bG) * gain0, np.abs(aG) * 1e-6) + 1e-300
+        done = np.zeros(nb, bool)
+        eye = np.eye(n)
+        for it in range(60):
+            kf, F, Jk, JF, _ = self._eval(Y, U, X0, th)
+            R1 = aC * U + bC * Y
+            R2 = aG * Y - bG * (kf * U - F)
+            res = np.concatenate([R1 / s1, R2 / s2], axis=1)
+            if not np.all(np.isfinite(res[~done])):
+                break
+            done |= np.max(np.abs(res), axis=1) <= 1e-13 * (1.0 + np.max(np.abs(U), axis=1))
+            if np.all(done):
+                return Y, U
+            J = np.zeros((nb, 2 * n, 2 * n))
+            J[:, :n, :n] = eye * bC
+            J[:, :n, n:] = eye * aC
+            J[:, n:, :n] = eye * aG - bG[None, :, None] * (Jk[:, :, :n] * U[:, :, None] - JF[:, :, :n])
+            J[:, n:, n:] = -bG[None, :, None] * (Jk[:, :, n:] * U[:, :, None] + eye * kf[:, :, None] - JF[:, :, n:])
+            J[:, :n] /= s1[None, :, None]
+            J[:, n:] /= s2[None, :, None]
+            act = ~done
+            try:
+                step = np.linalg.solve(J[act], -res[act][:, :, None])[:, :, 0]
+            except np.linalg.LinAlgError:
+                break
+            Y[act] += step[:, :n]
+            U[act] += step[:, n:]
+            small = (np.all(np.abs(step[:, :n]) <= 1e-14 * np.abs(Y[act]) + 1e-300, axis=1)
+                     & np.all(np.abs(step[:, n:]) <= 1e-14 * np.abs(U[act]) + 1e-300, axis=1))
+            done[np.flatnonzero(act)[small]] = True
+            if np.all(done):
+                return Y, U
+        bad = X0[~done][0].tolist() if np.any(~done) else X0[0].tolist()
+        raise InputError(f"position: no static equilibrium of the loop found at ρ = {bad} (the effects' static "
+                         "force there cannot be held by the controller, or the rest problem is singular)")
+
+    def solve(self, x0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
+        """(y0, u0), shape (n_axes,) each, at one start position (:meth:`solve_many`)."""
+        Y, U = self.solve_many(np.asarray(x0, float).reshape(1, self.n), theta)
+        return Y[0], U[0]
+
+    def states(self, X0: Any, theta: Any = None) -> np.ndarray:
+        """Simulator states X(−1), shape (nx, n_trials), of the rest at the start positions ``X0``."""
+        n, lay = self.n, self.layout
+        X0 = np.asarray(X0, float).reshape(-1, n)
+        nb = X0.shape[0]
+        Y, U = self.solve_many(X0, theta)
+        X = np.zeros((lay.nx, nb))
+        X[0:n] = Y.T
+        X[3 * n:4 * n] = U.T
+        if self.has_effects:
+            th = np.zeros(0) if theta is None else np.asarray(theta, float).ravel()
+            kf, F, _, _, S = self._eval(Y, U, X0, th)
+        else:
+            S, kf, F = np.zeros((nb, 0)), np.zeros((nb, n)), np.zeros((nb, n))
+        k = 0
+        for i in range(n):
+            for o, sz in lay.eff[i]:
+                X[o:o + sz] = S[:, k:k + sz].T
+                k += sz
+            e0 = -Y[:, i]
+            P1, P2 = self._xc_maps[i]
+            o, sz = lay.xc[i]
+            if sz:
+                X[o:o + sz] = np.outer(P1, e0) + np.outer(P2, U[:, i])
+            o, sz = lay.buf[i]
+            X[o:o + sz] = U[:, i]
+            o, sz = lay.plant[i]
+            if sz:
+                Q1, Q2 = self._xg_maps[i]
+                w0 = kf[:, i] * U[:, i] - F[:, i]
+                X[o:o + sz] = np.outer(Q1, w0) + np.outer(Q2, Y[:, i])
+        return X
+
+    def state(self, x0: Any, theta: Any = None) -> np.ndarray:
+        """The simulator state X(−1) of the rest at ρ = ``x0`` (see :class:`StateLayout`)."""
+        return self.states(np.asarray(x0, float).reshape(1, self.n), theta)[:, 0]
