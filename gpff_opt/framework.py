@@ -98,7 +98,10 @@ def learn_at_positions(
     tuner_at : callable or ILCBFProblem
         ``tuner_at(position) -> Tuner``; an :class:`ILCBFProblem` is used at every position
         (the nominal model is position-independent, as in the paper).
-    positions : array_like, shape (l,) or (l, n_pos)
+    positions : array_like, shape (l,) or (l, n_pos), or a design
+        The training positions P, or a sequential design (an object with
+        ``sequence(learn_one, map_fn) -> (P, histories)``, e.g.
+        :class:`gpff_opt.design.SequentialDesign`) that chooses them as it learns.
     n_trials : int
         Trials per position (the paper uses 20).
     solver, theta0 :
@@ -108,7 +111,8 @@ def learn_at_positions(
     map_fn : callable, optional
         ``map_fn(function, positions)`` to distribute positions (default: the builtin ``map``).
     """
-    P = as_positions(positions, "positions")
+    design = positions if callable(getattr(positions, "sequence", None)) else None
+    P = None if design is not None else as_positions(positions, "positions")
     n_trials = check_int(n_trials, "n_trials", minimum=1)
     if isinstance(tuner_at, ILCBFProblem):
         problem = tuner_at
@@ -128,7 +132,10 @@ def learn_at_positions(
                   f"in {n_trials} trials ({time.perf_counter() - t0:.2f} s)", file=stream, flush=True)
         return hist
 
-    histories = list((map_fn or map)(one, list(P)))
+    if design is not None:
+        P, histories = design.sequence(one, map_fn=map_fn)
+    else:
+        histories = list((map_fn or map)(one, list(P)))
     names = histories[0].names
     secs = {"trials": float(sum(h.seconds.get("trials", 0.0) for h in histories)),
             "updates": float(sum(h.seconds.get("updates", 0.0) for h in histories))}
