@@ -35,6 +35,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--fitter", default=None, help="GP hyperparameter fitter (default casadi-ipopt)")
     run.add_argument("--quick", action="store_true", help="a reduced run (fewer trials/positions)")
     run.add_argument("--quiet", action="store_true", help="no progress output")
+    run.add_argument("--design", default=None, choices=("grid", "variance", "mi", "feedforward"),
+                     help="training positions: the problem's fixed grid, or chosen sequentially by posterior "
+                          "variance, mutual information or feedforward variance (problems that support it)")
+    run.add_argument("--budget", type=int, default=None,
+                     help="training positions of a sequential design, start positions included")
+    run.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                     help="set a field of the problem's configuration (repeatable); an unknown key lists them")
     from . import exercise_cli
 
     exercise_cli.add_parser(sub)
@@ -63,13 +70,14 @@ def _cmd_run(args) -> int:
     from .report import default_output_dir
 
     module = problems.load(args.problem)
+    extra = problems.run_options(module, design=args.design, budget=args.budget, params=args.param)
     out = args.out if args.out is not None else default_output_dir(args.problem)
     t0 = time.perf_counter()
     if not args.quiet:
         print(f"gpff: running '{args.problem}' (seed {args.seed}{', quick' if args.quick else ''}) → {out}",
               file=sys.stderr)
     report = module.run(out, seed=args.seed, quick=args.quick, solver=args.solver, fitter=args.fitter,
-                        progress=not args.quiet)
+                        progress=not args.quiet, **extra)
     dt = time.perf_counter() - t0
     print(f"gpff: '{args.problem}' finished in {dt:.1f} s; report: {Path(out) / 'report.json'}")
     summary = report.get("summary") if isinstance(report, dict) else None

@@ -12,6 +12,7 @@ CasADi + IPOPT and evaluated over [0, 1] (Fig. 4).
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,16 @@ NOISE_STD = 2e-3  # m: large, so that the trial-to-trial scatter of θ is visibl
 BANDWIDTH_HZ = 10.0
 
 
+@dataclass(frozen=True)
+class Config:
+    """Settings of Example 1 (``gpff run example1 --param KEY=VALUE``)."""
+
+    training_positions: tuple = tuple(TRAINING_POSITIONS.tolist())
+    noise_std: float = NOISE_STD      # m
+    bandwidth_hz: float = BANDWIDTH_HZ
+    n_trials: int = 20                # the GP uses trials 13–20
+
+
 def true_mass(rho):
     """m(ρ) = m̄·(1 − 2(½ − ρ)²) (kg)."""
     rho = np.asarray(rho, dtype=float)
@@ -42,12 +53,15 @@ def reference():
     return back_and_forth(0.1, v_max=1.0, a_max=10.0, j_max=1e3, s_max=1e5, Ts=TS, dwell=0.1)
 
 
-def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None, progress: bool = True) -> dict:
+def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None, progress: bool = True,
+        cfg: Config | None = None) -> dict:
+    cfg = cfg or Config()
+    positions = np.asarray(cfg.training_positions, dtype=float).reshape(-1)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     ref = reference()
-    C = pid_lowpass(BANDWIDTH_HZ, M_BAR, TS)
+    C = pid_lowpass(cfg.bandwidth_hz, M_BAR, TS)
     nominal = ClosedLoop(mass(M_BAR, TS), C)
     basis = Basis([acceleration(0)])
     problem = ILCBFProblem.from_closed_loop(nominal, basis, ref)
@@ -55,12 +69,17 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
 
     def trial_at(pos):
         loop = ClosedLoop(mass(float(true_mass(pos[0])), TS), C)
-        return LinearTrial(loop, ref.r, position=pos, noise_std=NOISE_STD, seed=rng)
+        return LinearTrial(loop, ref.r, position=pos, noise_std=cfg.noise_std, seed=rng)
 
-    n_trials = 20
+    n_trials = cfg.n_trials
+    if n_trials < 20:
+        from gpff_opt.errors import InputError
+
+        raise InputError(f"n_trials: {n_trials} is below 20 (the GP uses trials 13–20)")
+    lo, hi = float(positions.min()), float(positions.max())
     if progress:
-        print(f"[example1] ILCBF, {n_trials} trials at P = {TRAINING_POSITIONS.tolist()}")
-    training = learn_at_positions(trial_at, problem, TRAINING_POSITIONS, n_trials=n_trials, solver=solver,
+        print(f"[example1] ILCBF, {n_trials} trials at P = {positions.tolist()}")
+    training = learn_at_positions(trial_at, problem, positions, n_trials=n_trials, solver=solver,
                                   progress=progress)
     t_learn = time.perf_counter() - t0
     if progress:
@@ -73,7 +92,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     mean, std = model.predict(grid)
     mean, std = mean[:, 0], std[:, 0]
     truth = true_mass(grid)
-    inside = (grid >= 0.05 - 1e-12) & (grid <= 0.95 + 1e-12)
+    inside = (grid >= positions.min() - 1e-12) & (grid <= positions.max() + 1e-12)
     rms = float(np.sqrt(np.mean((mean[inside] - truth[inside]) ** 2)))
     covered = np.abs(mean - truth) <= 2 * std
     X, Y = training.observations((13, 20))
@@ -87,7 +106,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         "theta_mean": mean,
         "theta_std": std,
         "theta_true": truth,
-        "training_positions": TRAINING_POSITIONS,
+        "training_positions": positions,
         "training_theta": training.theta((13, 20))[:, :, 0],
         "training_scatter_std": training.theta((13, 20))[:, :, 0].std(axis=1),
         "hyperparameters": hp,
@@ -96,21 +115,21 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         "rms_error_inside_relative": rms / M_BAR,
         "band_coverage": float(np.mean(covered)),
         "band_coverage_inside": float(np.mean(covered[inside])),
-        "noise_std": NOISE_STD,
+        "noise_std": cfg.noise_std,
         "seconds": {"ilcbf": t_learn, "gp_fit": t_gp, "total": time.perf_counter() - t0},
         "figures": [fig_name],
         "summary": [
-            f"GP posterior mean vs true mass over [0.05, 0.95]: RMS error {rms / M_BAR * 100:.2f} % of m̄",
+            f"GP posterior mean vs true mass over [{lo:g}, {hi:g}]: RMS error {rms / M_BAR * 100:.2f} % of m̄",
             f"±2σ band covers the true mass at {np.mean(covered[inside]) * 100:.0f} % of the grid inside "
-            f"[0.05, 0.95] ({np.mean(covered) * 100:.0f} % over [0, 1])",
+            f"[{lo:g}, {hi:g}] ({np.mean(covered) * 100:.0f} % over [0, 1])",
             "hyperparameters: " + ", ".join(f"{k} = {v:.4g}" for k, v in hp.items()
                                              if isinstance(v, float) and k != "log_marginal_likelihood"),
         ],
     }
     md = ["# Example 1 — spatially distributed mass", "",
-          f"m(ρ) = m̄(1 − 2(½ − ρ)²), m̄ = {M_BAR} kg; ILCBF at P = {TRAINING_POSITIONS.tolist()}, 20 trials, "
-          f"GP on trials 13–20; measurement noise {NOISE_STD:g} m.", "",
-          f"- RMS error of the posterior mean over [0.05, 0.95]: **{rms / M_BAR * 100:.2f} % of m̄**",
+          f"m(ρ) = m̄(1 − 2(½ − ρ)²), m̄ = {M_BAR} kg; ILCBF at P = {positions.tolist()}, {n_trials} trials, "
+          f"GP on trials 13–20; measurement noise {cfg.noise_std:g} m.", "",
+          f"- RMS error of the posterior mean over [{lo:g}, {hi:g}]: **{rms / M_BAR * 100:.2f} % of m̄**",
           f"- ±2σ coverage of the true mass: {np.mean(covered[inside]) * 100:.0f} % inside the training range, "
           f"{np.mean(covered) * 100:.0f} % over [0, 1]",
           f"- log marginal likelihood {hp['log_marginal_likelihood']:.3f} (IPOPT: {hp['solver_status']})", "",

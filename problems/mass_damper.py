@@ -14,6 +14,7 @@ update can be compared.
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -33,13 +34,27 @@ BANDWIDTH_HZ = 100.0
 NOISE_STD = 1e-8  # m, encoder-level
 
 
-def build(seed: int = 0):
+@dataclass(frozen=True)
+class Config:
+    """Settings of the demo (``gpff run mass-damper --param KEY=VALUE``); SI units."""
+
+    m_true: float = M_TRUE
+    d_true: float = D_TRUE
+    m_nominal: float = M_NOM
+    d_nominal: float = D_NOM
+    bandwidth_hz: float = BANDWIDTH_HZ
+    noise_std: float = NOISE_STD
+    force_limit_fraction: float = 0.8  # of the peak force the true θ needs
+
+
+def build(seed: int = 0, cfg: Config | None = None):
     """Return (trial, problem factory, reference) of the demo."""
+    cfg = cfg or Config()
     ref = back_and_forth(5e-3, v_max=0.5, a_max=50.0, j_max=5e4, s_max=5e7, Ts=TS, dwell=0.02)
-    C = pid_lowpass(BANDWIDTH_HZ, M_NOM, TS)
-    true_loop = ClosedLoop(mass_damper(M_TRUE, D_TRUE, TS), C)
-    nominal = ClosedLoop(mass_damper(M_NOM, D_NOM, TS), C)
-    trial = LinearTrial(true_loop, ref.r, position=[0.0], noise_std=NOISE_STD, seed=seed)
+    C = pid_lowpass(cfg.bandwidth_hz, cfg.m_nominal, TS)
+    true_loop = ClosedLoop(mass_damper(cfg.m_true, cfg.d_true, TS), C)
+    nominal = ClosedLoop(mass_damper(cfg.m_nominal, cfg.d_nominal, TS), C)
+    trial = LinearTrial(true_loop, ref.r, position=[0.0], noise_std=cfg.noise_std, seed=seed)
     basis = velocity(0) + acceleration(0)
 
     def problem(force_limit=None):
@@ -49,8 +64,11 @@ def build(seed: int = 0):
     return trial, problem, ref
 
 
-def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None, progress: bool = True) -> dict:
+def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None, progress: bool = True,
+        cfg: Config | None = None) -> dict:
     """Run the demo and write ``report.json``, ``report.md`` and figures to ``out_dir``."""
+    cfg = cfg or Config()
+    true = [cfg.d_true, cfg.m_true]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     n_trials = 6 if quick else 10
@@ -59,11 +77,11 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     runs = []
     for constrained in (False, True):
         for name in solvers:
-            trial, problem, ref = build(seed)
+            trial, problem, ref = build(seed, cfg)
             if f_peak_nominal is None:
                 psi = problem().psi
-                f_peak_nominal = float(np.max(np.abs(psi.force([D_TRUE, M_TRUE]))))
-            fl = 0.8 * f_peak_nominal if constrained else None
+                f_peak_nominal = float(np.max(np.abs(psi.force(true))))
+            fl = cfg.force_limit_fraction * f_peak_nominal if constrained else None
             slv = get_solver(name)
             if constrained and not slv.SUPPORTS_CONSTRAINTS:
                 continue
@@ -81,24 +99,24 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
             })
     base = runs[0]
     theta_final = base["theta"][-1]
-    rel = np.abs(theta_final - [D_TRUE, M_TRUE]) / [D_TRUE, M_TRUE]
+    rel = np.abs(theta_final - true) / true
     figs = _figures(out, runs)
     report = {
         "problem": "mass-damper",
         "seed": seed,
         "Ts": TS,
-        "true_theta": {"damping": D_TRUE, "mass": M_TRUE},
-        "nominal_model": {"damping": D_NOM, "mass": M_NOM},
-        "noise_std": NOISE_STD,
+        "true_theta": {"damping": cfg.d_true, "mass": cfg.m_true},
+        "nominal_model": {"damping": cfg.d_nominal, "mass": cfg.m_nominal},
+        "noise_std": cfg.noise_std,
         "n_trials": n_trials,
-        "n_samples": int(build(seed)[2].n_samples),
+        "n_samples": int(build(seed, cfg)[2].n_samples),
         "runs": [{k: v for k, v in r.items() if not k.startswith("_")} for r in runs],
         "theta_final": theta_final,
         "theta_rel_error": rel,
         "figures": figs,
         "summary": [
             f"θ after {n_trials} trials: d = {theta_final[0]:.4f} N·s/m, m = {theta_final[1]:.5f} kg "
-            f"(true {D_TRUE}, {M_TRUE}; rel. error {rel[0]:.1e}, {rel[1]:.1e})",
+            f"(true {cfg.d_true}, {cfg.m_true}; rel. error {rel[0]:.1e}, {rel[1]:.1e})",
             f"error 2-norm: {base['error_2norm'][0]:.3e} m in trial 1 → {base['error_2norm'][-1]:.3e} m in trial "
             f"{n_trials}",
         ] + [f"{r['solver']:>15s} {'(force limit)' if r['constrained'] else '':13s} "

@@ -55,9 +55,12 @@ from typing import Any
 
 import numpy as np
 
+from gpff_opt.design import SequentialDesign, inside_hull, nearest_candidates, regular_grid
+from gpff_opt.errors import InputError
 from gpff_opt.feedforward import PositionDependentFeedforward
 from gpff_opt.framework import learn_at_positions
 from gpff_opt.gp import ConstantKernel, LocallyPeriodic, SquaredExponential
+from gpff_opt.gp.fitters import spectral_period
 from gpff_opt.plant import (
     AxisPlant,
     ClosedLoop,
@@ -106,6 +109,28 @@ class WireBonderConfig:
     dwell: float = 0.01
     nominal: tuple = (1.32, 7.0, 3.3, 12.0)  # m̂1, d̂1, m̂2, d̂2
     range_mm: float = 30.0
+    # --- the study (positions in m) -------------------------------------------------------
+    # Fig. 6-style training grid: ρ1 every 6 mm (four per 24 mm magnet pitch) on three rows of ρ2
+    training_rho1: tuple = (-0.024, -0.018, -0.012, -0.006, 0.0, 0.006, 0.012, 0.018, 0.024)
+    training_rho2: tuple = (-0.02, 0.0, 0.02)
+    test_positions: tuple = (
+        (-0.0235, 0.01),   # about one pitch from the centre: centre ≈ GP (Section IV-C)
+        (-0.005, 0.01),    # ripple near its extreme vs the centre
+        (0.015, -0.01),    # ripple differs from the centre
+        (0.003, -0.005),   # near the centre, ripple rising
+        (0.0235, -0.01),   # about one pitch from the centre
+        (0.029, 0.0),      # extrapolation in ρ1 (training ends at 24 mm)
+        (0.0, 0.028),      # extrapolation in ρ2 (training ends at 20 mm)
+    )
+    quick_tests: tuple = (0, 1, 2, 3, 5)  # test positions of the --quick study
+    n_trials: int = 20
+    # sequential design (--design variance|mi|feedforward): candidates on a grid with this spacing
+    # (ρ1, ρ2) over the training grid's box, start at its corners and centre, choose in batches
+    candidate_step: tuple = (0.001, 0.005)
+    design_batch: int = 2
+
+
+Config = WireBonderConfig  # the catalogue's name for a problem's configuration (gpff run --param)
 
 
 @dataclass(frozen=True)
@@ -120,26 +145,45 @@ class Study:
     n_eval: int = 3
 
 
-def default_study(quick: bool = False) -> Study:
-    """Fig. 6-style positions: a training grid sampling ρ1 every 6 mm (4 per magnet pitch) on
-    three rows of ρ2, and test positions for interpolation and extrapolation."""
-    r1 = np.arange(-24.0, 24.0 + 1e-9, 6.0)
-    rows = (-20.0, 0.0, 20.0)
-    training = np.array([[a, b] for b in rows for a in r1]) * MM
-    test = np.array([
-        [-24.5, 10.0],   # about one pitch from the centre: centre ≈ GP (Section IV-C)
-        [-5.0, 10.0],    # ripple near its extreme vs the centre
-        [15.0, -10.0],   # ripple differs from the centre
-        [3.0, -5.0],     # near the centre, ripple rising
-        [24.5, -10.0],   # about one pitch from the centre
-        [29.0, 0.0],     # extrapolation in ρ1 (training ends at 24 mm)
-        [0.0, 28.0],     # extrapolation in ρ2 (training ends at 20 mm)
-    ]) * MM
-    interp = np.array([True, True, True, True, True, False, False])
+def default_study(quick: bool = False, cfg: WireBonderConfig | None = None) -> Study:
+    """The study's positions from the configuration: the training grid ``training_rho1`` ×
+    ``training_rho2`` and the test positions, labelled interpolation when inside the convex hull
+    of the training positions (a position 0.5 mm beyond the last column extrapolates)."""
+    cfg = cfg or WireBonderConfig()
+    training = np.array([[a, b] for b in cfg.training_rho2 for a in cfg.training_rho1], dtype=float)
+    test = np.asarray(cfg.test_positions, dtype=float).reshape(-1, 2)
+    n_trials, gp_trials, n_eval = cfg.n_trials, (13, 20), 3
     if quick:
-        keep = [0, 1, 2, 3, 5]
-        return Study(training, test[keep], interp[keep], n_trials=14, gp_trials=(8, 14), n_eval=2)
-    return Study(training, test, interp)
+        bad = [i for i in cfg.quick_tests if not 0 <= i < len(test)]
+        if bad:
+            raise InputError(f"quick_tests: indices {bad} outside the {len(test)} test positions")
+        test = test[list(cfg.quick_tests)]
+        n_trials, gp_trials, n_eval = 14, (8, 14), 2
+    if n_trials < gp_trials[1]:
+        raise InputError(f"n_trials: {n_trials} is below the last GP trial {gp_trials[1]}")
+    return Study(training, test, inside_hull(training, test), n_trials=n_trials, gp_trials=gp_trials, n_eval=n_eval)
+
+
+def design_candidates(cfg: WireBonderConfig | None = None) -> np.ndarray:
+    """Candidate positions of a sequential design: a ``candidate_step`` grid over the box of the
+    training grid, shape (n, 2) (m)."""
+    cfg = cfg or WireBonderConfig()
+    lo = np.array([min(cfg.training_rho1), min(cfg.training_rho2)])
+    hi = np.array([max(cfg.training_rho1), max(cfg.training_rho2)])
+    step = np.asarray(cfg.candidate_step, float)
+    if step.shape != (2,) or np.any(step <= 0):
+        raise InputError(f"candidate_step: expected two positive spacings (ρ1, ρ2) in m, got {cfg.candidate_step}")
+    shape = np.maximum(1, np.round((hi - lo) / step).astype(int) + 1)
+    return regular_grid(lo, hi, shape)
+
+
+def design_start(candidates: np.ndarray) -> np.ndarray:
+    """Start of a sequential design: the candidates nearest the box's corners and centre (the
+    corners make the training hull the whole box)."""
+    lo, hi = candidates.min(axis=0), candidates.max(axis=0)
+    pts = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [lo[0], hi[1]], [hi[0], hi[1]], 0.5 * (lo + hi)])
+    idx = list(dict.fromkeys(nearest_candidates(candidates, pts).tolist()))
+    return candidates[idx]
 
 
 def basis():
@@ -220,8 +264,22 @@ def se_kernel(spacing=(6 * MM, 20 * MM)):
         [8 * MM, 30 * MM], [[lo[0], 1.0], [lo[1], 1.0]])
 
 
+def pitch_start(X: np.ndarray, theta2: np.ndarray, range_m: float = 0.06) -> tuple[float, str]:
+    """Starting magnet pitch of the locally periodic kernel from the data: the Lomb–Scargle peak
+    of θ2 over ρ1 (:func:`gpff_opt.gp.fitters.spectral_period`, the GP's own period start),
+    between twice the finest ρ1 spacing and the span; half the span if the data resolve none.
+
+    Returns (pitch in m, how it was found)."""
+    x = np.asarray(X, float)[:, 0]
+    p = spectral_period(x, np.asarray(theta2, float), (1e-4, 10 * range_m))
+    if p is None:
+        return 0.5 * float(np.ptp(x)), "half the training span in ρ1 (too few positions for a periodogram)"
+    return float(p), "Lomb–Scargle peak of θ2 over ρ1"
+
+
 def locally_periodic_kernel(pitch_guess: float):
-    """Locally periodic in ρ1 (period a hyperparameter: the magnet pitch) × SE in ρ2."""
+    """Locally periodic in ρ1 (period a hyperparameter: the magnet pitch, bounds ½–2× the start)
+    × SE in ρ2."""
     return (ConstantKernel(1.0, (1e-3, 1e3))
             * LocallyPeriodic(1.0, pitch_guess, 60 * MM, (1e-2, 1e2), (0.5 * pitch_guess, 2 * pitch_guess),
                               (5 * MM, 1.0), active_dims=[0])
@@ -238,10 +296,17 @@ def _evaluate(machine: TrialSimulator, psi, theta, position, n_eval: int) -> tup
 
 
 def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None, progress: bool = True,
-        cfg: WireBonderConfig | None = None) -> dict:
-    """Run the case study and write ``report.json``, ``report.md`` and figures to ``out_dir``."""
+        cfg: WireBonderConfig | None = None, design: str = "grid", budget: int | None = None) -> dict:
+    """Run the case study and write ``report.json``, ``report.md`` and figures to ``out_dir``.
+
+    ``design="grid"`` trains at the configuration's grid (the paper's Fig. 6); ``"variance"``,
+    ``"mi"`` or ``"feedforward"`` choose ``budget`` positions (default: as many as the grid has)
+    sequentially among :func:`design_candidates` (:class:`gpff_opt.design.SequentialDesign`,
+    hyperparameters of the SE GPs refitted every batch of ``cfg.design_batch``)."""
     cfg = cfg or WireBonderConfig()
-    study = default_study(quick)
+    if design not in ("grid", "variance", "mi", "feedforward"):
+        raise InputError(f"design: expected 'grid', 'variance', 'mi' or 'feedforward', got {design!r}")
+    study = default_study(quick, cfg)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
@@ -254,24 +319,45 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     theta0 = np.array(cfg.nominal[1::-1] + cfg.nominal[3:1:-1] + (0.0,))  # [d̂1, m̂1, d̂2, m̂2, 0]
 
     # 1. ILCBF at the training positions (Section III-C)
-    say(f"[wire-bonder] ILCBF: {study.n_trials} trials at {len(study.training)} training positions")
+    spacing = _grid_spacing(cfg) if design == "grid" else tuple(float(v) for v in cfg.candidate_step)
+    se_template = PositionDependentFeedforward(B, kernel=se_kernel(spacing), mean="constant",
+                                               fitter=fitter or "casadi-ipopt", n_restarts=4, seed=seed)
+    plan = None
     t0 = time.perf_counter()
-    training = learn_at_positions(machine.at, problem, study.training, n_trials=study.n_trials, solver=solver,
+    if design == "grid":
+        say(f"[wire-bonder] ILCBF: {study.n_trials} trials at {len(study.training)} training positions")
+        positions: Any = study.training
+    else:
+        cand = design_candidates(cfg)
+        n_budget = budget if budget is not None else len(study.training)
+        plan = SequentialDesign(cand, se_template, start=design_start(cand), criterion=design, budget=n_budget,
+                                batch=cfg.design_batch, basis_matrix=psi, trials=study.gp_trials, progress=progress)
+        say(f"[wire-bonder] ILCBF: {study.n_trials} trials at up to {n_budget} positions chosen by '{design}' "
+            f"among {len(cand)} candidates")
+        positions = plan
+    training = learn_at_positions(machine.at, problem, positions, n_trials=study.n_trials, solver=solver,
                                   theta0=theta0, progress=progress)
     t_train = time.perf_counter() - t0
+    study = Study(training.positions, study.test, inside_hull(training.positions, study.test), study.n_trials,
+                  study.gp_trials, study.n_eval)
 
     # 2. one GP per parameter on trials 13–20 (Section IV-B), SE kernel; locally periodic beside it
     X, Y = training.observations(study.gp_trials)
     say(f"[wire-bonder] fitting {len(B)} GPs (squared exponential, ARD) on trials "
         f"{study.gp_trials[0]}–{study.gp_trials[1]}")
     t0 = time.perf_counter()
-    gp_se = PositionDependentFeedforward(B, kernel=se_kernel(), mean="constant", fitter=fitter or "casadi-ipopt",
-                                         n_restarts=4, seed=seed).fit(X, Y, progress=progress)
+    if plan is not None and plan.model_ is not None:
+        gp_se = plan.model_  # the design's last round: SE GPs fitted on every chosen position
+    else:
+        gp_se = se_template.fit(X, Y, progress=progress)
     t_gp_se = time.perf_counter() - t0
-    say("[wire-bonder] fitting the locally periodic kernel on θ2 (period = magnet pitch, a hyperparameter)")
+    pitch0, pitch_how = pitch_start(training.positions, training.theta(study.gp_trials)[:, :, 1].mean(axis=1),
+                                    2 * cfg.range_mm * MM)
+    say(f"[wire-bonder] fitting the locally periodic kernel on θ2 (period = magnet pitch, a hyperparameter; "
+        f"start {pitch0 / MM:.2f} mm: {pitch_how})")
     t0 = time.perf_counter()
-    kernels = [se_kernel() for _ in range(len(B))]
-    kernels[1] = locally_periodic_kernel(pitch_guess=20 * MM)
+    kernels = [se_kernel(spacing) for _ in range(len(B))]
+    kernels[1] = locally_periodic_kernel(pitch_guess=pitch0)
     gp_lp = PositionDependentFeedforward(B, kernel=kernels, mean="constant", fitter=fitter or "casadi-ipopt",
                                          n_restarts=6, seed=seed).fit(X, Y, progress=progress)
     t_gp_lp = time.perf_counter() - t0
@@ -333,7 +419,10 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         "theta_center": theta_centre.tolist(),
         "hyperparameters": {"squared_exponential": gp_se.hyperparameters(),
                             "locally_periodic": gp_lp.hyperparameters()},
+        "pitch_start": pitch0,
+        "pitch_start_from": pitch_how,
         "pitch_recovered": pitch_found,
+        "design": plan.to_dict() if plan is not None else {"criterion": "grid", "stop_reason": "fixed grid"},
         "pitch_rel_error": abs(pitch_found - cfg.magnet_pitch) / cfg.magnet_pitch,
         "checks": checks,
         "timings": {"total": t_total, "simulation": sim_seconds, "ilcbf_updates": upd_seconds,
@@ -344,6 +433,15 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     report["summary"] = _summary(report)
     write_report(out, report, _markdown(report))
     return report
+
+
+def _grid_spacing(cfg: WireBonderConfig) -> tuple[float, float]:
+    """Smallest spacing of the training grid per axis (m); the span if one value only."""
+    out = []
+    for vals, default in ((cfg.training_rho1, 6 * MM), (cfg.training_rho2, 20 * MM)):
+        d = np.diff(np.unique(np.asarray(vals, float)))
+        out.append(float(d.min()) if d.size else default)
+    return out[0], out[1]
 
 
 def ripple_offset(position, cfg: WireBonderConfig = WireBonderConfig()) -> float:
@@ -359,13 +457,18 @@ def _checks(tests: list, cfg: WireBonderConfig) -> dict:
     centre_vs_gp_y1 = [t["error_2norm"]["center"][0] / t["error_2norm"]["gp"][0] for t in interp]
     offsets = [ripple_offset(t["position"], cfg) for t in interp]
     # the interpolation positions whose ripple differs most from the centre's (≥ half the max)
-    far = [i for i, o in enumerate(offsets) if o >= 0.5 * max(offsets)]
+    far = [i for i, o in enumerate(offsets) if o >= 0.5 * max(offsets)] if offsets else []
+    # GP / local ILCBF error 2-norm, both axes, at the test positions inside the training hull
+    ratio = [max(t["error_2norm"]["gp"][a] / t["error_2norm"]["local"][a] for a in range(2)) for t in interp]
     near = [i for i, o in enumerate(offsets) if o <= 0.15 * cfg.ripple_amplitude]
     spread_y2 = []
     for t in tests:
         v = [t["error_2norm"][k][1] for k in ("center", "gp", "local")]
         spread_y2.append(max(v) / min(v) - 1)
-    return {"gp_over_local_y1_interpolation": gp_vs_local_y1,
+    return {"max_gp_over_local": float(max(ratio)) if ratio else None,
+            "median_gp_over_local": float(np.median(ratio)) if ratio else None,
+            "gp_over_local_interpolation": ratio,
+            "gp_over_local_y1_interpolation": gp_vs_local_y1,
             "center_over_gp_y1_interpolation": centre_vs_gp_y1,
             "y2_spread": spread_y2,
             "ripple_offset_interpolation": offsets,
@@ -379,13 +482,19 @@ def _checks(tests: list, cfg: WireBonderConfig) -> dict:
 
 def _summary(rep: dict) -> list[str]:
     c = rep["checks"]
-    lines = ["y1: GP error 2-norm / local ILCBF at interpolation positions: "
+    d = rep["design"]
+    lines = [f"training positions: {len(rep['training_positions'])} by design '{d['criterion']}' ({d['stop_reason']}); "
+             f"GP / local error 2-norm inside the training hull: max {c['max_gp_over_local']:.3f}, "
+             f"median {c['median_gp_over_local']:.3f}" if c["max_gp_over_local"] is not None else
+             f"training positions: {len(rep['training_positions'])}; no test position inside the training hull",
+             "y1: GP error 2-norm / local ILCBF at interpolation positions: "
              + ", ".join(f"{v:.3f}" for v in c["gp_over_local_y1_interpolation"]),
              "y1: centre / GP at interpolation positions: "
              + ", ".join(f"{v:.2f}" for v in c["center_over_gp_y1_interpolation"]),
              "y2: spread of centre/GP/local per test position: "
              + ", ".join(f"{100 * v:.1f} %" for v in c["y2_spread"]),
-             f"locally periodic kernel: magnet pitch {rep['pitch_recovered'] * 1e3:.2f} mm "
+             f"locally periodic kernel: start pitch {rep['pitch_start'] * 1e3:.2f} mm ({rep['pitch_start_from']}), "
+             f"fitted {rep['pitch_recovered'] * 1e3:.2f} mm "
              f"(true {rep['magnet_pitch'] * 1e3:.1f} mm, error {100 * rep['pitch_rel_error']:.2f} %); "
              f"θ2 RMS error beyond the training range: SE {c['theta2_extrapolation_rms']['squared_exponential']:.2e}, "
              f"locally periodic {c['theta2_extrapolation_rms']['locally_periodic']:.2e} kg",
@@ -422,6 +531,22 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
     import matplotlib.pyplot as plt
 
     names = []
+    # Fig. 6: training positions in the order measured, test positions
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    P = training.positions / MM
+    ax.plot(P[:, 0], P[:, 1], "o", color="C0", ms=5, label="training")
+    for k, p in enumerate(P):
+        ax.annotate(str(k + 1), p, textcoords="offset points", xytext=(3, 3), fontsize=7)
+    T = study.test / MM
+    ax.plot(T[study.interpolation, 0], T[study.interpolation, 1], "s", color="C2", label="test (inside hull)")
+    ax.plot(T[~study.interpolation, 0], T[~study.interpolation, 1], "x", color="C3", label="test (extrapolation)")
+    ax.set_xlabel("ρ1 [mm]")
+    ax.set_ylabel("ρ2 [mm]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    ax.set_title(f"Training positions (numbered in order), magnet pitch {cfg.magnet_pitch / MM:.0f} mm")
+    fig.tight_layout()
+    names.append(save_figure(fig, out, "fig6_positions"))
     # Fig. 5: ILCBF convergence at the centre
     h = training.histories[centre]
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
