@@ -1,0 +1,114 @@
+"""Benchmark: where to train — fixed grids against sequential designs (issue 13).
+
+    python benchmarks/training_design.py [--quick] [--json FILE] [--markdown]
+
+Cases
+-----
+* wire bonder (``problems/wire_bonder.py``) at magnet pitch 16, 20, 24, 30 and 36 mm: the
+  paper's fixed 6 mm grid (27 positions) beside sequential designs with at most 27 positions
+  (mutual information, feedforward variance, posterior variance). Each case is a full run of the
+  study: ILCBF at the training positions, SE GPs, local ILCBF at the test positions.
+* flexible stage (``problems/flexible_stage.py``): θ_snap(ρ) over a 2-D range; MI, max variance,
+  a regular grid and random designs (median over seeds) of the same size, scored on the 21 × 21
+  test grid.
+
+For every case: ``max_gp_over_local`` is the worst ratio of the GP feedforward's error 2-norm to
+local ILCBF's over the problem's test positions inside the convex hull of the training positions
+(both axes for the wire bonder), ``median_gp_over_local`` the median, ``seconds`` the wall time of
+the case. ``--quick``: the quick wire-bonder study (14 trials, 5 test positions) at 16 and 24 mm
+with the grid and MI, and the flexible stage with fewer random seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import problems  # noqa: E402
+from problems import wire_bonder  # noqa: E402
+
+PITCHES_MM = (16, 20, 24, 30, 36)
+
+
+def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0) -> list[dict]:
+    out = []
+    for pitch in pitches:
+        cfg = problems.parse_params(wire_bonder.Config, [f"magnet_pitch={pitch * 1e-3}"])
+        for design in designs:
+            t0 = time.perf_counter()
+            with tempfile.TemporaryDirectory() as tmp:
+                rep = wire_bonder.run(tmp, seed=seed, quick=quick, progress=False, cfg=cfg, design=design,
+                                      budget=None if design == "grid" else 27)
+            dt = time.perf_counter() - t0
+            c = rep["checks"]
+            case = {"problem": "wire-bonder", "variant": f"magnet pitch {pitch} mm", "design": design,
+                    "n_positions": len(rep["training_positions"]), "max_gp_over_local": c["max_gp_over_local"],
+                    "median_gp_over_local": c["median_gp_over_local"], "seconds": dt,
+                    "n_test_inside_hull": sum(t["interpolation"] for t in rep["test_positions"]),
+                    "pitch_start_mm": rep["pitch_start"] * 1e3, "pitch_recovered_mm": rep["pitch_recovered"] * 1e3}
+            out.append(case)
+            print(f"wire-bonder pitch {pitch} mm, {design:11s}: {case['n_positions']} positions, GP/local max "
+                  f"{case['max_gp_over_local']:.3f} median {case['median_gp_over_local']:.3f} ({dt:.1f} s)",
+                  flush=True)
+    return out
+
+
+def flexible_stage_cases(quick: bool, seed: int = 0) -> list[dict]:
+    try:
+        from problems import flexible_stage
+    except ImportError:  # pragma: no cover - the problem is optional in older trees
+        return []
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        rep = flexible_stage.run(tmp, seed=seed, quick=quick, progress=False)
+    out = []
+    for c in rep["cases"]:
+        out.append({"problem": "flexible-stage", "variant": c["variant"], "design": c["design"],
+                    "n_positions": c["n_positions"], "max_gp_over_local": c["max_gp_over_local"],
+                    "median_gp_over_local": c["median_gp_over_local"], "seconds": c["seconds"],
+                    **{k: v for k, v in c.items() if k.startswith("all_") or k == "n_seeds"}})
+        print(f"flexible-stage {c['variant']}, {c['design']:9s}: {c['n_positions']} positions, GP/local max "
+              f"{c['max_gp_over_local']:.3f} median {c['median_gp_over_local']:.3f} ({c['seconds']:.1f} s)", flush=True)
+    print(f"flexible stage total {time.perf_counter() - t0:.1f} s", flush=True)
+    return out
+
+
+def markdown(cases: list[dict]) -> str:
+    rows = ["| problem | variant | design | positions | max GP/local | median GP/local | s |",
+            "|---|---|---|---|---|---|---|"]
+    for c in cases:
+        rows.append(f"| {c['problem']} | {c['variant']} | {c['design']} | {c['n_positions']} | "
+                    f"{c['max_gp_over_local']:.3f} | {c['median_gp_over_local']:.3f} | {c['seconds']:.1f} |")
+    return "\n".join(rows)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="fewer cases, the quick wire-bonder study")
+    ap.add_argument("--json", type=Path, default=None, help="write {'cases': [...]} here")
+    ap.add_argument("--markdown", action="store_true", help="print the Markdown table at the end")
+    ap.add_argument("--only", choices=("wire-bonder", "flexible-stage"), default=None)
+    args = ap.parse_args(argv)
+    cases: list[dict] = []
+    if args.only in (None, "wire-bonder"):
+        if args.quick:
+            cases += wire_bonder_cases(True, ("grid", "mi"), (16, 24))
+        else:
+            cases += wire_bonder_cases(False, ("grid", "mi", "feedforward", "variance"), PITCHES_MM)
+    if args.only in (None, "flexible-stage"):
+        cases += flexible_stage_cases(args.quick)
+    if args.json:
+        args.json.write_text(json.dumps({"quick": args.quick, "cases": cases}, indent=2))
+    if args.markdown:
+        print(markdown(cases))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
