@@ -15,8 +15,9 @@ Cases
 For every case: ``max_gp_over_local`` is the worst ratio of the GP feedforward's error 2-norm to
 local ILCBF's over the problem's test positions inside the convex hull of the training positions
 (both axes for the wire bonder), ``median_gp_over_local`` the median, ``seconds`` the wall time of
-the case. ``--quick``: the quick wire-bonder study (14 trials, 5 test positions) at 16 and 24 mm
-with the grid and MI, and the flexible stage with fewer random seeds.
+the case. ``--quick``: the quick wire-bonder study (14 trials, 5 test positions) at 16 and 24 mm,
+and the flexible stage with fewer random seeds. ``--designs`` picks the wire-bonder designs
+(default the grid and MI).
 """
 
 from __future__ import annotations
@@ -94,13 +95,19 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write {'cases': [...]} here")
     ap.add_argument("--markdown", action="store_true", help="print the Markdown table at the end")
     ap.add_argument("--only", choices=("wire-bonder", "flexible-stage"), default=None)
+    ap.add_argument("--designs", default="grid,mi",
+                    help="wire-bonder designs, comma-separated (default grid,mi; also feedforward, variance)")
+    ap.add_argument("--pitches", default=",".join(str(p) for p in PITCHES_MM), help="magnet pitches in mm")
     args = ap.parse_args(argv)
     cases: list[dict] = []
     if args.only in (None, "wire-bonder"):
+        designs = tuple(d.strip() for d in args.designs.split(",") if d.strip())
+        pitches = tuple(float(p) for p in args.pitches.split(","))
+        pitches = tuple(int(p) if p.is_integer() else p for p in pitches)
         if args.quick:
-            cases += wire_bonder_cases(True, ("grid", "mi"), (16, 24))
+            cases += wire_bonder_cases(True, designs, (16, 24))
         else:
-            cases += wire_bonder_cases(False, ("grid", "mi", "feedforward", "variance"), PITCHES_MM)
+            cases += wire_bonder_cases(False, designs, pitches)
     if args.only in (None, "flexible-stage"):
         cases += flexible_stage_cases(args.quick)
     if args.json:

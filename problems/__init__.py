@@ -44,6 +44,9 @@ CATALOGUE: tuple[Entry, ...] = (
     Entry("example1", "problems.example1",
           "The paper's Example 1: spatially distributed mass m(ρ) learned at 4 positions, one GP over ρ (Fig. 4)",
           kind="benchmark"),
+    Entry("flexible-stage", "problems.flexible_stage",
+          "Journal version: snap feedforward of a stage whose flexible mode depends on the 2-D position; "
+          "training positions by mutual information, max variance, grid and random designs", kind="benchmark"),
 )
 
 DEFAULT_PROBLEM = "wire-bonder"
