@@ -40,7 +40,8 @@ PITCHES_MM = (16, 20, 24, 30, 36)
 def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0) -> list[dict]:
     out = []
     for pitch in pitches:
-        cfg = problems.parse_params(wire_bonder.Config, [f"magnet_pitch={pitch * 1e-3}"])
+        # the design study needs the SE GPs only: the locally periodic fit (Section IV-C) is skipped
+        cfg = problems.parse_params(wire_bonder.Config, [f"magnet_pitch={pitch * 1e-3}", "locally_periodic=false"])
         for design in designs:
             t0 = time.perf_counter()
             with tempfile.TemporaryDirectory() as tmp:
@@ -52,7 +53,7 @@ def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0) -> list[dict
                     "n_positions": len(rep["training_positions"]), "max_gp_over_local": c["max_gp_over_local"],
                     "median_gp_over_local": c["median_gp_over_local"], "seconds": dt,
                     "n_test_inside_hull": sum(t["interpolation"] for t in rep["test_positions"]),
-                    "pitch_start_mm": rep["pitch_start"] * 1e3, "pitch_recovered_mm": rep["pitch_recovered"] * 1e3}
+                    "pitch_start_mm": rep["pitch_start"] * 1e3}
             out.append(case)
             print(f"wire-bonder pitch {pitch} mm, {design:11s}: {case['n_positions']} positions, GP/local max "
                   f"{case['max_gp_over_local']:.3f} median {case['median_gp_over_local']:.3f} ({dt:.1f} s)",

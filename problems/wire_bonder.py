@@ -128,6 +128,8 @@ class WireBonderConfig:
     # (ρ1, ρ2) over the training grid's box, start at its corners and centre, choose in batches
     candidate_step: tuple = (0.001, 0.005)
     design_batch: int = 2
+    # Section IV-C beside the SE GPs: a locally periodic kernel on θ2 (off: faster design studies)
+    locally_periodic: bool = True
 
 
 Config = WireBonderConfig  # the catalogue's name for a problem's configuration (gpff run --param)
@@ -356,13 +358,15 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     say(f"[wire-bonder] fitting the locally periodic kernel on θ2 (period = magnet pitch, a hyperparameter; "
         f"start {pitch0 / MM:.2f} mm: {pitch_how})")
     t0 = time.perf_counter()
-    kernels = [se_kernel(spacing) for _ in range(len(B))]
-    kernels[1] = locally_periodic_kernel(pitch_guess=pitch0)
-    gp_lp = PositionDependentFeedforward(B, kernel=kernels, mean="constant", fitter=fitter or "casadi-ipopt",
-                                         n_restarts=6, seed=seed).fit(X, Y, progress=progress)
+    gp_lp, pitch_found = None, float("nan")
+    if cfg.locally_periodic:
+        kernels = [se_kernel(spacing) for _ in range(len(B))]
+        kernels[1] = locally_periodic_kernel(pitch_guess=pitch0)
+        gp_lp = PositionDependentFeedforward(B, kernel=kernels, mean="constant", fitter=fitter or "casadi-ipopt",
+                                             n_restarts=6, seed=seed).fit(X, Y, progress=progress)
+        lp_h = gp_lp.hyperparameters()[1]
+        pitch_found = float(next(v for k, v in lp_h.items() if k.endswith("period")))
     t_gp_lp = time.perf_counter() - t0
-    lp_h = gp_lp.hyperparameters()[1]
-    pitch_found = float(next(v for k, v in lp_h.items() if k.endswith("period")))
 
     # 3. at every test position: M1 centre, M2 GP, M3 local ILCBF (Section IV-B)
     centre = int(np.argmin(np.linalg.norm(study.training, axis=1)))
@@ -380,8 +384,9 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         theta_local = hist.theta_of_trials(*study.gp_trials).mean(axis=0)
         t_local += time.perf_counter() - t0
         t0 = time.perf_counter()
-        thetas = {"center": theta_centre, "gp": gp_se.theta(pos), "gp_locally_periodic": gp_lp.theta(pos),
-                  "local": theta_local}
+        thetas = {"center": theta_centre, "gp": gp_se.theta(pos), "local": theta_local}
+        if gp_lp is not None:
+            thetas["gp_locally_periodic"] = gp_lp.theta(pos)
         norms = {}
         for name, th in thetas.items():
             norms[name], rec = _evaluate(machine, psi, th, pos, study.n_eval)
@@ -397,7 +402,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     P_ext = np.column_stack([g_ext, np.zeros_like(g_ext)])
     th2_true = np.array([effective_theta(p, cfg)[1] for p in P_ext])
     extrap = {name: float(np.sqrt(np.mean((model.predict(P_ext, return_std=False)[:, 1] - th2_true) ** 2)))
-              for name, model in (("squared_exponential", gp_se), ("locally_periodic", gp_lp))}
+              for name, model in (("squared_exponential", gp_se), ("locally_periodic", gp_lp)) if model is not None}
     t_total = time.perf_counter() - t_start
     sim_seconds = training.seconds["trials"] + sum(h.seconds["trials"] for h in local_hist.values()) + t_test_sim
     upd_seconds = training.seconds["updates"] + sum(h.seconds["updates"] for h in local_hist.values())
@@ -418,12 +423,12 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         "parameter_names": list(B.names),
         "theta_center": theta_centre.tolist(),
         "hyperparameters": {"squared_exponential": gp_se.hyperparameters(),
-                            "locally_periodic": gp_lp.hyperparameters()},
+                            "locally_periodic": gp_lp.hyperparameters() if gp_lp is not None else None},
         "pitch_start": pitch0,
         "pitch_start_from": pitch_how,
-        "pitch_recovered": pitch_found,
+        "pitch_recovered": pitch_found if gp_lp is not None else None,
         "design": plan.to_dict() if plan is not None else {"criterion": "grid", "stop_reason": "fixed grid"},
-        "pitch_rel_error": abs(pitch_found - cfg.magnet_pitch) / cfg.magnet_pitch,
+        "pitch_rel_error": abs(pitch_found - cfg.magnet_pitch) / cfg.magnet_pitch if gp_lp is not None else None,
         "checks": checks,
         "timings": {"total": t_total, "simulation": sim_seconds, "ilcbf_updates": upd_seconds,
                     "training_ilcbf": t_train, "gp_fit_squared_exponential": t_gp_se,
@@ -493,11 +498,13 @@ def _summary(rep: dict) -> list[str]:
              + ", ".join(f"{v:.2f}" for v in c["center_over_gp_y1_interpolation"]),
              "y2: spread of centre/GP/local per test position: "
              + ", ".join(f"{100 * v:.1f} %" for v in c["y2_spread"]),
-             f"locally periodic kernel: start pitch {rep['pitch_start'] * 1e3:.2f} mm ({rep['pitch_start_from']}), "
+             (f"locally periodic kernel: start pitch {rep['pitch_start'] * 1e3:.2f} mm ({rep['pitch_start_from']}), "
              f"fitted {rep['pitch_recovered'] * 1e3:.2f} mm "
              f"(true {rep['magnet_pitch'] * 1e3:.1f} mm, error {100 * rep['pitch_rel_error']:.2f} %); "
              f"θ2 RMS error beyond the training range: SE {c['theta2_extrapolation_rms']['squared_exponential']:.2e}, "
-             f"locally periodic {c['theta2_extrapolation_rms']['locally_periodic']:.2e} kg",
+             f"locally periodic {c['theta2_extrapolation_rms']['locally_periodic']:.2e} kg") if rep["config"]["locally_periodic"]
+             else f"locally periodic kernel: not fitted (locally_periodic=false); start pitch from the data "
+                  f"{rep['pitch_start'] * 1e3:.2f} mm",
              f"time: {rep['timings']['total']:.1f} s (simulation {rep['timings']['simulation']:.1f} s, ILCBF updates "
              f"{rep['timings']['ilcbf_updates']:.1f} s, GP fits "
              f"{rep['timings']['gp_fit_squared_exponential'] + rep['timings']['gp_fit_locally_periodic']:.1f} s)"]
@@ -515,7 +522,7 @@ def _markdown(rep: dict) -> str:
         e = t["error_2norm"]
         md.append(f"| {i + 1} | ({t['position_mm'][0]:.0f}, {t['position_mm'][1]:.0f}) | "
                   f"{'interp.' if t['interpolation'] else 'extrap.'} | {e['center'][0]:.3e} | {e['gp'][0]:.3e} | "
-                  f"{e['gp_locally_periodic'][0]:.3e} | {e['local'][0]:.3e} | {e['center'][1]:.3e} | "
+                  f"{e.get('gp_locally_periodic', [float('nan')])[0]:.3e} | {e['local'][0]:.3e} | {e['center'][1]:.3e} | "
                   f"{e['gp'][1]:.3e} | {e['local'][1]:.3e} |")
     md += ["", "## Findings", "", *[f"- {s}" for s in rep["summary"]], "",
            "## Timings (s)", "", "| part | seconds |", "|---|---|",
@@ -583,7 +590,7 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
                              alpha=0.2)
             sel = np.isclose(X[:, 1 - along], row)
             ax_.plot(X[sel, along] / MM, Y[sel, p] / c0, "^", color=col, ms=3)
-        if p == 1:
+        if p == 1 and gp_lp is not None:
             m, _ = gp_lp.predict(np.column_stack([g, np.zeros_like(g)]))
             ax_.plot(g / MM, m[:, p] / c0, "k--", lw=1, label="locally periodic, ρ2 = 0")
         ax_.set_xlabel(f"ρ{along + 1} [mm]")
