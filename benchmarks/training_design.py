@@ -37,7 +37,7 @@ from problems import wire_bonder  # noqa: E402
 PITCHES_MM = (16, 20, 24, 30, 36)
 
 
-def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0) -> list[dict]:
+def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0, on_case=None) -> list[dict]:
     out = []
     for pitch in pitches:
         # the design study needs the SE GPs only: the locally periodic fit (Section IV-C) is skipped
@@ -55,20 +55,25 @@ def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0) -> list[dict
                     "n_test_inside_hull": sum(t["interpolation"] for t in rep["test_positions"]),
                     "pitch_start_mm": rep["pitch_start"] * 1e3}
             out.append(case)
+            if on_case is not None:
+                on_case(case)
             print(f"wire-bonder pitch {pitch} mm, {design:11s}: {case['n_positions']} positions, GP/local max "
                   f"{case['max_gp_over_local']:.3f} median {case['median_gp_over_local']:.3f} ({dt:.1f} s)",
                   flush=True)
     return out
 
 
-def flexible_stage_cases(quick: bool, seed: int = 0) -> list[dict]:
+def flexible_stage_cases(quick: bool, seed: int = 0, out_dir: Path | None = None) -> list[dict]:
     try:
         from problems import flexible_stage
     except ImportError:  # pragma: no cover - the problem is optional in older trees
         return []
     t0 = time.perf_counter()
-    with tempfile.TemporaryDirectory() as tmp:
-        rep = flexible_stage.run(tmp, seed=seed, quick=quick, progress=False)
+    if out_dir is not None:
+        rep = flexible_stage.run(out_dir, seed=seed, quick=quick, progress=False)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            rep = flexible_stage.run(tmp, seed=seed, quick=quick, progress=False)
     out = []
     for c in rep["cases"]:
         out.append({"problem": "flexible-stage", "variant": c["variant"], "design": c["design"],
@@ -98,19 +103,28 @@ def main(argv=None) -> int:
     ap.add_argument("--only", choices=("wire-bonder", "flexible-stage"), default=None)
     ap.add_argument("--designs", default="grid,mi",
                     help="wire-bonder designs, comma-separated (default grid,mi; also feedforward, variance)")
+    ap.add_argument("--out", type=Path, default=None, help="keep the flexible stage's report and figures here")
     ap.add_argument("--pitches", default=",".join(str(p) for p in PITCHES_MM), help="magnet pitches in mm")
     args = ap.parse_args(argv)
     cases: list[dict] = []
+
+    partial: list[dict] = []
+
+    def save(case):  # after every case: a long run that is cut off keeps what it measured
+        partial.append(case)
+        if args.json:
+            args.json.write_text(json.dumps({"quick": args.quick, "cases": partial}, indent=2))
+
     if args.only in (None, "wire-bonder"):
         designs = tuple(d.strip() for d in args.designs.split(",") if d.strip())
         pitches = tuple(float(p) for p in args.pitches.split(","))
         pitches = tuple(int(p) if p.is_integer() else p for p in pitches)
         if args.quick:
-            cases += wire_bonder_cases(True, designs, (16, 24))
+            cases += wire_bonder_cases(True, designs, (16, 24), on_case=save)
         else:
-            cases += wire_bonder_cases(False, designs, pitches)
+            cases += wire_bonder_cases(False, designs, pitches, on_case=save)
     if args.only in (None, "flexible-stage"):
-        cases += flexible_stage_cases(args.quick)
+        cases += flexible_stage_cases(args.quick, out_dir=args.out)
     if args.json:
         args.json.write_text(json.dumps({"quick": args.quick, "cases": cases}, indent=2))
     if args.markdown:
