@@ -78,8 +78,7 @@ def test_cli_error_is_one_line_exit_2(files, capsys, name, cmd, pattern):
 
 def _argparse_error(name: str) -> bool:
     return name in {"seed negative", "seed text", "seed fraction", "seed missing value", "unknown command",
-                    "unknown option", "solver missing value", "diagnose alpha text", "diagnose folds text",
-                    "diagnose without model"}
+                    "unknown option", "solver missing value", "diagnose alpha text", "diagnose folds text"}
 
 
 class _nothing:
