@@ -139,12 +139,11 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
 
 
 def _figure(grid, mean, std, truth, X, Y):
-    import matplotlib
+    from gpff_opt.report import new_figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    fig = new_figure(figsize=(6, 3.6))
 
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax = fig.subplots()
     ax.fill_between(grid, mean - 2 * std, mean + 2 * std, color="C0", alpha=0.25, label="θ̄ ± 2σ")
     ax.plot(grid, mean, "C0-", label="posterior mean (8)")
     ax.plot(grid, truth, "k--", label="true mass m(ρ)")

@@ -320,10 +320,7 @@ def _line(c: dict) -> str:
 
 
 def _figures(out: Path, cfg: Config, grid: np.ndarray, local: LocalLimit, designs: dict) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from gpff_opt.report import new_figure
 
     n = cfg.grid
     G1, G2 = grid[:, 0].reshape(n, n) * 1e3, grid[:, 1].reshape(n, n) * 1e3
@@ -332,7 +329,7 @@ def _figures(out: Path, cfg: Config, grid: np.ndarray, local: LocalLimit, design
     d = designs["mi"]
     mean, std = d["model"].predict(grid)
     scale = 1e6
-    fig = plt.figure(figsize=(8.5, 6))
+    fig = new_figure(figsize=(8.5, 6))
     ax = fig.add_subplot(projection="3d")
     M = mean[:, 1].reshape(n, n) * scale
     S = std[:, 1].reshape(n, n) * scale
@@ -355,7 +352,8 @@ def _figures(out: Path, cfg: Config, grid: np.ndarray, local: LocalLimit, design
     names.append(save_figure(fig, out, "theta_snap_surface_mi"))
     # error maps: GP / local per design
     keys = [k for k in ("mi", "variance", "feedforward", "grid", "random") if k in designs]
-    fig, axs = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.8), squeeze=False)
+    fig = new_figure(figsize=(4.2 * len(keys), 3.8))
+    axs = fig.subplots(1, len(keys), squeeze=False)
     vmax = max(float(np.max(designs[k]["score"]["ratio"])) for k in keys)
     for ax_, k in zip(axs[0], keys):
         sc = designs[k]["score"]

@@ -135,13 +135,11 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
 
 
 def _figures(out: Path, runs: list) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from gpff_opt.report import new_figure
 
     names = []
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
+    fig = new_figure(figsize=(10, 3.5))
+    ax = fig.subplots(1, 2)
     for r in runs:
         ls = "--" if r["constrained"] else "-"
         ax[0].semilogy(np.arange(1, len(r["error_2norm"]) + 1), r["error_2norm"], ls, marker="o",

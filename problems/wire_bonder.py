@@ -532,14 +532,12 @@ def _markdown(rep: dict) -> str:
 
 
 def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from gpff_opt.report import new_figure
 
     names = []
     # Fig. 6: training positions in the order measured, test positions
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig = new_figure(figsize=(6.4, 4.2))
+    ax = fig.subplots()
     P = training.positions / MM
     ax.plot(P[:, 0], P[:, 1], "o", color="C0", ms=5, label="training")
     for k, p in enumerate(P):
@@ -556,7 +554,8 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
     names.append(save_figure(fig, out, "fig6_positions"))
     # Fig. 5: ILCBF convergence at the centre
     h = training.histories[centre]
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
+    fig = new_figure(figsize=(9, 3.2))
+    ax = fig.subplots(1, 2)
     n = min(8, h.n_trials)
     en = h.error_2norm[:n] / h.error_2norm[:1]
     ax[0].semilogy(np.arange(1, n + 1), en[:, 0], "^-", label="y1")
@@ -577,7 +576,8 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
 
     # Figs. 7, 8: θ2 over ρ1 (its ripple) and θ4 over ρ2 (its weak dependence)
     g = np.linspace(-cfg.range_mm, cfg.range_mm, 241) * MM
-    fig, axs = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig = new_figure(figsize=(10, 3.6))
+    axs = fig.subplots(1, 2)
     panels = ((axs[0], 1, "θ2 (mass y1)", 0, ((0.0, "C0"), (20 * MM, "C1")), "ρ2"),
               (axs[1], 3, "θ4 (mass y2)", 1, ((0.0, "C0"), (12 * MM, "C1")), "ρ1"))
     for ax_, p, label, along, rows, other in panels:
@@ -602,7 +602,8 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
     names.append(save_figure(fig, out, "fig7_8_theta_over_position"))
 
     # Fig. 9: error 2-norm per test position
-    fig, axs = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+    fig = new_figure(figsize=(8, 5))
+    axs = fig.subplots(2, 1, sharex=True)
     idx = np.arange(len(tests))
     for a, ax_ in enumerate(axs):
         for k, (name, col) in enumerate((("center", "C3"), ("gp", "C0"), ("local", "C2"))):
@@ -618,7 +619,8 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
 
     # Fig. 10: time-domain error at test position 2
     if recs2:
-        fig, ax_ = plt.subplots(figsize=(7, 3))
+        fig = new_figure(figsize=(7, 3))
+        ax_ = fig.subplots()
         t = np.arange(recs2["center"].n_samples) * cfg.Ts * 1e3
         ax_.plot(t, recs2["center"].e[:, 0] * 1e9, "--", label="centre")
         ax_.plot(t, recs2["gp"].e[:, 0] * 1e9, "-", label="GP")

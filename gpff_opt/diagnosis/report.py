@@ -195,17 +195,15 @@ def diagnosis_markdown(d: Any, figures: list | None = None, model_file: str | No
 
 
 def _figures(d: Any, out: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from ..report import new_figure
 
     from .data import PHASES
 
     names = []
     n = d.data.n_axes
     # gap map: by phase and by position, nominal vs final
-    fig, ax = plt.subplots(n, 2, figsize=(11, 3.2 * n), squeeze=False)
+    fig = new_figure(figsize=(11, 3.2 * n))
+    ax = fig.subplots(n, 2, squeeze=False)
     for i in range(n):
         a0, a1 = d.gap_map_nominal["axes"][i], d.gap_map_final["axes"][i]
         ph = [p for p in PHASES if p in a0["by_phase"]]
@@ -229,7 +227,8 @@ def _figures(d: Any, out: Path) -> list[str]:
     fig.tight_layout()
     names.append(save_figure(fig, out, "gap_map"))
     # residual spectrum
-    fig, ax = plt.subplots(1, n, figsize=(5.5 * n, 3.5), squeeze=False)
+    fig = new_figure(figsize=(5.5 * n, 3.5))
+    ax = fig.subplots(1, n, squeeze=False)
     for i in range(n):
         f0 = d.gap_map_nominal["axes"][i]["by_frequency"]
         f1 = d.gap_map_final["axes"][i]["by_frequency"]
@@ -246,7 +245,8 @@ def _figures(d: Any, out: Path) -> list[str]:
     names.append(save_figure(fig, out, "residual_spectrum"))
     # ladder
     if d.ladder.rungs:
-        fig, ax = plt.subplots(figsize=(max(5, 1.4 * len(d.ladder.rungs)), 3.5))
+        fig = new_figure(figsize=(max(5, 1.4 * len(d.ladder.rungs)), 3.5))
+        ax = fig.subplots()
         labels = [r.label for r in d.ladder.rungs]
         x = np.arange(len(labels))
         w = 0.8 / n
@@ -264,7 +264,8 @@ def _figures(d: Any, out: Path) -> list[str]:
     if d.theta:
         ps = [p for p in d.theta["parameters"] if p.get("status") == "ok"]
         if ps:
-            fig, ax = plt.subplots(len(ps), 1, figsize=(6, 2.6 * len(ps)), squeeze=False)
+            fig = new_figure(figsize=(6, 2.6 * len(ps)))
+            ax = fig.subplots(len(ps), 1, squeeze=False)
             for k, p in enumerate(ps):
                 g, m, s = np.array(p["grid"]), np.array(p["gp_mean"]), np.array(p["gp_std"])
                 ax[k, 0].fill_between(g, m - 2 * s, m + 2 * s, alpha=0.3, label="GP ±2σ")
