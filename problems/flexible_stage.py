@@ -127,6 +127,17 @@ def nominal_loop(cfg: Config = Config()) -> ClosedLoop:
     return ClosedLoop(mass(cfg.nominal_mass_ratio * cfg.mass, cfg.Ts), controller(cfg))
 
 
+def diagnosis_model(cfg: Config = Config()):
+    """The nominal machine model a diagnosis of this problem starts from (``gpff diagnose --model
+    flexible-stage``): the rigid body of :func:`nominal_loop` (legacy δ plant, no delay, no
+    flexible mode) with the problem's PID — what the flexible mode is the gap to."""
+    from gpff_opt.diagnosis.model import MachineModel
+    from gpff_opt.plant.axis import AxisPlant
+
+    return MachineModel((AxisPlant(cfg.nominal_mass_ratio * cfg.mass, 0.0),), (controller(cfg),), cfg.Ts,
+                        "flexible-stage")
+
+
 def grid_positions(cfg: Config = Config()) -> np.ndarray:
     """The grid × grid candidate and test positions over [−L/2, L/2]², shape (grid², 2)."""
     h = 0.5 * cfg.size

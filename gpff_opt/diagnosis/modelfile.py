@@ -51,7 +51,6 @@ Every field is checked before use; a problem raises :class:`ModelFileError` (an
 
 from __future__ import annotations
 
-import hashlib
 import inspect
 import json
 import math
@@ -60,9 +59,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
-from ..errors import GpffError, InputError
+from ..errors import FileFormatError, GpffError, InputError
+from ..fileformat import json_digest, parse_json
 from ..plant import effects as pe
 from ..plant import machine_effects as me
 from ..plant.axis import MAX_DELAY_SAMPLES, AxisPlant, rigid_body_of
@@ -363,10 +362,9 @@ def _plant_parts(d: Any, Ts: float, where: str) -> dict:
 
 # ------------------------------------------------------------------------------ documents
 def checksum(doc: dict) -> str:
-    """Hex SHA-256 of ``doc`` without its ``sha256`` key (canonical JSON, see the module docstring)."""
-    body = {k: v for k, v in doc.items() if k != "sha256"}
-    text = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+    """Hex SHA-256 of ``doc`` without its ``sha256`` key (canonical JSON, see the module docstring;
+    the one digest of :func:`gpff_opt.fileformat.json_digest`)."""
+    return json_digest(doc, "sha256")
 
 
 def model_to_dict(axes: Any, controllers: Any, Ts: float, name: str, meta: dict, with_checksum: bool = True) -> dict:
@@ -511,18 +509,8 @@ def read_model_file(path: str | os.PathLike) -> dict:
     size = p.stat().st_size
     if size > MAX_FILE_BYTES:
         raise ModelFileError(f"{p}: {size} bytes, more than a model file may have ({MAX_FILE_BYTES})")
-    try:
-        text = p.read_bytes().decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise ModelFileError(f"{p}: not a UTF-8 JSON model file ({exc.reason} at byte {exc.start})") from exc
-
-    def _const(c: str) -> Any:
-        raise ModelFileError(f"{p}: non-standard JSON number {c!r}")
-
-    try:
-        d = json.loads(text, parse_constant=_const)
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(f"{p}: not a JSON model file ({exc})") from exc
-    except RecursionError as exc:
-        raise ModelFileError(f"{p}: JSON nested too deeply") from exc
+    try:  # the shared hardened parser: UTF-8, depth and size limits, duplicate keys, no NaN tokens
+        d = parse_json(p.read_bytes(), str(p), allow_nan=False, max_bytes=MAX_FILE_BYTES)
+    except FileFormatError as exc:
+        raise ModelFileError(str(exc)) from exc
     return model_parts_from_dict(d, str(p))

@@ -90,7 +90,7 @@ def as_targets(y: Any, name: str = "y") -> np.ndarray:
     scikit-learn-style ``DataConversionWarning``)."""
     arr = _as_real_array(y, name)
     if arr.ndim == 2 and arr.shape[1] == 1:
-        from .sklearn_interop import warn_column_y
+        from ._sklearn_compat import warn_column_y
 
         warn_column_y(arr.shape[0])
         arr = arr[:, 0]
