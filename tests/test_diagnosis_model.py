@@ -554,3 +554,32 @@ def test_round_trip_of_a_tf_plant_and_a_factored_controller_is_bit_identical(tmp
     assert m2.axes[0].discretisation == "tf" and m2.axes[0].delay == 0.25 and m2.axes[1].delay == 2.0
     r = np.column_stack([smooth_move(1200), smooth_move(1200, -0.005)])
     np.testing.assert_array_equal(m1.trial(r, [0.0, 0.05])(None).e, m2.trial(r, [0.0, 0.05])(None).e)
+
+
+def test_a_tf_plant_without_a_rigid_body_mass_is_refused_by_diagnose_naming_the_axis():
+    """A plant with a flexible mode given as a bare transfer function: the diagnosis (which
+    recalibrates mass and damping) refuses it with a named error instead of failing inside."""
+    from scipy import signal
+
+    from gpff_opt.diagnosis import MachineModel, diagnose
+    from gpff_opt.errors import InputError
+    from gpff_opt.plant.axis import AxisPlant
+    from gpff_opt.plant.controllers import pid_lowpass
+    from gpff_opt.plant.trial import TrialRecord
+
+    Ts, m, w, z = 2e-4, 2.0, 2 * np.pi * 300.0, 0.02
+    # rigid body + a flexible mode, continuous → ZOH (scipy: descending powers of z)
+    # G = 1/(m s²) + γ/(m (s² + 2ζω s + ω²)), γ = 0.3
+    num_c = np.polyadd([1.0, 2 * z * w, w**2], [0.3, 0.0, 0.0])
+    den_c = np.polymul([m, 0.0, 0.0], [1.0, 2 * z * w, w**2])
+    numd, dend, _ = signal.cont2discrete((num_c, den_c), Ts, method="zoh")
+    numd = np.trim_zeros(np.ravel(numd), "f")
+    ax = AxisPlant.from_tf((np.r_[np.zeros(len(dend) - len(numd)), numd], dend), Ts)
+    assert ax.mass is None                                           # not read as a rigid body
+    model = MachineModel((ax,), (pid_lowpass(50.0, m, Ts),), Ts, "flexible")
+    N = 400
+    r = np.zeros((N, 1))
+    recs = [TrialRecord(r=r, f=np.zeros((N, 1)), e=np.zeros((N, 1)), Ts=Ts, position=np.array([p]))
+            for p in (0.0, 0.05, 0.1)]
+    with pytest.raises(InputError, match=r"axes\[0\]\.plant.*rigid-body mass"):
+        diagnose(model, recs)

@@ -169,6 +169,14 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
     else:
         raise InputTypeError(f"progress: expected a callable, True/False or None, got {type(progress).__name__}")
     nominal = load_model(model)
+    for i, ax in enumerate(nominal.axes):
+        # the diagnosis recalibrates each axis' rigid body (mass, damping) and adds forces to it:
+        # a transfer-function plant must be a sampled rigid body (then it loads as a ZOH
+        # mass–damper) or come with its nominal mass
+        if ax.mass is None or not np.isfinite(ax.mass):
+            raise InputError(f"model: axes[{i}].plant: a transfer-function plant without a rigid-body mass "
+                             "cannot be diagnosed (the diagnosis recalibrates mass and damping); give the "
+                             "plant as a mass-damper, or a 'tf' plant with its nominal 'mass' (and 'damping')")
     data = as_trial_data(trials, nominal, n_folds=n_folds)
     import warnings
 
