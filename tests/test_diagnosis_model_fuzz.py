@@ -46,19 +46,20 @@ def _mutate(data: bytes, rng: np.random.Generator) -> bytes:
     return bytes(b)
 
 
+@pytest.mark.parametrize("n", [200, pytest.param(1000, marks=pytest.mark.slow)], ids=["200", "1000"])
 @pytest.mark.parametrize("checksum", [False, True])
-def test_mutated_model_files_give_named_errors_or_valid_models(tmp_path, checksum):
+def test_mutated_model_files_give_named_errors_or_valid_models(tmp_path, checksum, n):
     from gpff_opt.diagnosis.modelfile import checksum as digest
 
     doc = _doc()
     if checksum:
         doc["sha256"] = digest(doc)
     data = json.dumps(doc, indent=1).encode()
-    rng = np.random.default_rng(11 if checksum else 12)
+    rng = np.random.default_rng((11 if checksum else 12) + n)
     p = tmp_path / "m.json"
     loaded = 0
     refused = 0
-    for _ in range(200):
+    for _ in range(n):
         mutated = _mutate(data, rng)
         p.write_bytes(mutated)
         try:
@@ -70,4 +71,28 @@ def test_mutated_model_files_give_named_errors_or_valid_models(tmp_path, checksu
         assert model.n_axes >= 1 and np.isfinite(model.Ts) and model.Ts > 0
         if checksum:   # with a checksum only an edit that leaves the content unchanged (whitespace) loads
             assert json.loads(mutated.decode()) == doc
-    assert refused > 100
+    assert refused > n // 2
+
+
+@pytest.mark.parametrize("n", [200, pytest.param(1000, marks=pytest.mark.slow)], ids=["200", "1000"])
+def test_mutated_run_reports_give_named_errors_or_the_unchanged_report(tmp_path, n):
+    """Run reports (``report.json`` with its SHA-256): a mutation is a named error, or a
+    whitespace-only edit that reads back the very same report."""
+    from gpff_opt.report import read_report, write_report
+
+    write_report(tmp_path / "out", {"summary": ["θ1 = 2.0 kg"], "theta": [1.5, -2.25e-3], "n_trials": 20,
+                                    "positions_m": [[-0.0245, 0.01], [0.0, 0.0]], "ok": True})
+    src = tmp_path / "out" / "report.json"
+    data, original = src.read_bytes(), read_report(src)
+    rng = np.random.default_rng(21 + n)
+    p = tmp_path / "r.json"
+    refused = 0
+    for _ in range(n):
+        p.write_bytes(_mutate(data, rng))
+        try:
+            doc = read_report(p)
+        except GpffError:
+            refused += 1
+            continue
+        assert doc == original
+    assert refused > n // 2
