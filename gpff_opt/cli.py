@@ -160,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = [a for a in argv if a != "--debug"]
     parser = build_parser()
     args = parser.parse_args(argv)  # exits 2 with one line on a bad option
+    args.debug = debug
     try:
         if getattr(args, "out", None) is not None:
             _check_out_dir(Path(args.out), "--out")

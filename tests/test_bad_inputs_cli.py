@@ -93,3 +93,14 @@ def test_debug_shows_the_traceback(files):
     cmd = [sys.executable, "-m", "gpff_opt.cli", "run", "mass-damper", "--out", str(files / "a_file"), "--debug"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert res.returncode != 0 and "Traceback" in res.stderr and "a_file" in res.stderr
+
+
+def test_debug_shows_the_traceback_of_gpff_diagnose(tmp_path):
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip archive")
+    base = [sys.executable, "-m", "gpff_opt.cli", "diagnose", "--model", "mass-damper", "--trials", str(bad),
+            "--out", str(tmp_path / "out")]
+    plain = subprocess.run(base, capture_output=True, text=True, timeout=300)
+    assert plain.returncode == 2 and "Traceback" not in plain.stderr and "bad.npz" in plain.stderr
+    debug = subprocess.run(base + ["--debug"], capture_output=True, text=True, timeout=300)
+    assert debug.returncode != 0 and "Traceback" in debug.stderr and "FileFormatError" in debug.stderr

@@ -103,7 +103,9 @@ def run(args) -> int:
                      ladder=not args.no_ladder, theta_names=args.theta_names, progress=say)
         rep = write_diagnosis(d, out, figures=not args.no_figures)
     except (GpffError, ValueError, FileNotFoundError) as exc:
-        print(f"gpff diagnose: error: {exc}", file=sys.stderr)
+        if getattr(args, "debug", False):  # gpff --debug: the traceback
+            raise
+        print(f"gpff diagnose: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 2
     print(f"gpff diagnose: {rep['verdict']} — {rep['verdict_text']}")
     for e in rep["effects"]:
