@@ -16,9 +16,15 @@ command line starts fast and importing one name does not pull in CasADi or cvxpy
 from __future__ import annotations
 
 import importlib
+import logging
 from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
+
+# Progress and diagnostics go to the ``gpff_opt`` logger hierarchy (INFO for progress); the
+# library configures no output — the ``gpff`` command line attaches a handler, a script calls
+# e.g. ``logging.basicConfig(level=logging.INFO)``.
+logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 #: public name → the module that defines it (the one obvious place for each concept)
 _EXPORTS: dict[str, str] = {

@@ -12,6 +12,8 @@ line (exit status 1) unless ``--debug``.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import os
 import sys
 import time
@@ -149,6 +151,26 @@ def _dispatch(args, parser) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _progress_to_stderr(enabled: bool):
+    """The library logs progress (logger hierarchy ``gpff_opt``, level INFO); the command line
+    shows it on stderr for the duration of the command, and removes its handler afterwards."""
+    if not enabled:
+        yield
+        return
+    lib = logging.getLogger("gpff_opt")
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("  %(message)s"))
+    level = lib.level
+    lib.addHandler(handler)
+    lib.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        lib.removeHandler(handler)
+        lib.setLevel(level)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status.
 
@@ -171,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
 
         from .gp.threads import blas_threads
 
-        with blas_threads(1):
+        with blas_threads(1), _progress_to_stderr(not getattr(args, "quiet", False)):
             return _dispatch(args, parser)
     except KeyboardInterrupt:
         print("gpff: interrupted", file=sys.stderr)

@@ -18,6 +18,7 @@ choice matters little; outside it decides the answer.
 
 from __future__ import annotations
 
+import logging
 import copy
 import json
 import math
@@ -34,6 +35,8 @@ from .fileformat import DIGEST_KEY, FileKind, atomic_write, json_digest, parse_j
 from .gp import ConstantKernel, ConstantMean, FixedMean, GaussianProcess, Kernel, SquaredExponential, ZeroMean
 from .gp.kernels import as_positions
 from .reference.basis import Basis, as_basis, basis_from_dict, basis_to_dict
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["PositionDependentFeedforward", "LookupTable", "default_kernel"]
 
@@ -225,7 +228,7 @@ class PositionDependentFeedforward:
             gp.fit(X, Y[:, p])
             if progress:
                 fr = gp.fit_result_
-                print(f"  GP {self.names[p]}: LML {fr.lml:.3f}, {fr.status}, {fr.seconds:.2f} s")
+                logger.info("GP %s: LML %.3f, %s, %.2f s", self.names[p], fr.lml, fr.status, fr.seconds)
             gps.append(gp)
         if self.shared_kernel:
             gps = self._fit_shared(gps, X, Y)

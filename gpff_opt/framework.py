@@ -13,7 +13,7 @@ executor (``map_fn``) can distribute it.
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -28,6 +28,8 @@ from .plant.trial import Trial
 from .reference.basis import Basis, as_basis
 from .tuning.ilcbf import ILCBFProblem
 from .tuning.learning import ILCBF, Tuner, learn
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["TrainingData", "learn_at_positions", "fit_position_dependent"]
 
@@ -121,15 +123,18 @@ def learn_at_positions(
             return ILCBF(_p, theta0=theta0, solver=solver)
     elif not callable(tuner_at):
         raise InputTypeError("tuner_at: expected an ILCBFProblem or a callable position -> Tuner")
-    stream = stream if stream is not None else sys.stderr
 
     def one(pos):
         t0 = time.perf_counter()
         hist = learn(trial_at(pos), tuner_at(pos), n_trials)
         if progress:
             en = hist.error_2norm
-            print(f"  ρ = {np.array2string(pos, precision=4)}: ‖e‖₂ {en[0].max():.2e} → {en[-1].max():.2e} m "
-                  f"in {n_trials} trials ({time.perf_counter() - t0:.2f} s)", file=stream, flush=True)
+            line = (f"ρ = {np.array2string(pos, precision=4)} m: ‖e‖₂ {en[0].max():.2e} → {en[-1].max():.2e} m "
+                    f"in {n_trials} trials ({time.perf_counter() - t0:.2f} s)")
+            if stream is None:
+                logger.info(line)
+            else:
+                print("  " + line, file=stream, flush=True)
         return hist
 
     if design is not None:

@@ -11,6 +11,7 @@ CasADi + IPOPT and evaluated over [0, 1] (Fig. 4).
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +26,8 @@ from gpff_opt.reference.basis import Basis, acceleration
 from gpff_opt.reference.trajectory import back_and_forth
 from gpff_opt.report import save_figure, write_report
 from gpff_opt.tuning import ILCBFProblem
+
+logger = logging.getLogger("gpff_opt.catalogue.example1")
 
 M_BAR = 1.0
 TS = 1e-3
@@ -78,12 +81,12 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         raise InputError(f"n_trials: {n_trials} is below 20 (the GP uses trials 13–20)")
     lo, hi = float(positions.min()), float(positions.max())
     if progress:
-        print(f"[example1] ILCBF, {n_trials} trials at P = {positions.tolist()}")
+        logger.info("ILCBF, %d trials at P = %s m", n_trials, positions.tolist())
     training = learn_at_positions(trial_at, problem, positions, n_trials=n_trials, solver=solver,
                                   progress=progress)
     t_learn = time.perf_counter() - t0
     if progress:
-        print("[example1] fitting the GP (squared exponential, zero mean, CasADi + IPOPT)")
+        logger.info("fitting the GP (squared exponential, zero mean, CasADi + IPOPT)")
     t1 = time.perf_counter()
     model = fit_position_dependent(training, basis, trials=(13, 20), fitter=fitter or "casadi-ipopt",
                                    n_restarts=8, seed=seed, progress=progress)

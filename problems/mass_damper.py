@@ -13,6 +13,7 @@ update can be compared.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,8 @@ from gpff_opt.reference.basis import acceleration, velocity
 from gpff_opt.reference.trajectory import back_and_forth
 from gpff_opt.report import save_figure, write_report
 from gpff_opt.tuning import ILCBF, ILCBFProblem, ILCBFWeights, available_solvers, get_solver, learn
+
+logger = logging.getLogger("gpff_opt.catalogue.mass_damper")
 
 TS = 1e-4
 M_TRUE, D_TRUE = 2.0, 10.0
@@ -86,7 +89,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
             if constrained and not slv.SUPPORTS_CONSTRAINTS:
                 continue
             if progress:
-                print(f"[mass-damper] {'force-limited' if constrained else 'unconstrained'} ILCBF with '{name}'")
+                logger.info("%s ILCBF with '%s'", 'force-limited' if constrained else 'unconstrained', name)
             t0 = time.perf_counter()
             hist = learn(trial, ILCBF(problem(fl), solver=slv), n_trials, progress=progress, keep_records=True)
             runs.append({

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import sys
 from dataclasses import asdict, dataclass, field
 from typing import Any, Callable, Sequence
 
@@ -391,9 +390,7 @@ class SequentialDesign:
                 P = np.vstack([P, self.candidates[c.index]])
                 self.choices.append(c)
                 msg = f"design: position {c.order} at {np.array2string(np.asarray(c.position), precision=4)} — {c.reason}"
-                log.info(msg)
-                if self.progress:
-                    print("  " + msg, file=sys.stderr, flush=True)
+                (log.info if self.progress else log.debug)(msg)
             histories += list(mapper(learn_one, [self.candidates[c.index] for c in new]))
         self.model_ = model if model is not None and P.shape[0] >= self.min_fit_positions else None
         return P, histories

@@ -23,7 +23,7 @@ Everything is returned in one :class:`Diagnosis`; :mod:`gpff_opt.diagnosis.repor
 
 from __future__ import annotations
 
-import sys
+import logging
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
@@ -38,6 +38,8 @@ from .model import MachineModel, load_model
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
 from .selection import (Component, ModelState, SelectionStep, component_covariances, forward_select,
                         gauss_newton, stability_test)
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["Diagnosis", "diagnose", "VERDICTS"]
 
@@ -160,7 +162,7 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
     t0 = time.perf_counter()
     if progress is True:
         def say(msg: str) -> None:
-            print(f"[diagnose] {msg}", file=sys.stderr, flush=True)
+            logger.info(msg)
     elif progress is None or progress is False:
         def say(msg: str) -> None:
             return None

@@ -9,7 +9,6 @@ members and plug into :func:`learn` unchanged.
 from __future__ import annotations
 
 import logging
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol, runtime_checkable
@@ -205,7 +204,7 @@ def learn(trial: Any, tuner: Tuner, n_trials: int, keep_records: bool = False,
     keep_records : bool
         Keep every TrialRecord in the history.
     progress : bool or callable
-        True prints one line per trial to ``stream`` (default stderr); a callable is called as
+        True logs one line per trial (logger ``gpff_opt.tuning.learning``, level INFO; or prints it to ``stream`` if given); a callable is called as
         ``progress(j, record, result)``.
     """
     n_trials = check_int(n_trials, "n_trials", minimum=1)
@@ -216,7 +215,6 @@ def learn(trial: Any, tuner: Tuner, n_trials: int, keep_records: bool = False,
     thetas = [np.array(tuner.theta, dtype=float)]
     norms, results, records = [], [], []
     t_trials = t_updates = 0.0
-    stream = stream if stream is not None else sys.stderr
     for j in range(n_trials):
         theta_j = np.array(tuner.theta, dtype=float)
         f = psi.force(theta_j)
@@ -236,7 +234,11 @@ def learn(trial: Any, tuner: Tuner, n_trials: int, keep_records: bool = False,
             progress(j + 1, rec, res)
         elif progress:
             en = ", ".join(f"{v:.3e}" for v in norms[-1])
-            print(f"  trial {j + 1:3d}/{n_trials}: ‖e‖₂ = [{en}] m, {res.summary()}", file=stream)
+            line = f"trial {j + 1:3d}/{n_trials}: ‖e‖₂ = [{en}] m, {res.summary()}"
+            if stream is None:
+                logger.info(line)
+            else:
+                print("  " + line, file=stream)
     return LearningHistory(theta=np.array(thetas), error_2norm=np.array(norms), results=results,
                            records=records, names=tuple(psi.names),
                            seconds={"trials": t_trials, "updates": t_updates})
