@@ -31,3 +31,11 @@ def test_py_typed_marker_is_shipped():
     from importlib import resources
 
     assert resources.files("gpff_opt").joinpath("py.typed").is_file()
+
+
+def test_cli_help_does_not_import_the_numerical_stack():
+    # `gpff --help` builds every sub-command's parser; none of that may pull in numpy/scipy/casadi
+    code = ("import sys; from gpff_opt.cli import build_parser; build_parser().format_help(); "
+            "print(sorted(m for m in ('numpy', 'scipy', 'casadi', 'cvxpy') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"
