@@ -111,6 +111,25 @@ def _cmd_list() -> int:
     return 0
 
 
+def _check_names(args) -> None:
+    """``--solver`` and ``--fitter`` name registered (and installed) methods."""
+    from .errors import InputError
+
+    if args.solver is not None:
+        from .tuning.registry import available_solvers, registered_solvers
+
+        if args.solver not in registered_solvers():
+            raise InputError(f"--solver: unknown solver {args.solver!r}; registered: {', '.join(registered_solvers())}")
+        if args.solver not in available_solvers():
+            raise InputError(f"--solver: {args.solver!r} is registered but its Python package is not installed "
+                             f"(installed: {', '.join(available_solvers())}; pip install \".[solvers]\")")
+    if args.fitter is not None:
+        from .gp.fitters import available_fitters
+
+        if args.fitter not in available_fitters():
+            raise InputError(f"--fitter: unknown fitter {args.fitter!r}; available: {', '.join(available_fitters())}")
+
+
 def _cmd_run(args) -> int:
     import problems
 
@@ -118,6 +137,7 @@ def _cmd_run(args) -> int:
 
     module = problems.load(args.problem)
     extra = problems.run_options(module, design=args.design, budget=args.budget, params=args.param)
+    _check_names(args)  # before any trial runs: a wrong --fitter must not wait for the ILCBF phase
     out = args.out if args.out is not None else default_output_dir(args.problem)
     t0 = time.perf_counter()
     if not args.quiet:

@@ -59,6 +59,8 @@ CLI_CASES = [
     ("diagnose alpha text", "diagnose --model {d}/nominal.json --trials {d}/trials.npz --alpha x", r"--alpha"),
     ("diagnose folds text", "diagnose --model {d}/nominal.json --trials {d}/trials.npz --folds 2.5", r"--folds"),
     ("diagnose without model", "diagnose --trials {d}/trials.npz", r"--model"),
+    ("run unknown fitter", "run mass-damper --fitter no-such-fitter --out {d}/run_f", r"--fitter.*no-such-fitter.*casadi-ipopt"),
+    ("run unknown solver", "run mass-damper --solver no-such-solver --out {d}/run_s", r"--solver.*no-such-solver.*closed-form"),
 ]
 
 
