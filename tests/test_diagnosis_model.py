@@ -583,3 +583,22 @@ def test_a_tf_plant_without_a_rigid_body_mass_is_refused_by_diagnose_naming_the_
             for p in (0.0, 0.05, 0.1)]
     with pytest.raises(InputError, match=r"axes\[0\]\.plant.*rigid-body mass"):
         diagnose(model, recs)
+
+
+@pytest.mark.parametrize("m,d,Ts", [(2.0765782315511063, 0.0010580277899509475, 1.279987799614778e-4),
+                                    (14.57244110276038, 0.0027468783967561734, 1.0974959723421524e-4),
+                                    (6.855117798804076, 0.005641535618734661, 9.895005482436187e-05)])
+def test_a_lightly_damped_c2d_rigid_body_is_read_with_its_mass_and_damping(m, d, Ts):
+    """scipy's ZOH of 1/(m s² + d s) with little damping: the poles 1 and e^{−d Ts/m} are a near
+    double root, which np.roots resolves only to ~1e-8 — the pole is read from the coefficients
+    (the damping was 0.1–1 % off, or the plant not recognised)."""
+    from scipy import signal
+
+    from gpff_opt.plant.axis import rigid_body_of
+    from gpff_opt.plant.lti import DiscreteTF
+
+    nd, dd, _ = signal.cont2discrete(([1.0], [m, d, 0.0]), Ts, method="zoh")
+    nd = np.trim_zeros(np.ravel(nd), "f")
+    got = rigid_body_of(DiscreteTF(np.r_[np.zeros(3 - nd.size), nd], dd, Ts), Ts)
+    assert got is not None
+    assert abs(got[0] / m - 1) < 1e-6 and abs(got[1] / d - 1) < 1e-6

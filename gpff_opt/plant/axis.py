@@ -154,11 +154,14 @@ def rigid_body_of(tf: DiscreteTF, Ts: float, rtol: float = 1e-6) -> tuple[float,
     num, den = np.asarray(tf.num, float), np.asarray(tf.den, float)
     if den.size != 3 or num.size != 3 or num[0] != 0.0 or not num[1] > 0:
         return None
-    roots = np.roots(den)                      # z-roots of z² + a1 z + a2
-    if np.any(np.abs(roots.imag) > 0) or np.min(np.abs(roots.real - 1.0)) > 1e-9:
+    # den = den0 (1 − q⁻¹)(1 − p q⁻¹) = den0 (1 − (1 + p) q⁻¹ + p q⁻²): read p from the
+    # coefficients, not from np.roots — with little damping the poles 1 and p ≈ 1 are a near
+    # double root, which np.roots resolves only to ~√eps (1e-8), too coarse for a pole at 1
+    if den[0] == 0.0:
         return None
-    p = float(roots.real[np.argmax(np.abs(roots.real - 1.0))]) if np.max(np.abs(roots.real - 1.0)) > 1e-9 else 1.0
-    if not 0.0 < p <= 1.0:
+    a1, a2 = den[1] / den[0], den[2] / den[0]
+    p = float(a2)
+    if abs(1.0 + a1 + a2) > 1e-12 * (1.0 + abs(a1) + abs(a2)) or not 0.0 < p <= 1.0:
         return None
     a = -math.log(p) / Ts if p < 1.0 else 0.0
     unit = zoh_mass_damper(1.0, a, Ts)["bF"]        # the numerator for m = 1, d = a
