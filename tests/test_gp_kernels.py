@@ -25,16 +25,8 @@ from gpff_opt.gp import (
 sk_kernels = pytest.importorskip("sklearn.gaussian_process.kernels")
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_blas_thread():
-    """Many small fits: one BLAS thread (two threads oversubscribe a loaded 2-core machine)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover
-        yield
-        return
-    with threadpool_limits(1):
-        yield
+# many small fits: one BLAS thread for the whole module (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 RNG = np.random.default_rng(7)
 X1 = RNG.uniform(0.0, 1.0, (9, 1))

@@ -22,16 +22,8 @@ from gpff_opt.gp import (
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_blas_thread():
-    """Many small fits: one BLAS thread (two threads oversubscribe a loaded 2-core machine)."""
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # pragma: no cover
-        yield
-        return
-    with threadpool_limits(1):
-        yield
+# many small fits: one BLAS thread for the whole module (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 # ---------------------------------------------------------------------------------- references

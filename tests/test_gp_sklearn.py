@@ -36,12 +36,8 @@ from gpff_opt.gp import (  # noqa: E402
 )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _one_blas_thread():
-    from threadpoolctl import threadpool_limits
-
-    with threadpool_limits(1):
-        yield
+# many small fits: one BLAS thread for the whole module (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("one_blas_thread")
 
 
 # ------------------------------------------------------------------------------ estimator checks
