@@ -50,13 +50,21 @@ Scoring (the JSON documents it per case):
   named effect (``out_of_library_unexplained_rate`` counts the verdict alone,
   ``out_of_library_wrong_named_rate`` those where an in-library effect is also named);
 * ``single_top1_by_kind``: per hidden kind, cases, top-1 hits and what was named instead;
-* ``seconds_per_diagnosis``: median, 95th percentile and maximum of the diagnosis time.
+* ``seconds_per_diagnosis``: median, 95th percentile and maximum of the diagnosis time (wall clock;
+  ``cpu_seconds_per_diagnosis`` the same for the CPU time of the diagnosing process, the number a
+  loaded machine inflates least);
+* ``*_visible`` (independent family, full run): the single/pair rates over the cases whose every
+  hidden effect leaves a trace in the noise-free error with a peak of at least 5 σ of the sensor
+  noise (its *signature*, recorded in the truth); ``n_single_invisible`` / ``n_pair_invisible``
+  count the others.  Both numbers are reported: the plain rate is the headline, the visible one
+  says how much of a miss is an effect no data of that experiment could show.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import sys
@@ -189,7 +197,8 @@ def run_case(case: dict) -> dict:
     except Exception as exc:  # a failed case is reported, never scored as a success
         return {**case, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
     return score(case, d, truth, n_trials=n_trials, n_samples=n_samples, noise=noise,
-                 seconds={"measure": t1 - t0, "diagnose": t2 - t1})
+                 seconds={"measure": t1 - t0, "diagnose": t2 - t1,
+                          "diagnose_cpu": getattr(d, "cpu_seconds", None)})
 
 
 def _run_independent(case: dict):
@@ -305,9 +314,14 @@ def summarise(results: list[dict]) -> dict:
                 if n in r["parameter_errors"] for k in keys if k in r["parameter_errors"][n]]
         return float(max(vals)) if vals else None
 
+    def visible(r) -> bool:
+        """Every hidden effect's signature peak ≥ 5 σ of the noise (True without signatures)."""
+        return all(te.get("signature_max", math.inf) >= 5.0 * r["noise_std"] for te in r["truth"]["effects"])
+
     shrinks = [r["shrink"] for r in single + pair if r["shrink"] is not None]
     one_axis_times = [r["seconds"]["diagnose"] for r in ok if r["n_axes"] == 1]
     times = [r["seconds"]["diagnose"] for r in ok]
+    cpu = [r["seconds"]["diagnose_cpu"] for r in ok if r["seconds"].get("diagnose_cpu") is not None]
     by_kind: dict = {}
     for r in single:
         k = by_kind.setdefault(r["true_names"][0], {"n": 0, "top1": 0, "exact": 0, "named_instead": {}})
@@ -324,6 +338,10 @@ def summarise(results: list[dict]) -> dict:
         "single_top1_rate": rate(single, lambda r: r["top1"]),
         "single_exact_rate": rate(single, lambda r: r["exact"]),
         "pair_exact_rate": rate(pair, lambda r: r["exact"]),
+        "single_top1_rate_visible": rate([r for r in single if visible(r)], lambda r: r["top1"]),
+        "pair_exact_rate_visible": rate([r for r in pair if visible(r)], lambda r: r["exact"]),
+        "n_single_invisible": sum(not visible(r) for r in single),
+        "n_pair_invisible": sum(not visible(r) for r in pair),
         "pitch_rel_error_max": err_max(["force_constant_ripple", "cogging"], ["pitch"]),
         "ripple_amplitude_rel_error_max": err_max(["force_constant_ripple"], ["amplitude"]),
         "cogging_amplitude_rel_error_max": err_max(["cogging"], ["amplitude"]),
@@ -339,6 +357,10 @@ def summarise(results: list[dict]) -> dict:
             "median": float(np.median(times)) if times else None,
             "p95": float(np.percentile(times, 95)) if times else None,
             "max": float(np.max(times)) if times else None},
+        "cpu_seconds_per_diagnosis": {
+            "median": float(np.median(cpu)) if cpu else None,
+            "p95": float(np.percentile(cpu, 95)) if cpu else None,
+            "max": float(np.max(cpu)) if cpu else None},
         "seconds_per_diagnosis_1axis_20x2000": {
             "median": float(np.median(one_axis_times)) if one_axis_times else None,
             "max": float(np.max(one_axis_times)) if one_axis_times else None},

@@ -35,6 +35,7 @@ from .data import TrialData, as_trial_data
 from .effects import Candidate, Recalibration, _experiment, default_library, library_context
 from .ladder import Ladder, withheld_ladder, withheld_residuals
 from .model import MachineModel, load_model
+from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
 from .selection import (Component, ModelState, SelectionStep, component_covariances, forward_select,
                         gauss_newton, stability_test)
@@ -79,6 +80,7 @@ class Diagnosis:
     state: ModelState
     data: TrialData
     alpha: float
+    #: wall-clock time of the diagnosis (s)
     seconds: float
     theta: dict | None = None
     experiments: list = field(default_factory=list)
@@ -87,6 +89,10 @@ class Diagnosis:
     rejected: list = field(default_factory=list)
     #: periodic effects whose pitch these start positions cannot resolve ("pitch ≥ X")
     long_pitch: list = field(default_factory=list)
+    #: per axis, the test of the repeated trials for a machine that changed during the experiment
+    repeatability: list = field(default_factory=list)
+    #: CPU time of the diagnosis' own process (s; the wall clock on a loaded machine is longer)
+    cpu_seconds: float | None = None
 
     def to_dict(self) -> dict:
         """The ``report.json`` content (documented in :mod:`gpff_opt.diagnosis.report`)."""
@@ -159,7 +165,7 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
     """
     if not (0.0 < float(alpha) < 0.5):
         raise InputError(f"alpha: expected a significance level in (0, 0.5), got {alpha!r}")
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     if progress is True:
         def say(msg: str) -> None:
             logger.info(msg)
@@ -189,6 +195,7 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
         out = _diagnose(nominal, data, library, float(alpha), max_effects, ladder, theta_names, say,
                         float(min_share), float(min_withheld_share), float(min_unexplained_share))
     out.seconds = time.perf_counter() - t0
+    out.cpu_seconds = time.process_time() - c0
     return out
 
 
@@ -198,6 +205,12 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     have_repeats = bool(data_full.repeated_conditions)
     if have_repeats:
         noise = estimate_noise(data_full, nominal)
+    # -- were the repeats repeats?  A machine that changes during the experiment (a drifting gain)
+    #    puts its change into the repeat-noise floor; a systematic change is said (repeatability.py)
+    repeatability = repeatability_test(data_full, nominal, noise) if have_repeats else []
+    for rt in repeatability:
+        if rt.significant:
+            say(rt.text)
     # from here on: one pseudo-trial per condition (mean of its repeats, weight = repeats)
     data = data_full.condition_means()
     run0 = run_model(nominal, data)
@@ -437,7 +450,8 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     any_gap = any(t.significant(alpha / n) for t in nominal_test if t.p_value is not None)
     relevant = [u for u in unexplained if u["relevant"]]
     traces = [u for u in unexplained if not u["relevant"]]
-    if relevant:
+    drift = [rt for rt in repeatability if rt.significant]
+    if relevant or drift:
         verdict = "unexplained"
     elif effects_out or any(a["kind"] == "effects" for a in aliased_out):
         verdict = "explained"
@@ -465,7 +479,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     else:
         parts = [f"axis {u['axis']}: {_pct(u['fraction_of_axis'])} of the gap unexplained, mostly in "
                  f"{u['where']['phases'][0]['phase'] if u['where']['phases'] else 'all phases'}" for u in relevant]
-        text = "unexplained: " + "; ".join(parts)
+        text = "unexplained: " + "; ".join([rt.text for rt in drift] + parts)
         if effects_out:
             text += "; found: " + ", ".join(f"{e['label']} on axis {e['axis']}" for e in effects_out)
     for u in traces:
@@ -532,6 +546,10 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         experiments.append("measure at more start positions (at least 3, jittered) for position-dependent effects")
     for a in aliased_out:
         experiments.append(f"to separate {' / '.join(a['effects'])} on axis {a['axis']}: {a['experiment']}")
+    for rt in drift:
+        experiments.append(f"axis {rt.axis}: warm the machine up before measuring, interleave the repeats in time "
+                           "(ABAB rather than AABB) and log the amplifier/motor temperature; a drift then shows "
+                           "as a trend over the trial order")
     theta = None
     if data_full.has_theta:
         from .theta import theta_analysis
@@ -543,6 +561,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     out.data_c = data
     out.rejected = rejected
     out.long_pitch = long_pitch
+    out.repeatability = [rt.to_dict() for rt in repeatability]
     return out
 
 

@@ -90,6 +90,7 @@ def diagnosis_to_dict(d: Any) -> dict:
         "theta": d.theta,
         "experiments": d.experiments,
         "long_pitch": getattr(d, "long_pitch", []),
+        "repeatability": getattr(d, "repeatability", []),
         "data": {"n_trials": data.n_trials, "n_positions": int(data.position_group.max()) + 1,
                  "n_speeds": data.n_speeds, "n_repeated_conditions": len(data.repeated_conditions),
                  "n_samples": [int(b.N) for b in data.batches], "Ts": data.Ts, "n_axes": data.n_axes,
