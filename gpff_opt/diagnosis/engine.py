@@ -571,17 +571,21 @@ def _merge_ripple_holding_force(effects: list) -> list:
     F_hold = ±A_cogging/A_ripple: reported as that, on the ripple, not as a second effect
     (``holding_force`` in its parameters: the force the amplifier produces at rest, N, equal to
     the static force it holds — e.g. an offset force that integral action hides; the fitted
-    model keeps both terms, which together are exactly that).  Same pitch within 3 × the larger CI (at least 1e-4 relative), phase
-    difference within 3 × the CIs (at least 0.05 rad) of 0 or π."""
+    model keeps both terms, which together are exactly that).  Same pitch within 3 × the larger CI
+    (at least 1.5 % relative), phase difference within 3 × the CIs (at least 0.15 rad) of 0 or π.
+    The floors: fitted freely, the small cogging term's pitch and phase absorb a little of what
+    else is left and land 0.2–1 % / 0.03–0.12 rad away from the ripple's, outside their own CIs
+    (independent machines with integral action and a 1–3 % offset force: the cogging's amplitude
+    over the ripple's gave the offset force to 3 %)."""
     out = list(effects)
     for r in [e for e in effects if e["name"] == "force_constant_ripple"]:
         for c in [e for e in out if e["name"] == "cogging" and e["axis"] == r["axis"]]:
             pr, pc = r["parameters"]["pitch"], c["parameters"]["pitch"]
-            tol_p = max(3.0 * max(r["ci"].get("pitch") or 0.0, c["ci"].get("pitch") or 0.0), 1e-4 * pr)
+            tol_p = max(3.0 * max(r["ci"].get("pitch") or 0.0, c["ci"].get("pitch") or 0.0), 0.015 * pr)
             d_phi = (c["parameters"]["phase"] - r["parameters"]["phase"]) % (2 * np.pi)
             sign = 1.0 if min(d_phi, 2 * np.pi - d_phi) < 0.5 * np.pi else -1.0
             off = min(d_phi, 2 * np.pi - d_phi) if sign > 0 else abs(d_phi - np.pi)
-            tol_f = max(3.0 * float(np.hypot(r["ci"].get("phase") or 0.0, c["ci"].get("phase") or 0.0)), 0.05)
+            tol_f = max(3.0 * float(np.hypot(r["ci"].get("phase") or 0.0, c["ci"].get("phase") or 0.0)), 0.15)
             if abs(pr - pc) <= tol_p and off <= tol_f and r["parameters"]["amplitude"] > 0:
                 # the cogging term b·sin(θ + φ) = −A_r·F_hold·sin(θ + φ_r) (ripple w = −A sin·F_amp)
                 f_hold = -sign * c["parameters"]["amplitude"] / r["parameters"]["amplitude"]
