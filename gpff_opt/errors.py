@@ -24,6 +24,7 @@ __all__ = [
     "FileFormatError",
     "ChecksumError",
     "OutputError",
+    "OptionalDependencyError",
 ]
 
 
@@ -79,3 +80,7 @@ class ChecksumError(FileFormatError):
 class OutputError(GpffError, OSError):
     """A file or folder could not be written (missing or read-only folder, an existing file in
     the way, disk full); the message names the option or argument and the path."""
+
+
+class OptionalDependencyError(GpffError, ImportError):
+    """A feature needs an optional package that is not installed (the message says which and how)."""

@@ -31,11 +31,11 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import signal
 
-from ..errors import InputError, InputTypeError, ShapeError
+from ..errors import InputError, InputTypeError, OptionalDependencyError, ShapeError
 from .._validation import as_float_array, check_finite, check_nonnegative, check_positive
 from ..reference.differences import difference_polynomial
 
-__all__ = ["DiscreteTF", "as_discrete_tf", "mass_damper", "mass", "same_Ts"]
+__all__ = ["DiscreteTF", "as_discrete_tf", "mass_damper", "mass", "same_Ts", "ss_to_tf", "to_control", "to_scipy"]
 
 # relative tolerance when comparing sampling times of two systems
 _TS_RTOL = 1e-9
@@ -260,6 +260,11 @@ class DiscreteTF:
         """True when the denominator is 1 (finite impulse response)."""
         return self._du == 0 and not self._df
 
+    @property
+    def delay(self) -> int:
+        """Whole samples of input delay: the leading zeros of :attr:`num` (0 with feedthrough)."""
+        return self._delay
+
     def __repr__(self) -> str:
         return f"DiscreteTF(num={self._num.tolist()}, den={self._den.tolist()}, Ts={self._Ts!r})"
 
@@ -306,6 +311,9 @@ class DiscreteTF:
                 "discretise it first (e.g. with scipy.signal.cont2discrete)"
             )
         if isinstance(obj, signal.dlti):
+            if isinstance(obj, signal.StateSpace):
+                num, den = ss_to_tf(obj.A, obj.B, obj.C, obj.D, "scipy.signal.StateSpace")
+                return cls._from_z_descending(num, den, obj.dt, Ts, "scipy.signal.dlti")
             if isinstance(obj, signal.TransferFunction):
                 tf = obj
             else:
@@ -324,20 +332,11 @@ class DiscreteTF:
             return cls([float(obj)], [1.0], Ts)
         if all(hasattr(obj, attr) for attr in ("A", "B", "C", "D", "dt")) and not hasattr(obj, "num"):
             # a python-control StateSpace (duck-typed)
-            A, B, Cm, D = (np.atleast_2d(np.asarray(getattr(obj, k), dtype=float)) for k in ("A", "B", "C", "D"))
-            if B.shape[1] != 1 or Cm.shape[0] != 1 or D.shape != (1, 1):
-                raise InputError(
-                    f"system: expected a SISO system, got a state space with {B.shape[1]} input(s) and "
-                    f"{Cm.shape[0]} output(s); split the MIMO system into decoupled SISO axes"
-                )
-            if obj.dt is None or obj.dt is True or float(obj.dt) == 0.0:
-                if obj.dt is not None and obj.dt is not True:
-                    raise InputError(f"system: expected a discrete-time {type(obj).__name__}, got a continuous one "
-                                     "(dt = 0); discretise it first (e.g. control.c2d(sys, Ts, 'zoh'))")
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", signal.BadCoefficients)
-                num, den = signal.ss2tf(A, B, Cm, D) if A.size else (D.reshape(1, 1), np.ones(1))
-            return cls._from_z_descending(np.ravel(num), den, obj.dt, Ts, type(obj).__name__)
+            if obj.dt is not None and obj.dt is not True and float(obj.dt) == 0.0:
+                raise InputError(f"system: expected a discrete-time {type(obj).__name__}, got a continuous one "
+                                 "(dt = 0); discretise it first (e.g. control.c2d(sys, Ts, 'zoh'))")
+            num, den = ss_to_tf(obj.A, obj.B, obj.C, obj.D, type(obj).__name__)
+            return cls._from_z_descending(num, den, obj.dt, Ts, type(obj).__name__)
         if all(hasattr(obj, attr) for attr in ("num", "den", "dt")):
             num = cls._unwrap_siso(obj.num, "num")
             den = cls._unwrap_siso(obj.den, "den")
@@ -399,6 +398,21 @@ class DiscreteTF:
         # zeros of the numerator carry no degree
         b = b[_leading_zeros(b):] if np.any(b) else np.zeros(1)
         return signal.TransferFunction(b, a, dt=self._Ts)
+
+    def to_control(self) -> Any:
+        """This system as a python-control discrete ``TransferFunction`` (descending z, ``dt = Ts``).
+
+        The coefficients are those of :meth:`to_scipy`, so ``as_discrete_tf(G.to_control())``
+        gives back :attr:`num` and :attr:`den`.
+
+        Raises
+        ------
+        OptionalDependencyError
+            python-control (``pip install control``, the ``control`` extra) is not installed.
+        """
+        ct = _import_control()
+        tf = self.to_scipy()
+        return ct.tf(np.asarray(tf.num, float), np.asarray(tf.den, float), self._Ts)
 
     def to_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The transposed direct-form-II (observer canonical) realisation (A, B, C, D) in z.
@@ -642,6 +656,138 @@ class DiscreteTF:
         for _ in range(self._du):
             out = np.cumsum(out, axis=0)
         return out
+
+
+def ss_to_tf(A: Any, B: Any, C: Any, D: Any, what: str = "state space") -> tuple[np.ndarray, np.ndarray]:
+    """Transfer function of a SISO discrete state space, without losing the small numerator.
+
+    ``den = det(zI − A)`` (:func:`numpy.poly`) and the numerator from the Markov parameters
+    h₀ = D, h_k = C A^{k−1} B: with a = den, b_k = Σ_{i≤k} a_i h_{k−i} (k = 0 … n), i.e. the
+    first n + 1 coefficients of a(q⁻¹)·h(q⁻¹).  :func:`scipy.signal.ss2tf` forms the numerator
+    as poly(A − BC) + (D − 1)·poly(A), a difference of O(1) polynomials: for a motion plant at
+    a high sampling rate (numerator ~ Ts²/m ≈ 1e-9) that loses about eight digits (4e-8
+    relative seen for the ZOH mass–damper); here the error stays at rounding level.
+
+    Parameters
+    ----------
+    A, B, C, D : array_like, shapes (n, n), (n, 1), (1, n), (1, 1)
+        ``x(k+1) = A x(k) + B u(k)``, ``y(k) = C x(k) + D u(k)``.
+    what : str
+        Name used in error messages.
+
+    Returns
+    -------
+    num, den : ndarray, shape (n + 1,)
+        Coefficients in descending powers of z (equivalently ascending powers of q⁻¹),
+        ``den[0] = 1``.
+
+    Raises
+    ------
+    InputError
+        The system is not SISO or the matrices do not fit together.
+    """
+    mats = []
+    for nm, M in (("A", A), ("B", B), ("C", C), ("D", D)):
+        arr = np.asarray(M, dtype=float)
+        arr = arr.reshape(0, 0) if arr.size == 0 and nm == "A" else np.atleast_2d(arr)
+        check_finite(arr, f"{what}.{nm}")
+        mats.append(arr)
+    A_, B_, C_, D_ = mats
+    n = A_.shape[0] if A_.size else 0
+    if D_.shape != (1, 1) or (n and (B_.shape[1] != 1 or C_.shape[0] != 1)):
+        n_in = D_.shape[1] if D_.ndim == 2 else "?"
+        n_out = D_.shape[0] if D_.ndim == 2 else "?"
+        raise InputError(
+            f"system: expected a SISO system, got a {what} with {n_in} input(s) and {n_out} output(s); "
+            "split the MIMO system into decoupled SISO axes")
+    if n == 0:
+        return D_.reshape(1).copy(), np.ones(1)
+    if A_.shape != (n, n) or B_.shape != (n, 1) or C_.shape != (1, n):
+        raise InputError(f"system: {what} matrices do not fit: A {A_.shape}, B {B_.shape}, C {C_.shape}, "
+                         f"D {D_.shape} (expected (n, n), (n, 1), (1, n), (1, 1))")
+    den = np.real_if_close(np.poly(A_)).astype(float)
+    h = np.empty(n + 1)
+    h[0] = D_[0, 0]
+    x = B_[:, 0].copy()
+    for k in range(1, n + 1):
+        h[k] = float(C_[0] @ x)
+        x = A_ @ x
+    num = np.array([np.dot(den[:k + 1], h[k::-1]) for k in range(n + 1)])
+    # a coefficient below the rounding of its own sum is zero (e.g. the exact zeros of a
+    # realisation of b₀/a(q⁻¹), which come out as ~1e-16 relative)
+    noise = 8.0 * np.finfo(float).eps * np.array([np.dot(np.abs(den[:k + 1]), np.abs(h[k::-1]))
+                                                   for k in range(n + 1)])
+    num[np.abs(num) <= noise] = 0.0
+    return num, den
+
+
+def _import_control() -> Any:
+    """python-control, or a clear error when the optional dependency is missing."""
+    try:
+        import control
+    except ImportError as exc:
+        raise OptionalDependencyError(
+            "python-control is not installed: it is an optional dependency of gpff_opt; install it with "
+            "`pip install control` (or `pip install gpff_opt[control]`)") from exc
+    return control
+
+
+def _loop_parts(loop: Any, axis: int) -> dict[str, DiscreteTF]:
+    return {"plant": loop.plant(axis), "controller": loop.controller(axis),
+            "sensitivity": loop.sensitivity(axis), "process_sensitivity": loop.process_sensitivity(axis),
+            "complementary_sensitivity": loop.complementary_sensitivity(axis)}
+
+
+def _is_loop(obj: Any) -> bool:
+    return all(callable(getattr(obj, a, None)) for a in ("plant", "controller", "sensitivity",
+                                                          "process_sensitivity", "complementary_sensitivity"))
+
+
+def to_control(system: Any, axis: int = 0) -> Any:
+    """A library system as python-control object(s).
+
+    Parameters
+    ----------
+    system : DiscreteTF or ClosedLoop
+        A transfer function (plant, controller, S, …) or a closed loop.
+    axis : int
+        For a :class:`~gpff_opt.plant.closed_loop.ClosedLoop`: the axis to export.
+
+    Returns
+    -------
+    control.TransferFunction or dict
+        A discrete ``TransferFunction`` (``dt = Ts``, descending z) for a DiscreteTF; for a loop
+        a dict of them with keys ``plant``, ``controller``, ``sensitivity`` (S),
+        ``process_sensitivity`` (SG0) and ``complementary_sensitivity`` (T).
+
+    Raises
+    ------
+    OptionalDependencyError
+        python-control is not installed.
+    InputTypeError
+        ``system`` is neither.
+
+    Examples
+    --------
+    >>> import control as ct                                      # doctest: +SKIP
+    >>> G = to_control(mass_damper(2.0, 10.0, 1e-4))              # doctest: +SKIP
+    >>> ct.bode_plot(G)                                           # doctest: +SKIP
+    """
+    if isinstance(system, DiscreteTF):
+        return system.to_control()
+    if _is_loop(system):
+        _import_control()
+        return {k: v.to_control() for k, v in _loop_parts(system, axis).items()}
+    raise InputTypeError(f"system: expected a DiscreteTF or a ClosedLoop, got {type(system).__name__}")
+
+
+def to_scipy(system: Any, axis: int = 0) -> Any:
+    """As :func:`to_control`, with :class:`scipy.signal.TransferFunction` objects (``dt = Ts``)."""
+    if isinstance(system, DiscreteTF):
+        return system.to_scipy()
+    if _is_loop(system):
+        return {k: v.to_scipy() for k, v in _loop_parts(system, axis).items()}
+    raise InputTypeError(f"system: expected a DiscreteTF or a ClosedLoop, got {type(system).__name__}")
 
 
 def as_discrete_tf(system: Any, Ts: float | None = None, name: str = "system") -> DiscreteTF:
