@@ -142,12 +142,17 @@ def test_tf_plant_from_python_control_c2d_equals_zoh_mass_damper():
     # the same through the nonlinear simulator (the tf plant's state space)
     rec = TrialSimulator([tf_ax], C, r, TS)(f)
     np.testing.assert_allclose(rec.e[:, 0], e_md, rtol=0, atol=1e-8 * np.abs(e_md).max())
-    # scipy's dlti and a python-control StateSpace give the same plant
+    # scipy's dlti gives the same plant as python-control's c2d (both carry scipy.signal.ss2tf's
+    # rounding of the small numerator, 1.2e-8 relative); a python-control StateSpace is read
+    # through its Markov parameters (gpff_opt.plant.lti.ss_to_tf) and equals the exact ZOH
     ss = control.c2d(control.ss(np.array([[0, 1], [0, -D / M]]), np.array([[0], [1 / M]]), np.array([[1, 0]]), 0), TS)
-    for sys in (signal.dlti(*signal.cont2discrete(([1.0], [M, D, 0.0]), TS, "zoh")[:2], dt=TS), ss):
+    fr = np.array([1.0, 50.0, 900.0])
+    exact = AxisPlant(M, D, 1.0, discretisation="zoh").linear_model(TS).freqresp(fr)
+    for sys, ref, rtol in ((signal.dlti(*signal.cont2discrete(([1.0], [M, D, 0.0]), TS, "zoh")[:2], dt=TS),
+                            tf_ax.linear_model(TS).freqresp(fr) / np.exp(-2j * np.pi * fr * TS), 1e-9),
+                           (ss, exact, 1e-12)):
         G = AxisPlant.from_tf(sys, TS).linear_model(TS)
-        np.testing.assert_allclose(G.freqresp([1.0, 50.0, 900.0]), tf_ax.linear_model(TS).freqresp([1.0, 50.0, 900.0])
-                                   / np.exp(-2j * np.pi * np.array([1.0, 50.0, 900.0]) * TS), rtol=1e-9)
+        np.testing.assert_allclose(G.freqresp(fr), ref, rtol=rtol)
 
 
 # ------------------------------------------------------------------------------ the delay in the model file
