@@ -25,6 +25,7 @@ __all__ = [
     "ChecksumError",
     "OutputError",
     "OptionalDependencyError",
+    "DiscretisationMismatchWarning",
 ]
 
 
@@ -84,3 +85,9 @@ class OutputError(GpffError, OSError):
 
 class OptionalDependencyError(GpffError, ImportError):
     """A feature needs an optional package that is not installed (the message says which and how)."""
+
+
+class DiscretisationMismatchWarning(UserWarning):
+    """The nominal model's discretisation (ZOH, Tustin, extra delays) does not match the
+    finite-difference basis, so ILCBF would learn biased parameters (see
+    :mod:`gpff_opt.reference.alignment`, which names the fix)."""

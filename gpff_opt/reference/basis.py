@@ -37,6 +37,7 @@ __all__ = [
     "DerivativeTerm",
     "CoulombTerm",
     "CallableTerm",
+    "AlignedTerm",
     "Basis",
     "BasisMatrix",
     "velocity",
@@ -171,6 +172,144 @@ class CallableTerm(BasisTerm):
     def column(self, r, Ts, trajectory, derivatives):
         col = as_vector(self.fn(r, Ts, trajectory), f"column of basis term '{self.name}'", length=r.shape[0])
         return col
+
+
+def _as_poly_tuple(c: Any, name: str) -> tuple[float, ...]:
+    arr = np.atleast_1d(np.asarray(c, dtype=float))
+    if arr.ndim != 1 or arr.size == 0 or not np.all(np.isfinite(arr)):
+        raise InputError(f"{name}: expected a non-empty 1-D array of finite polynomial coefficients, got {c!r}")
+    return tuple(float(v) for v in arr)
+
+
+@dataclass(frozen=True)
+class AlignedTerm(BasisTerm):
+    """A derivative term passed through a discretisation-alignment filter (non-causal, offline).
+
+    The column is ψ(k) = (A δⁿ r)(k) with
+
+        A(q) = gain · q^advance · Π num(q⁻¹) / (Π den(q⁻¹) · Π den_anticausal(q⁻¹)),
+
+    polynomials in ascending powers of q⁻¹: ``num`` applied as FIR filters, ``den`` as causal
+    IIR filters (roots on or inside the unit circle), ``den_anticausal`` (roots outside) as
+    stable anti-causal filters run backwards in time, and the advance as a shift by
+    ``advance`` samples.  The reference is extended past its end at its final position (at
+    rest), so the shifted column is defined on all N samples.  Cost O(N) per factor.
+
+    Build it with :func:`gpff_opt.reference.alignment.aligned_basis`, which chooses A so that
+    the nominal model's exact inverse lies in the span of the basis
+    (:mod:`gpff_opt.reference.alignment`).  ``name``, ``unit`` and ``axis`` are those of
+    ``base``, so θ keeps its meaning (N·s/m, kg, …).
+
+    Attributes
+    ----------
+    base : DerivativeTerm
+        The finite-difference term δⁿ r that is filtered.
+    advance : int
+        Samples of time shift (≥ 0): ψ(k) uses the filtered δⁿ r at k + advance.
+    gain : float
+    num, den, den_anticausal : tuple of tuple of float
+        Polynomial factors, ascending powers of q⁻¹.
+    plant_numerator : tuple of float
+        The nominal model's numerator (ascending q⁻¹, delays included, normalised to sum 1)
+        that this term compensates; :func:`~gpff_opt.reference.alignment.check_alignment`
+        compares it with the model an ILCBF problem is built on.
+    kind : str
+        What was compensated (e.g. ``"zoh"``, ``"delay"``), for messages.
+    """
+
+    base: DerivativeTerm = None  # type: ignore[assignment]
+    advance: int = 0
+    gain: float = 1.0
+    num: tuple = ()
+    den: tuple = ()
+    den_anticausal: tuple = ()
+    plant_numerator: tuple = (1.0,)
+    kind: str = ""
+    axis: int = -1
+    name: str = ""
+    unit: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.base, DerivativeTerm):
+            raise InputTypeError(f"base: expected a DerivativeTerm (velocity, acceleration, …), got "
+                                 f"{type(self.base).__name__}")
+        object.__setattr__(self, "advance", check_int(self.advance, "advance", minimum=0))
+        g = float(self.gain)
+        if not np.isfinite(g) or g == 0.0:
+            raise InputError(f"gain: expected a finite non-zero number, got {self.gain!r}")
+        object.__setattr__(self, "gain", g)
+        for fld in ("num", "den", "den_anticausal"):
+            facs = tuple(_as_poly_tuple(c, f"{fld}[{j}]") for j, c in enumerate(getattr(self, fld)))
+            object.__setattr__(self, fld, facs)
+        for j, c in enumerate(self.den + self.den_anticausal):
+            if c[0] == 0.0:
+                raise InputError(f"den: factor {j} has a zero leading coefficient (not a causal/anti-causal filter)")
+        for j, c in enumerate(self.den_anticausal):
+            if c[-1] == 0.0:
+                raise InputError(f"den_anticausal[{j}]: expected a non-zero last coefficient, got {c}")
+        object.__setattr__(self, "plant_numerator", _as_poly_tuple(self.plant_numerator, "plant_numerator"))
+        object.__setattr__(self, "axis", self.base.axis)
+        object.__setattr__(self, "name", self.base.name)
+        object.__setattr__(self, "unit", self.base.unit)
+
+    @property
+    def order(self) -> int:
+        """Derivative order of the base term."""
+        return self.base.order
+
+    def _tail(self) -> tuple[int, int]:
+        """(samples past the end, samples before the start) that the advance and the anti-causal
+        factors reach: the anti-causal impulse responses run until they decay below 1e-17."""
+        n = self.advance
+        pre = self.advance
+        for c in self.den_anticausal:
+            roots = np.roots(c[::-1])           # poles of the backward-running (stable) filter
+            rho = float(np.max(np.abs(roots))) if roots.size else 0.0
+            n += len(c) - 1
+            pre += len(c) - 1
+            if 0.0 < rho < 1.0:
+                k = int(np.ceil(np.log(1e-17) / np.log(rho)))
+                n += k
+                pre += k
+        return n, pre
+
+    def column(self, r, Ts, trajectory, derivatives):
+        if derivatives != "finite-difference":
+            raise InputError("derivatives: an aligned basis is built for the finite-difference operator "
+                             f"δ = (1 − q⁻¹)/Ts, got derivatives={derivatives!r}")
+        from scipy import signal
+
+        N = r.shape[0]
+        tail, pre = self._tail()
+        # at rest before the start (the convention of finite_difference) and after the end
+        r_ext = np.concatenate([np.repeat(r[:1], pre, axis=0), r, np.repeat(r[-1:], tail, axis=0)], axis=0)
+        x = self.gain * self.base.column(r_ext, Ts, None, derivatives)
+        for c in self.num:
+            x = signal.lfilter(c, [1.0], x)
+        for c in self.den:
+            x = signal.lfilter([1.0], c, x)
+        shift = self.advance
+        for c in self.den_anticausal:
+            # 1/c(q⁻¹) with all roots outside the unit circle: c(q⁻¹) = q⁻ⁿ c̄(q), run the
+            # reversed polynomial (roots inside) backwards in time, then advance by n = deg c
+            x = signal.lfilter([1.0], c[::-1], x[::-1])[::-1]
+            shift += len(c) - 1
+        start = pre + shift
+        lost = float(np.max(np.abs(x[:start]), initial=0.0))
+        peak = float(np.max(np.abs(x), initial=0.0))
+        if lost > 1e-10 * peak:
+            import warnings
+
+            from ..errors import DiscretisationMismatchWarning
+
+            k = int(np.flatnonzero(np.abs(x[:start]) > 1e-10 * peak)[0])
+            warnings.warn(
+                f"{self.name}: the aligned column needs feedforward {start - k} sample(s) before the trial "
+                f"starts (largest dropped value {lost / peak:.2e} of its peak): the model's delay or "
+                "non-minimum-phase zeros act before the reference moves, and the part before the start is "
+                f"dropped, which biases θ. Start the reference at rest for at least {start - k} samples",
+                DiscretisationMismatchWarning, stacklevel=2)
+        return np.ascontiguousarray(x[start:start + N], dtype=float)
 
 
 def velocity(axis: int = 0) -> DerivativeTerm:
@@ -389,6 +528,12 @@ def basis_to_dict(basis: Basis) -> dict:
             terms.append({"kind": "derivative", "order": t.order, "axis": t.axis, "name": t.name, "unit": t.unit})
         elif isinstance(t, CoulombTerm):
             terms.append({"kind": "coulomb", "axis": t.axis, "v_eps": float(t.v_eps), "name": t.name, "unit": t.unit})
+        elif isinstance(t, AlignedTerm):
+            b = t.base
+            terms.append({"kind": "aligned", "base": {"order": b.order, "axis": b.axis, "name": b.name, "unit": b.unit},
+                          "advance": t.advance, "gain": t.gain, "num": [list(c) for c in t.num],
+                          "den": [list(c) for c in t.den], "den_anticausal": [list(c) for c in t.den_anticausal],
+                          "plant_numerator": list(t.plant_numerator), "aligned_kind": t.kind})
         else:
             raise InputTypeError(
                 f"basis: term '{t.name}' ({type(t).__name__}) cannot be saved; pass the basis again when loading"
@@ -404,6 +549,13 @@ def basis_from_dict(d: dict) -> Basis:
             terms.append(DerivativeTerm(int(t["order"]), int(t["axis"]), t["name"], t["unit"]))
         elif t["kind"] == "coulomb":
             terms.append(CoulombTerm(int(t["axis"]), float(t["v_eps"]), t["name"], t["unit"]))
+        elif t["kind"] == "aligned":
+            b = t["base"]
+            terms.append(AlignedTerm(DerivativeTerm(int(b["order"]), int(b["axis"]), b["name"], b["unit"]),
+                                     advance=int(t["advance"]), gain=float(t["gain"]),
+                                     num=tuple(tuple(c) for c in t["num"]), den=tuple(tuple(c) for c in t["den"]),
+                                     den_anticausal=tuple(tuple(c) for c in t["den_anticausal"]),
+                                     plant_numerator=tuple(t["plant_numerator"]), kind=str(t["aligned_kind"])))
         else:
             raise InputError(f"basis: unknown term kind {t['kind']!r} in a stored basis")
     return Basis(terms, derivatives=d["derivatives"], n_inputs=int(d["n_inputs"]))

@@ -44,6 +44,7 @@ import scipy.linalg as sla
 
 from .._validation import as_signal, as_vector, check_finite, check_int, check_positive
 from ..errors import InputError, InputTypeError, ShapeError
+from ..reference.alignment import warn_if_misaligned
 from ..reference.basis import Basis, BasisMatrix, as_basis
 from .filtered import FilteredBasis, filter_basis, filter_basis_blocks
 from .qp import QuadraticProgram, is_feasible, kkt_residuals, polish_active_set
@@ -225,6 +226,9 @@ class ILCBFProblem:
         **kwargs
             Passed to :class:`ILCBFProblem` (weights, force_limit, theta_bounds, …).
         """
+        if not isinstance(basis, BasisMatrix):
+            # a nominal model whose discretisation the basis does not match (ZOH, delays) biases θ
+            warn_if_misaligned(closed_loop, basis, stacklevel=3)
         psi = basis if isinstance(basis, BasisMatrix) else as_basis(basis).evaluate(reference, Ts)
         return cls(psi, filter_basis_blocks(closed_loop, psi), **kwargs)
 
