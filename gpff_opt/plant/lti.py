@@ -399,20 +399,47 @@ class DiscreteTF:
         b = b[_leading_zeros(b):] if np.any(b) else np.zeros(1)
         return signal.TransferFunction(b, a, dt=self._Ts)
 
-    def to_control(self) -> Any:
-        """This system as a python-control discrete ``TransferFunction`` (descending z, ``dt = Ts``).
+    def to_control(self, form: str = "tf") -> Any:
+        """This system as a python-control discrete system (``dt = Ts``).
 
-        The coefficients are those of :meth:`to_scipy`, so ``as_discrete_tf(G.to_control())``
-        gives back :attr:`num` and :attr:`den`.
+        Parameters
+        ----------
+        form : {"tf", "ss"}
+            ``"tf"``: a ``TransferFunction`` with the expanded coefficients of :meth:`to_scipy`
+            (descending z), so ``as_discrete_tf(G.to_control())`` gives back :attr:`num` and
+            :attr:`den`.  Expanded polynomials with several roots near z = 1 (S and SG0 of a
+            loop) evaluate to only ~1e-5 relative at low frequency (see the class notes).
+            ``"ss"``: a ``StateSpace`` realised as the series connection of the stored factors
+            (each in the observer form of :meth:`to_ss`), which keeps the factored accuracy
+            (~1e-12); poles at z = 0 of the FIR factors appear as extra states.
 
         Raises
         ------
         OptionalDependencyError
             python-control (``pip install control``, the ``control`` extra) is not installed.
+        InputError
+            ``form`` is not "tf" or "ss".
         """
         ct = _import_control()
-        tf = self.to_scipy()
-        return ct.tf(np.asarray(tf.num, float), np.asarray(tf.den, float), self._Ts)
+        if form == "tf":
+            tf = self.to_scipy()
+            return ct.tf(np.asarray(tf.num, float), np.asarray(tf.den, float), self._Ts)
+        if form != "ss":
+            raise InputError(f"form: expected 'tf' or 'ss', got {form!r}")
+        g, nf, df = self.factors()
+        # pair numerator and denominator factors into biproper sections where the lengths allow
+        sections = []
+        nf, df = list(nf), list(df)
+        while nf or df:
+            b = nf.pop(0) if nf else np.ones(1)
+            a = df.pop(0) if df else np.ones(1)
+            sections.append(DiscreteTF.from_factors([b], [a], self._Ts))
+        out = ct.ss([], [], [], [[g]], self._Ts)
+        for sec in sections:
+            A, B, C, Dm = sec.to_ss()
+            part = ct.ss(A, B, C, Dm, self._Ts) if A.size else ct.ss([], [], [], Dm, self._Ts)
+            out = part * out
+        return out
 
     def to_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The transposed direct-form-II (observer canonical) realisation (A, B, C, D) in z.
@@ -743,7 +770,7 @@ def _is_loop(obj: Any) -> bool:
                                                           "process_sensitivity", "complementary_sensitivity"))
 
 
-def to_control(system: Any, axis: int = 0) -> Any:
+def to_control(system: Any, axis: int = 0, form: str = "tf") -> Any:
     """A library system as python-control object(s).
 
     Parameters
@@ -752,10 +779,13 @@ def to_control(system: Any, axis: int = 0) -> Any:
         A transfer function (plant, controller, S, …) or a closed loop.
     axis : int
         For a :class:`~gpff_opt.plant.closed_loop.ClosedLoop`: the axis to export.
+    form : {"tf", "ss"}
+        ``TransferFunction`` (expanded coefficients) or ``StateSpace`` (series of the stored
+        factors, accurate near z = 1); see :meth:`DiscreteTF.to_control`.
 
     Returns
     -------
-    control.TransferFunction or dict
+    control.TransferFunction, control.StateSpace or dict
         A discrete ``TransferFunction`` (``dt = Ts``, descending z) for a DiscreteTF; for a loop
         a dict of them with keys ``plant``, ``controller``, ``sensitivity`` (S),
         ``process_sensitivity`` (SG0) and ``complementary_sensitivity`` (T).
@@ -774,10 +804,10 @@ def to_control(system: Any, axis: int = 0) -> Any:
     >>> ct.bode_plot(G)                                           # doctest: +SKIP
     """
     if isinstance(system, DiscreteTF):
-        return system.to_control()
+        return system.to_control(form)
     if _is_loop(system):
         _import_control()
-        return {k: v.to_control() for k, v in _loop_parts(system, axis).items()}
+        return {k: v.to_control(form) for k, v in _loop_parts(system, axis).items()}
     raise InputTypeError(f"system: expected a DiscreteTF or a ClosedLoop, got {type(system).__name__}")
 
 
