@@ -32,6 +32,10 @@ _EXPORTS: dict[str, str] = {
     **{name: "gpff_opt.reference" for name in (
         "Trajectory", "back_and_forth", "fourth_order_setpoint", "Basis", "BasisMatrix", "as_basis",
         "velocity", "acceleration", "jerk", "snap", "coulomb", "rigid_body_basis", "finite_difference")},
+    # the basis against the nominal model's discretisation (ZOH, Tustin, delays)
+    **{name: "gpff_opt.reference.alignment" for name in ("aligned_basis", "check_alignment")},
+    # python-control / scipy.signal systems in and out
+    **{name: "gpff_opt.plant.lti" for name in ("as_discrete_tf", "to_control", "to_scipy")},
     # plant: models, controllers, closed loop, trials
     **{name: "gpff_opt.plant" for name in (
         "DiscreteTF", "mass", "mass_damper", "pid_lowpass", "ClosedLoop", "LinearTrial", "AxisPlant",
@@ -56,6 +60,7 @@ _EXPORTS: dict[str, str] = {
     **{name: "gpff_opt.errors" for name in (
         "GpffError", "InputError", "ShapeError", "NonFiniteError", "InputTypeError",
         "UnstableClosedLoopError", "InfeasibleError", "SolverError", "SolverUnavailableError", "FitError")},
+    **{name: "gpff_opt.errors" for name in ("OptionalDependencyError", "DiscretisationMismatchWarning")},
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -78,11 +83,14 @@ if TYPE_CHECKING:  # what type checkers and IDEs see; nothing is imported at run
     from .diagnosis import Diagnosis, MachineModel, diagnose, load_model, save_model, write_diagnosis
     from .errors import (FitError, GpffError, InfeasibleError, InputError, InputTypeError, NonFiniteError,
                          ShapeError, SolverError, SolverUnavailableError, UnstableClosedLoopError)
+    from .errors import DiscretisationMismatchWarning, OptionalDependencyError
     from .feedforward import LookupTable, PositionDependentFeedforward
     from .framework import TrainingData, fit_position_dependent, learn_at_positions
     from .gp import (ConstantKernel, GaussianProcess, GPFitResult, LocallyPeriodic, Matern32, Matern52,
                      Periodic, SquaredExponential, available_fitters, get_fitter, register_fitter)
     from .io import TrialSet, load_trials, save_trials
+    from .plant.lti import as_discrete_tf, to_control, to_scipy
+    from .reference.alignment import aligned_basis, check_alignment
     from .plant import (AxisPlant, CallableTrial, ClosedLoop, DiscreteTF, LinearTrial, Trial, TrialRecord,
                         TrialSimulator, mass, mass_damper, pid_lowpass)
     from .reference import (Basis, BasisMatrix, Trajectory, acceleration, as_basis, back_and_forth, coulomb,
