@@ -812,7 +812,24 @@ def to_control(system: Any, axis: int = 0, form: str = "tf") -> Any:
 
 
 def to_scipy(system: Any, axis: int = 0) -> Any:
-    """As :func:`to_control`, with :class:`scipy.signal.TransferFunction` objects (``dt = Ts``)."""
+    """A library system as :class:`scipy.signal.TransferFunction` object(s) (``dt = Ts``).
+
+    Parameters
+    ----------
+    system : DiscreteTF or ClosedLoop
+    axis : int
+        For a loop: the axis to export.
+
+    Returns
+    -------
+    scipy.signal.TransferFunction or dict
+        For a loop a dict with the keys of :func:`to_control`.
+
+    Raises
+    ------
+    InputTypeError
+        ``system`` is neither.
+    """
     if isinstance(system, DiscreteTF):
         return system.to_scipy()
     if _is_loop(system):

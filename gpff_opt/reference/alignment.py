@@ -195,8 +195,8 @@ def _is_constant(bhat: np.ndarray) -> bool:
 
 
 def _same(a: Sequence[float], b: np.ndarray) -> bool:
-    a = np.asarray(a, dtype=float)
-    return a.shape == b.shape and bool(np.max(np.abs(a - b)) <= _SAME_TOL * max(1.0, float(np.max(np.abs(b)))))
+    x = np.asarray(a, dtype=float)
+    return x.shape == b.shape and bool(np.max(np.abs(x - b)) <= _SAME_TOL * max(1.0, float(np.max(np.abs(b)))))
 
 
 # ------------------------------------------------------------------ detection
@@ -260,7 +260,18 @@ def check_alignment(plant: Any, basis: Any) -> tuple[AxisAlignment, ...]:
 def warn_if_misaligned(plant: Any, basis: Any, stacklevel: int = 2) -> tuple[AxisAlignment, ...]:
     """:func:`check_alignment`, with a :class:`DiscretisationMismatchWarning` per mismatched axis.
 
-    ``stacklevel`` is passed to :func:`warnings.warn` (2: the caller of this function).
+    Parameters
+    ----------
+    plant : ClosedLoop, system or list of systems
+        The nominal model (as for :func:`check_alignment`).
+    basis : Basis or BasisTerm
+    stacklevel : int
+        Passed to :func:`warnings.warn` (2: the caller of this function).
+
+    Returns
+    -------
+    tuple of AxisAlignment
+        The report of :func:`check_alignment`.
     """
     report = check_alignment(plant, basis)
     for a in report:
@@ -453,9 +464,10 @@ def aligned_basis(basis: Any, plant: Any, theta0: Any = "auto") -> Basis:
                     logger.info("axis %d: nominal parameters %s do not suit the model-consistent filter; "
                                 "aligning the numerator only", i, th)
                     filters[i] = alignment_filter(G, None)
-            if filters[i] is not None:
+            done = filters[i]
+            if done is not None:
                 logger.info("axis %d: basis aligned to the nominal model (%s, advance %d samples)", i,
-                            filters[i]["kind"], filters[i]["advance"])
+                            done["kind"], done["advance"])
         flt = filters[i]
         new_terms.append(base if flt is None else AlignedTerm(base, **flt))
     return Basis(new_terms, derivatives=basis.derivatives, n_inputs=basis.n_inputs)
