@@ -155,6 +155,24 @@ def test_delay_and_nonminimum_phase_zero_are_recovered_with_a_reference_that_sta
         np.testing.assert_allclose(signal.lfilter(G.num, G.den, f), r[:, 0], rtol=0, atol=1e-11 * np.abs(r).max())
 
 
+@pytest.mark.parametrize("delay", [0.37, 1.0, 1.5])
+def test_zoh_plant_behind_a_computational_delay_recovers_m_and_d(delay, ref, ctrl):
+    """The exact ZOH with a (fractional) computational delay: m, d are read from the poles and the
+    DC gain, the aligned basis recovers them.  A fractional delay puts a numerator zero outside the
+    unit circle (z ≈ −3.6 at 0.37 samples), inverted anti-causally: the reference starts at rest
+    for 100 samples, room for that pre-actuation."""
+    from gpff_opt.plant.axis import AxisPlant
+
+    G = AxisPlant(M, D, 1.0, discretisation="zoh", delay=delay).linear_model(TS)
+    r = np.concatenate([np.zeros((100, 1)), ref.r])
+    (rep,) = check_alignment(G, velocity(0) + acceleration(0))
+    assert not rep.aligned and rep.lag == pytest.approx(1.5 + delay, abs=1e-3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DiscretisationMismatchWarning)
+        theta, e = learned(G, G, aligned_basis(velocity(0) + acceleration(0), G), r, ctrl, n_trials=3)
+    np.testing.assert_allclose(theta, TRUE, rtol=1e-9)
+
+
 def test_reference_moving_before_the_delay_allows_is_warned(ref):
     G = mass_damper(M, D, TS) * DiscreteTF([0.0, 0.0, 1.0], [1.0], TS)
     basis = aligned_basis(velocity(0) + acceleration(0), G)

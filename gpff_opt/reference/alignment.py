@@ -176,6 +176,10 @@ def _describe(G: Any) -> tuple[str, str]:
         extra = f" behind an extra delay of {zoh[2]} sample(s)" if zoh[2] else ""
         return "zoh", (f"the zero-order-hold sampling of 1/(m s² + d s) with m = {zoh[0]:.6g}, d = {zoh[1]:.6g}"
                        f"{extra} (as control.c2d(sys, Ts, 'zoh') gives)")
+    zd = _rigid_body_zoh_delayed(G)
+    if zd is not None:
+        return "zoh", (f"the zero-order-hold sampling of 1/(m s² + d s) with m = {zd[0]:.6g}, d = {zd[1]:.6g} "
+                       f"behind a computational delay of {zd[2]:.4g} sample(s)")
     tus = _rigid_body_tustin(G)
     if tus is not None:
         extra = f" behind an extra delay of {tus[2]} sample(s)" if tus[2] else ""
@@ -359,9 +363,54 @@ def alignment_filter(G: Any, theta0: dict[int, float] | None = None) -> dict:
             "plant_numerator": tuple(float(v) for v in bhat), "kind": kind}
 
 
+def _rigid_body_zoh_delayed(G: Any) -> tuple[float, float, float] | None:
+    """(m, d, τ) when G is the exact ZOH sampling of 1/(m s² + d s) behind a computational delay of
+    τ samples, fractional included (``AxisPlant(discretisation="zoh", delay=τ)``).
+
+    The poles give d/m (den = (1 − q⁻¹)(1 − p q⁻¹), p = e^{−d Ts/m}), the slope of the ramp at
+    DC gives d = Ts(1 − p)/b(1) (m = Ts²/b(1) when p = 1), the numerator's lag at DC gives τ
+    (secant steps), and the numerator must then equal the ZOH one to 1e-6."""
+    from ..plant.axis import zoh_mass_damper
+
+    a = np.asarray(G.den, dtype=float)
+    num = np.asarray(G.num, dtype=float)
+    b1 = float(np.sum(num))
+    if a.size != 3 or b1 <= 0.0 or abs(1.0 + a[1] + a[2]) > 1e-12 * (1.0 + abs(a[1]) + abs(a[2])):
+        return None
+    p, T = float(a[2]), G.Ts
+    if not 0.0 < p <= 1.0:
+        return None
+    if p == 1.0:
+        m, d = T * T / b1, 0.0
+    else:
+        d = T * (1.0 - p) / b1
+        m = d * T / -float(np.log(p))
+
+    def lag(tau: float) -> float:
+        b = zoh_mass_damper(m, d, T, tau)["b0"]
+        return float(np.dot(np.arange(b.size), b) / np.sum(b))
+
+    target = float(np.dot(np.arange(num.size), num) / b1)
+    tau = max(0.0, target - lag(0.0))
+    for _ in range(3):
+        t2 = tau + 1e-3
+        slope = (lag(t2) - lag(tau)) / 1e-3
+        if slope <= 0.0:
+            return None
+        tau = max(0.0, tau - (lag(tau) - target) / slope)
+    b = zoh_mass_damper(m, d, T, tau)["b0"]
+    b = b[:np.flatnonzero(b)[-1] + 1] if np.any(b) else b
+    if b.size != num.size or np.max(np.abs(b - num)) > 1e-6 * np.max(np.abs(num)):
+        return None
+    return float(m), float(d), float(tau)
+
+
 def _auto_theta0(G: Any, orders: Sequence[int]) -> dict[int, float] | None:
-    """Continuous m, d of a ZOH or Tustin rigid body, mapped to the basis' orders (1: d, 2: m)."""
-    rb = _rigid_body_zoh(G) or _rigid_body_tustin(G)
+    """Continuous m, d of a ZOH (also behind a fractional delay) or Tustin rigid body, mapped to
+    the basis' orders (1: d, 2: m)."""
+    if _numerator(G)[1].size == 1:
+        return None          # a δ-convention model behind a delay: the time shift is exact for every θ
+    rb = _rigid_body_zoh(G) or _rigid_body_tustin(G) or _rigid_body_zoh_delayed(G)
     if rb is None:
         return None
     m, d, _ = rb
