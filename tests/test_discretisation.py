@@ -265,3 +265,16 @@ def test_explicit_theta0_and_errors():
         aligned_basis(vb.with_derivatives("analytic"), G)
     with pytest.raises(InputError, match="2 inputs but 1 plant"):
         aligned_basis(vb + velocity(1), [G])
+
+
+def test_aligned_term_refuses_bad_arguments_by_name():
+    with pytest.raises(TypeError, match="base: expected a DerivativeTerm"):
+        AlignedTerm(coulomb(0))
+    with pytest.raises(InputError, match="gain: expected a finite non-zero"):
+        AlignedTerm(velocity(0), gain=0.0)
+    with pytest.raises(InputError, match="den"):
+        AlignedTerm(velocity(0), den=((0.0, 1.0),))
+    with pytest.raises(InputError, match="advance"):
+        AlignedTerm(velocity(0), advance=-1)
+    t = AlignedTerm(acceleration(1), advance=1)
+    assert (t.name, t.unit, t.axis, t.order) == ("acceleration[1]", "kg", 1, 2)
