@@ -100,15 +100,18 @@ def test_zoh_plant_with_another_nominal_is_still_learned_closely(ref, ctrl):
     assert e < 1e-4 * e_plain
 
 
-def test_aligned_force_at_the_nominal_parameters_makes_the_sampled_plant_hit_every_reference_sample(ref):
+@pytest.mark.parametrize("m, d, Ts", [(M, D, TS), (0.5, 0.0, 1e-4), (10.0, 400.0, 5e-4), (1.0, 1e-3, 1.25e-4),
+                                     (3.0, 50.0, 1e-3)])
+def test_aligned_force_at_the_nominal_parameters_makes_the_sampled_plant_hit_every_reference_sample(m, d, Ts):
     """Ψ̃(r)θ₀ is the exact inverse of the ZOH plant: simulated by scipy.signal.dlsim (state
-    space from cont2discrete), the position samples equal r."""
-    Ad, Bd, Cd, Dd = scipy_zoh()
-    G = as_discrete_tf(signal.dlti(Ad, Bd, Cd, Dd, dt=TS))
-    psi = aligned_basis(velocity(0) + acceleration(0), G).evaluate(ref)
-    f = psi.force(TRUE)[:, 0]
-    _, y, _ = signal.dlsim((Ad, Bd, Cd, Dd, TS), f)
-    np.testing.assert_allclose(y[:, 0], ref.r[:, 0], rtol=0, atol=1e-12 * np.abs(ref.r).max())
+    space from cont2discrete), the position samples equal r — also undamped (the ZOH zero on the
+    unit circle, z = −1) and heavily damped."""
+    r = back_and_forth(5e-3, v_max=0.5, a_max=50, j_max=5e4, s_max=5e7, Ts=Ts, dwell=0.02)
+    Ad, Bd, Cd, Dd = scipy_zoh(m, d, Ts)
+    G = as_discrete_tf(signal.dlti(Ad, Bd, Cd, Dd, dt=Ts))
+    f = aligned_basis(velocity(0) + acceleration(0), G).evaluate(r).force([d, m])[:, 0]
+    _, y, _ = signal.dlsim((Ad, Bd, Cd, Dd, Ts), f)
+    np.testing.assert_allclose(y[:, 0], r.r[:, 0], rtol=0, atol=1e-12 * np.abs(r.r).max())
 
 
 def test_tustin_plant_is_detected_and_recovered(ref, ctrl):
