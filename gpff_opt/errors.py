@@ -24,6 +24,8 @@ __all__ = [
     "FileFormatError",
     "ChecksumError",
     "OutputError",
+    "OptionalDependencyError",
+    "DiscretisationMismatchWarning",
 ]
 
 
@@ -79,3 +81,13 @@ class ChecksumError(FileFormatError):
 class OutputError(GpffError, OSError):
     """A file or folder could not be written (missing or read-only folder, an existing file in
     the way, disk full); the message names the option or argument and the path."""
+
+
+class OptionalDependencyError(GpffError, ImportError):
+    """A feature needs an optional package that is not installed (the message says which and how)."""
+
+
+class DiscretisationMismatchWarning(UserWarning):
+    """The nominal model's discretisation (ZOH, Tustin, extra delays) does not match the
+    finite-difference basis, so ILCBF would learn biased parameters (see
+    :mod:`gpff_opt.reference.alignment`, which names the fix)."""
