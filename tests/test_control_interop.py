@@ -131,6 +131,9 @@ def test_loop_exports_its_five_transfer_functions(ctrl):
     np.testing.assert_allclose(parts["sensitivity"](z) + parts["complementary_sensitivity"](z), 1.0, rtol=1e-9)
     sp = to_scipy(loop)
     assert all(isinstance(v, signal.TransferFunction) and v.dt == TS for v in sp.values())
+    # the method on the loop is the same export
+    meth = loop.to_control(form="ss")
+    np.testing.assert_allclose(meth["sensitivity"](z), parts["sensitivity"](z), rtol=0, atol=0)
 
 
 def test_state_space_numerator_keeps_its_digits():

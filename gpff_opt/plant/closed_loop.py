@@ -297,6 +297,24 @@ class ClosedLoop:
         """SG0 = G/(1 + G C) of ``axis``, the map from feedforward f to −e in eq. (10)."""
         return self._SG0[self._axis(axis)]
 
+    def to_control(self, axis: int = 0, form: str = "tf") -> dict:
+        """The loop of ``axis`` as python-control objects (keys ``plant``, ``controller``,
+        ``sensitivity``, ``process_sensitivity``, ``complementary_sensitivity``); see
+        :func:`gpff_opt.plant.lti.to_control`.
+
+        Parameters
+        ----------
+        axis : int
+        form : {"tf", "ss"}
+
+        Returns
+        -------
+        dict of control.TransferFunction or control.StateSpace
+        """
+        from .lti import to_control
+
+        return to_control(self, axis=axis, form=form)
+
     def complementary_sensitivity(self, axis: int = 0) -> DiscreteTF:
         """T = G C/(1 + G C) = 1 − S of ``axis``."""
         return self._T[self._axis(axis)]
