@@ -26,6 +26,13 @@ __version__ = "0.1.0"
 # e.g. ``logging.basicConfig(level=logging.INFO)``.
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
+# The problem catalogue is ``gpff_opt.problems``: a sub-package when installed; in a source
+# checkout (folder ``problems/`` beside this package) a finder provides the same name, with the
+# checkout's short name ``problems`` as an alias of it (one copy of each module).
+from . import _source_catalogue  # noqa: E402
+
+_source_catalogue.install()
+
 #: public name → the module that defines it (the one obvious place for each concept)
 _EXPORTS: dict[str, str] = {
     # reference: setpoints and basis functions Ψ(r)

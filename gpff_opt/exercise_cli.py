@@ -119,7 +119,7 @@ def _err(msg: str) -> int:
 
 
 def _list() -> int:
-    import problems.exercises as ex
+    from .problems import exercises as ex
 
     for e in ex.EXERCISES:
         print(f"{e.number}  {e.title:52s} {e.paper}")
@@ -129,7 +129,7 @@ def _list() -> int:
 
 
 def _check(args) -> int:
-    import problems.exercises as ex
+    from .problems import exercises as ex
 
     e = ex.get(args.number)
     if not args.file.is_file():
@@ -149,7 +149,7 @@ def _check(args) -> int:
 
 
 def _solution(args) -> int:
-    import problems.exercises as ex
+    from .problems import exercises as ex
 
     e = ex.get(args.number)
     if not args.reveal:
@@ -172,7 +172,7 @@ def _solution(args) -> int:
 
 def run(args) -> int:
     """Run the ``exercise`` command parsed by :func:`add_parser`; returns the exit code."""
-    import problems.exercises as ex
+    from .problems import exercises as ex
 
     cmd = getattr(args, "exercise_command", None)
     try:

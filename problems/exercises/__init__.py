@@ -64,22 +64,22 @@ class Exercise:
 
 
 EXERCISES: tuple[Exercise, ...] = (
-    Exercise(1, "feedforward-by-hand", "Feedforward by hand", "problems.exercises.ex1_feedforward",
+    Exercise(1, "feedforward-by-hand", "Feedforward by hand", "gpff_opt.problems.exercises.ex1_feedforward",
              "Section II-A, eq. (10)",
              "acceleration and velocity feedforward for a mass–damper; the error shrinks as m̂, d̂ approach the truth"),
-    Exercise(2, "ilcbf-one-axis", "ILCBF on one axis", "problems.exercises.ex2_ilcbf",
+    Exercise(2, "ilcbf-one-axis", "ILCBF on one axis", "gpff_opt.problems.exercises.ex2_ilcbf",
              "Section III-C, eqs. (9)–(12)",
              "the weights W_e, W_f, W_Δf; convergence; robustness to a wrong nominal model"),
-    Exercise(3, "constraints-and-solvers", "Constraints and solvers", "problems.exercises.ex3_constraints",
+    Exercise(3, "constraints-and-solvers", "Constraints and solvers", "gpff_opt.problems.exercises.ex3_constraints",
              "Section III-C, eq. (9) as a QP",
              "an active actuator-force limit, the QP against the closed form (12), swapping solvers and timing them"),
-    Exercise(4, "gps-over-position", "GPs over position", "problems.exercises.ex4_gp",
+    Exercise(4, "gps-over-position", "GPs over position", "gpff_opt.problems.exercises.ex4_gp",
              "Section III-A/B, eqs. (5)–(8), Example 1",
              "kernels, hyperparameters, the marginal-likelihood landscape, Example 1 (Fig. 4)"),
-    Exercise(5, "wire-bonder", "Position-dependent feedforward on the wire bonder", "problems.exercises.ex5_wire_bonder",
+    Exercise(5, "wire-bonder", "Position-dependent feedforward on the wire bonder", "gpff_opt.problems.exercises.ex5_wire_bonder",
              "Section IV, eqs. (13)–(14), Figs. 6–9",
              "centre vs GP vs local ILCBF; where to put training positions given the magnet pitch"),
-    Exercise(6, "sim-to-real-diagnosis", "Sim-to-real diagnosis", "problems.exercises.ex6_diagnosis",
+    Exercise(6, "sim-to-real-diagnosis", "Sim-to-real diagnosis", "gpff_opt.problems.exercises.ex6_diagnosis",
              "eq. (10) with an unmodelled force; Section IV-C",
              "measured data with a hidden effect drawn from your student id: where the gap lies, which effect, "
              "how far it shrinks"),
@@ -277,7 +277,7 @@ def check_in_subprocess(number: Any, path: str | os.PathLike, seed: int | None =
         raise ValueError("--lecturer: lecturer mode needs the lecturer's secret (--secret S or $GPFF_EXERCISE_SECRET)")
     with tempfile.TemporaryDirectory(prefix="gpff_check_") as tmp:
         out = Path(tmp) / "result.json"
-        cmd = [sys.executable, "-m", "problems.exercises.runner", str(ex.number), str(path.resolve()),
+        cmd = [sys.executable, "-m", "gpff_opt.problems.exercises.runner", str(ex.number), str(path.resolve()),
                "--out", str(out)]
         if seed is not None:
             cmd += ["--seed", str(int(seed))]

@@ -14,7 +14,7 @@ from scipy.optimize import minimize_scalar
 
 from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
 from gpff_opt.reference import back_and_forth
-from problems.exercises.helpers import finish_figure, show_figures
+from gpff_opt.problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 1 DIR --student-id ID` writes it)
 TS = 1e-4                      # s: 10 kHz servo rate

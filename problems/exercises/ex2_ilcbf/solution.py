@@ -15,7 +15,7 @@ import numpy as np
 from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
 from gpff_opt.reference import acceleration, back_and_forth, velocity
 from gpff_opt.tuning import ILCBFProblem, ILCBFWeights
-from problems.exercises.helpers import finish_figure, show_figures
+from gpff_opt.problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 2 DIR --student-id ID` writes it)
 TS = 1e-4

@@ -19,7 +19,7 @@ from scipy.optimize import minimize
 from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
 from gpff_opt.reference import acceleration, back_and_forth, velocity
 from gpff_opt.tuning import ILCBF, ILCBFProblem, available_solvers, filter_basis, get_solver, learn
-from problems.exercises.helpers import finish_figure, show_figures
+from gpff_opt.problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 3 DIR --student-id ID` writes it)
 TS = 1e-4

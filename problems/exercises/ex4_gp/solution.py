@@ -18,7 +18,7 @@ from gpff_opt.framework import learn_at_positions
 from gpff_opt.plant import ClosedLoop, LinearTrial, mass, pid_lowpass
 from gpff_opt.reference import Basis, acceleration, back_and_forth
 from gpff_opt.tuning import ILCBFProblem
-from problems.exercises.helpers import finish_figure, show_figures
+from gpff_opt.problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 4 DIR --student-id ID` writes it)
 M_BAR = 1.0                                   # kg, the nominal mass of Example 1

@@ -17,7 +17,7 @@ from gpff_opt.feedforward import PositionDependentFeedforward
 from gpff_opt.framework import learn_at_positions
 from gpff_opt.gp import ConstantKernel, SquaredExponential
 from gpff_opt.tuning import ILCBF, ILCBFProblem, filter_basis, learn
-from problems import wire_bonder as wb
+from gpff_opt.problems import wire_bonder as wb
 
 from ..framework import Outcome, Question, Step, as_array, call, questions_step, rel_diff
 

@@ -16,8 +16,8 @@ from gpff_opt.feedforward import PositionDependentFeedforward
 from gpff_opt.framework import learn_at_positions
 from gpff_opt.gp import ConstantKernel, SquaredExponential
 from gpff_opt.tuning import ILCBF, ILCBFProblem, filter_basis, learn
-from problems import wire_bonder as wb
-from problems.exercises.helpers import finish_figure, show_figures
+from gpff_opt.problems import wire_bonder as wb
+from gpff_opt.problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"       # your student id (`gpff exercise start 5 DIR --student-id ID` writes it)
 MM = 1e-3

@@ -18,9 +18,9 @@ import numpy as np
 
 from gpff_opt.diagnosis import diagnose, load_model
 from gpff_opt.io import load_trials
-from problems.exercises.ex6_diagnosis import machine as _machine
-from problems.exercises.ex6_diagnosis.machine import DATA_FILE, MODEL_FILE, write_data
-from problems.exercises.helpers import finish_figure, show_figures
+from gpff_opt.problems.exercises.ex6_diagnosis import machine as _machine
+from gpff_opt.problems.exercises.ex6_diagnosis.machine import DATA_FILE, MODEL_FILE, write_data
+from gpff_opt.problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"   # `gpff exercise start 6 DIR --student-id ID` writes your id here
 
