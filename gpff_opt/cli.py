@@ -23,6 +23,12 @@ from .errors import GpffError
 
 __all__ = ["main", "build_parser"]
 
+#: The built-in tuning solvers and GP fitters by name, for ``--help`` without importing the
+#: registries (they import cvxpy, OSQP and CasADi: seconds). tests/test_cli.py keeps these lists
+#: equal to ``gpff_opt.tuning.registered_solvers()`` and ``gpff_opt.gp.available_fitters()``.
+SOLVER_NAMES = ("cvxpy-osqp", "osqp", "cvxpy-clarabel", "closed-form", "daqp", "quadprog", "proxqp", "piqp")
+FITTER_NAMES = ("casadi-ipopt", "scipy-lbfgsb")
+
 
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (``gpff: error: argument --seed: …``) and exit status 2."""
@@ -47,7 +53,8 @@ def _seed(text: str) -> int:
 
 
 def _check_out_dir(path: Path, option: str) -> None:
-    """An output folder must be creatable: not an existing file, not below one, and writable."""
+    """An output folder must be creatable: not an existing file, not below one, and writable
+    (checked before any work; :func:`_prepare_out_dir` then creates it and tries a write)."""
     if path.exists() and not path.is_dir():
         raise GpffError(f"{option}: {str(path)!r} is an existing file, expected a folder (or a new name)")
     parent = path
@@ -61,27 +68,62 @@ def _check_out_dir(path: Path, option: str) -> None:
         raise GpffError(f"{option}: cannot create or write {str(path)!r}: {str(parent)!r} is not writable")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    import problems
+def _prepare_out_dir(path: Path, option: str) -> None:
+    """Create the output folder and write a probe file into it, before any work starts.
 
+    ``os.access`` says yes to root on any folder and knows nothing of read-only file systems or
+    full disks; a real write does. Any failure is an :class:`~gpff_opt.errors.OutputError`
+    naming the option (one line, exit status 2)."""
+    import tempfile
+
+    from .errors import OutputError
+
+    _check_out_dir(path, option)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as exc:
+        raise OutputError(f"{option}: cannot create or write {str(path)!r}: {exc.strerror or exc}") from exc
+
+
+def _names_epilog(problems) -> str:
+    default = problems.DEFAULT_PROBLEM
+    names = ", ".join(e.name + (" (default)" if e.name == default else "") for e in problems.CATALOGUE)
+    return (f"problems: {names}. solvers (--solver): {', '.join(SOLVER_NAMES)}. "
+            f"fitters (--fitter): {', '.join(FITTER_NAMES)}.")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import problems
+
+    epilog = _names_epilog(problems)
     p = _Parser(
         prog="gpff",
         description="Gaussian-process position-dependent feedforward: ILCBF at training positions, "
                     "GPs over position, feedforward anywhere (van Haren et al.).",
+        epilog=epilog,
     )
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors (may be given anywhere)")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.add_parser("list", help="list the problem catalogue, one line each")
-    run = sub.add_parser("run", help="run a problem of the catalogue end to end and write its report")
-    run.add_argument("problem", nargs="?", default=problems.DEFAULT_PROBLEM,
-                     help=f"catalogue name (default: {problems.DEFAULT_PROBLEM}; see `gpff list`)")
+    run = sub.add_parser("run", help="run a problem of the catalogue end to end and write its report",
+                         epilog=epilog)
+    run.add_argument("problem", nargs="?", default=problems.DEFAULT_PROBLEM, metavar="PROBLEM",
+                     help=f"catalogue name: {', '.join(e.name for e in problems.CATALOGUE)} "
+                          f"(default: {problems.DEFAULT_PROBLEM}; `gpff list` describes them)")
     run.add_argument("--out", type=Path, default=None, help="output folder (default ./gpff_runs/<problem>)")
     run.add_argument("--seed", type=_seed, default=0, help="random seed, a non-negative integer (default 0)")
-    run.add_argument("--solver", default=None, help="tuning solver name (default: the closed form (12) for unconstrained problems, "
-                          "cvxpy-osqp with force limits or bounds)")
-    run.add_argument("--fitter", default=None, help="GP hyperparameter fitter (default casadi-ipopt)")
+    run.add_argument("--solver", default=None, metavar="NAME",
+                     help=f"tuning solver: {', '.join(SOLVER_NAMES)} (daqp, quadprog, proxqp, piqp need the "
+                          "'solvers' extra; default: closed-form (12) for unconstrained problems, cvxpy-osqp "
+                          "with force limits or bounds)")
+    run.add_argument("--fitter", default=None, metavar="NAME",
+                     help=f"GP hyperparameter fitter: {', '.join(FITTER_NAMES)} (default casadi-ipopt)")
     run.add_argument("--quick", action="store_true", help="a reduced run (fewer trials/positions)")
-    run.add_argument("--quiet", action="store_true", help="no progress output")
+    run.add_argument("--quiet", action="store_true",
+                     help="no progress output (else progress lines on stderr, with tqdm bars when stderr is a "
+                          "terminal and tqdm is installed)")
     run.add_argument("--design", default=None, choices=("grid", "variance", "mi", "feedforward"),
                      help="training positions: the problem's fixed grid, or chosen sequentially by posterior "
                           "variance, mutual information or feedforward variance (problems that support it)")
@@ -102,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _cmd_list() -> int:
-    import problems
+    from . import problems
 
     width = max(len(e.name) for e in problems.CATALOGUE)
     for e in problems.CATALOGUE:
@@ -131,27 +173,42 @@ def _check_names(args) -> None:
 
 
 def _cmd_run(args) -> int:
-    import problems
+    from . import problems
 
     from .report import default_output_dir
+
+    from .progress import progress_bars
 
     module = problems.load(args.problem)
     extra = problems.run_options(module, design=args.design, budget=args.budget, params=args.param)
     _check_names(args)  # before any trial runs: a wrong --fitter must not wait for the ILCBF phase
-    out = args.out if args.out is not None else default_output_dir(args.problem)
+    out = Path(args.out if args.out is not None else default_output_dir(args.problem))
+    _prepare_out_dir(out, "--out")  # an unwritable folder fails now, not after the study
     t0 = time.perf_counter()
     if not args.quiet:
-        print(f"gpff: running '{args.problem}' (seed {args.seed}{', quick' if args.quick else ''}) → {out}",
-              file=sys.stderr)
-    report = module.run(out, seed=args.seed, quick=args.quick, solver=args.solver, fitter=args.fitter,
-                        progress=not args.quiet, **extra)
-    dt = time.perf_counter() - t0
-    print(f"gpff: '{args.problem}' finished in {dt:.1f} s; report: {Path(out) / 'report.json'}")
+        logging.getLogger("gpff_opt.cli").info(
+            "running '%s' (seed %d%s) → %s", args.problem, args.seed, ", quick" if args.quick else "", out)
+    with progress_bars(not args.quiet and sys.stderr.isatty()):
+        report = module.run(out, seed=args.seed, quick=args.quick, solver=args.solver, fitter=args.fitter,
+                            progress=not args.quiet, **extra)
+    total = _total_seconds(report, time.perf_counter() - t0)
+    print(f"gpff: '{args.problem}' finished in {total:.1f} s; report: {out / 'report.json'}")
     summary = report.get("summary") if isinstance(report, dict) else None
     if summary:
         for line in summary if isinstance(summary, list) else [summary]:
             print(f"  {line}")
     return 0
+
+
+def _total_seconds(report, measured: float) -> float:
+    """The run's one total time: the problem's own (``timings``/``seconds`` → ``total``, which its
+    summary quotes) when it reports one, else the time measured around ``run``."""
+    if isinstance(report, dict):
+        for key in ("timings", "seconds"):
+            part = report.get(key)
+            if isinstance(part, dict) and isinstance(part.get("total"), (int, float)):
+                return float(part["total"])
+    return measured
 
 
 def _dispatch(args, parser) -> int:
@@ -171,6 +228,26 @@ def _dispatch(args, parser) -> int:
     return 0
 
 
+class _StderrHandler(logging.Handler):
+    """Log records to the current ``sys.stderr``, written around an active progress bar."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            from .progress import write_line
+
+            write_line(self.format(record), sys.stderr)
+        except Exception:  # pragma: no cover - logging's own convention
+            self.handleError(record)
+
+
+class _ProgressFormatter(logging.Formatter):
+    """``gpff: <message>`` for the command's own lines, ``  <message>`` (indented) for the library's."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        return f"gpff: {text}" if record.name == "gpff_opt.cli" else f"  {text}"
+
+
 @contextlib.contextmanager
 def _progress_to_stderr(enabled: bool):
     """The library logs progress (logger hierarchy ``gpff_opt``, level INFO); the command line
@@ -179,8 +256,8 @@ def _progress_to_stderr(enabled: bool):
         yield
         return
     lib = logging.getLogger("gpff_opt")
-    handler = logging.StreamHandler(sys.stderr)
-    handler.setFormatter(logging.Formatter("  %(message)s"))
+    handler = _StderrHandler()
+    handler.setFormatter(_ProgressFormatter())
     level = lib.level
     lib.addHandler(handler)
     lib.setLevel(logging.INFO)

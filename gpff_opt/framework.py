@@ -25,6 +25,7 @@ from .errors import InputError, InputTypeError
 from .feedforward import PositionDependentFeedforward
 from .gp.kernels import as_positions
 from .plant.trial import Trial
+from .progress import progress_iter
 from .reference.basis import Basis, as_basis
 from .tuning.ilcbf import ILCBFProblem
 from .tuning.learning import ILCBF, Tuner, learn
@@ -140,7 +141,8 @@ def learn_at_positions(
     if design is not None:
         P, histories = design.sequence(one, map_fn=map_fn)
     else:
-        histories = list((map_fn or map)(one, list(P)))
+        items = list(P) if map_fn is not None else progress_iter(list(P), desc="ILCBF", unit="position")
+        histories = list((map_fn or map)(one, items))
     names = histories[0].names
     secs = {"trials": float(sum(h.seconds.get("trials", 0.0) for h in histories)),
             "updates": float(sum(h.seconds.get("updates", 0.0) for h in histories))}

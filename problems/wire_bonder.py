@@ -48,6 +48,7 @@ ILCBF on y2 (measured) — a machine whose y2 varies more needs training positio
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -73,10 +74,24 @@ from gpff_opt.plant import (
     pid_lowpass,
 )
 from gpff_opt.reference import back_and_forth, rigid_body_basis
+from gpff_opt.progress import progress_iter
 from gpff_opt.report import save_figure, write_report
 from gpff_opt.tuning import ILCBF, ILCBFProblem, filter_basis, learn
 
 MM = 1e-3
+
+logger = logging.getLogger("gpff_opt.catalogue.wire_bonder")
+
+
+def format_position(p) -> str:
+    """A position for messages, in m like every length the package logs: ``(-0.0235, 0.01) m``."""
+    return "(" + ", ".join(f"{float(v):.6g}" for v in np.ravel(p)) + ") m"
+
+
+def format_mm(v: float) -> str:
+    """A length in mm for tables and figures, exact to 1 µm and without trailing zeros:
+    −0.0245 m → ``-24.5``, 0.01 m → ``10``."""
+    return np.format_float_positional(round(float(v) / MM, 3) + 0.0, trim="-")
 
 
 @dataclass(frozen=True)
@@ -240,19 +255,25 @@ def effective_theta(position, cfg: WireBonderConfig = WireBonderConfig()) -> np.
     """The best θ of eq. (13) for the machine at ρ *during* the move: the least-squares fit of the
     ideal force [ (m1 r̈1 + d1 ṙ1)/k(ρ1 + r1), m2(ρ2 + r2) r̈2 + d2 ṙ2 + F_c2 tanh(ṙ2/v_eps) ] onto
     the basis columns (ripple varies over a 4 mm move: 1/6 of the pitch). Independent of ILCBF
-    and of the controller; differs from θ at the start position by the ripple's variation."""
-    rho = np.asarray(position, dtype=float).reshape(-1)
+    and of the controller; differs from θ at the start position by the ripple's variation.
+
+    ``position`` of shape (2,) gives θ of shape (5,); shape (n, 2) gives (n, 5) (one basis
+    evaluation and one least-squares factorisation for all positions)."""
+    P = np.asarray(position, dtype=float)
+    single = P.ndim == 1
+    rho = P.reshape(-1, 2)
     ref = reference(cfg)
     psi = basis().evaluate(ref).values
-    x1 = rho[0] + ref.r[:, 0]
-    x2 = rho[1] + ref.r[:, 1]
+    x1 = rho[:, 0][None, :] + ref.r[:, [0]]          # (N, n)
+    x2 = rho[:, 1][None, :] + ref.r[:, [1]]
     k = 1 + cfg.ripple_amplitude * np.sin(2 * np.pi * x1 / cfg.magnet_pitch + cfg.ripple_phase)
     m2 = cfg.m2 * (1 + cfg.mass2_variation * (x2 / (cfg.range_mm * MM)) ** 2)
-    f1 = (cfg.m1 * psi[:, 1] + cfg.d1 * psi[:, 0]) / k
-    f2 = m2 * psi[:, 3] + cfg.d2 * psi[:, 2] + cfg.coulomb2 * psi[:, 4]
+    f1 = (cfg.m1 * psi[:, [1]] + cfg.d1 * psi[:, [0]]) / k
+    f2 = m2 * psi[:, [3]] + cfg.d2 * psi[:, [2]] + cfg.coulomb2 * psi[:, [4]]
     th1 = np.linalg.lstsq(psi[:, :2], f1, rcond=None)[0]
     th2 = np.linalg.lstsq(psi[:, 2:], f2, rcond=None)[0]
-    return np.concatenate([th1, th2])
+    out = np.concatenate([th1, th2]).T
+    return out[0] if single else out
 
 
 def se_kernel(spacing=(6 * MM, 20 * MM)):
@@ -312,7 +333,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
-    say = print if progress else (lambda *a, **k: None)
+    say = logger.info if progress else (lambda *a, **k: None)
     machine = build_machine(cfg, ripple=True, seed=seed)
     B = basis()
     ref = reference(cfg)
@@ -356,7 +377,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     pitch0, pitch_how = pitch_start(training.positions, training.theta(study.gp_trials)[:, :, 1].mean(axis=1),
                                     2 * cfg.range_mm * MM)
     say(f"[wire-bonder] fitting the locally periodic kernel on θ2 (period = magnet pitch, a hyperparameter; "
-        f"start {pitch0 / MM:.2f} mm: {pitch_how})")
+        f"start {pitch0:.5g} m: {pitch_how})")
     t0 = time.perf_counter()
     gp_lp, pitch_found = None, float("nan")
     if cfg.locally_periodic:
@@ -375,10 +396,12 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     t_test_sim = t_local = 0.0
     local_hist = {}
     records_pos2 = {}
-    for i, (pos, interp) in enumerate(zip(study.test, study.interpolation)):
+    test_items = progress_iter(list(enumerate(zip(study.test, study.interpolation))), desc="test positions",
+                               unit="position")
+    for i, (pos, interp) in test_items:
         t0 = time.perf_counter()
-        say(f"[wire-bonder] test position {i + 1}/{len(study.test)} ρ = {np.round(pos / MM, 1).tolist()} mm "
-            f"({'interpolation' if interp else 'extrapolation'})")
+        say(f"[wire-bonder] test position {i + 1}/{len(study.test)} ρ = {format_position(pos)} "
+            f"({'interpolation' if interp else 'extrapolation'}): local ILCBF, centre, GP")
         hist = learn(machine.at(pos), ILCBF(problem, theta0=theta0, solver=solver), study.n_trials)
         local_hist[i] = hist
         theta_local = hist.theta_of_trials(*study.gp_trials).mean(axis=0)
@@ -400,16 +423,23 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     # Section IV-C: θ2 beyond the training range in ρ1 (24 … 30 mm on both sides), SE vs locally periodic
     g_ext = np.concatenate([-np.linspace(24.0, cfg.range_mm, 25), np.linspace(24.0, cfg.range_mm, 25)]) * MM
     P_ext = np.column_stack([g_ext, np.zeros_like(g_ext)])
-    th2_true = np.array([effective_theta(p, cfg)[1] for p in P_ext])
+    th2_true = effective_theta(P_ext, cfg)[:, 1]
     extrap = {name: float(np.sqrt(np.mean((model.predict(P_ext, return_std=False)[:, 1] - th2_true) ** 2)))
               for name, model in (("squared_exponential", gp_se), ("locally_periodic", gp_lp)) if model is not None}
-    t_total = time.perf_counter() - t_start
     sim_seconds = training.seconds["trials"] + sum(h.seconds["trials"] for h in local_hist.values()) + t_test_sim
     upd_seconds = training.seconds["updates"] + sum(h.seconds["updates"] for h in local_hist.values())
 
+    t0 = time.perf_counter()
     figs = _figures(out, cfg, study, training, gp_se, gp_lp, tests, records_pos2, centre, X, Y)
+    t_figures = time.perf_counter() - t0
     checks = _checks(tests, cfg)
     checks["theta2_extrapolation_rms"] = extrap
+    hyper = {"squared_exponential": gp_se.hyperparameters(),
+             "locally_periodic": gp_lp.hyperparameters() if gp_lp is not None else None}
+    bounds = at_bound_lines({"squared exponential": gp_se, "locally periodic": gp_lp})
+    for line in bounds:
+        say(f"[wire-bonder] {line}")
+    t_total = time.perf_counter() - t_start  # the run's one total: everything up to writing the report
     report = {
         "problem": "wire-bonder",
         "seed": seed,
@@ -422,8 +452,8 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         "gp_trials": list(study.gp_trials),
         "parameter_names": list(B.names),
         "theta_center": theta_centre.tolist(),
-        "hyperparameters": {"squared_exponential": gp_se.hyperparameters(),
-                            "locally_periodic": gp_lp.hyperparameters() if gp_lp is not None else None},
+        "hyperparameters": hyper,
+        "hyperparameters_at_bound": bounds,
         "pitch_start": pitch0,
         "pitch_start_from": pitch_how,
         "pitch_recovered": pitch_found if gp_lp is not None else None,
@@ -432,12 +462,52 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         "checks": checks,
         "timings": {"total": t_total, "simulation": sim_seconds, "ilcbf_updates": upd_seconds,
                     "training_ilcbf": t_train, "gp_fit_squared_exponential": t_gp_se,
-                    "gp_fit_locally_periodic": t_gp_lp, "local_ilcbf_at_test_positions": t_local},
-        "figures": figs,
+                    "gp_fit_locally_periodic": t_gp_lp, "local_ilcbf_at_test_positions": t_local,
+                    "figures": t_figures},
+        "figures": [f"{name}.png" for name in figs],
     }
     report["summary"] = _summary(report)
     write_report(out, report, _markdown(report))
-    return report
+    # returned beside the report (not written to JSON): the figures themselves, e.g. to display in Jupyter
+    return {**report, "figure_objects": figs}
+
+
+def at_bound_lines(models: dict) -> list[str]:
+    """One line per fitted GP with hyperparameters at a bound of their search range (from the
+    fit's ``at_bound``/``bound_sides``), e.g. ``GP of θ2 (acceleration[0], squared exponential):
+    length_scale[1] = 1 m at its upper bound (no variation along ρ2 resolved)``.
+
+    Parameters
+    ----------
+    models : dict
+        Kernel label → fitted :class:`~gpff_opt.feedforward.PositionDependentFeedforward` (or None).
+
+    Returns
+    -------
+    list of str
+        Empty when no hyperparameter is at a bound.
+    """
+    lines = []
+    for label, model in models.items():
+        if model is None:
+            continue
+        for k, (name, gp) in enumerate(zip(model.names, model.gps)):
+            fr = gp.fit_result_
+            parts = []
+            for h in fr.at_bound:
+                side = fr.bound_sides.get(h, "")
+                v = fr.hyperparameters.get(h, float("nan"))
+                if "length_scale" in h or h.endswith("period"):
+                    text = f"{h} = {v:.4g} m at its {side} bound"
+                    dim = h[h.find("[") + 1:h.find("]")] if "[" in h else ""
+                    if side == "upper" and dim.isdigit():
+                        text += f" (no variation along ρ{int(dim) + 1} resolved)"
+                else:
+                    text = f"{h} = {v:.4g} (normalised) at its {side} bound"
+                parts.append(text)
+            if parts:
+                lines.append(f"GP of θ{k + 1} ({name}, {label}): " + "; ".join(parts))
+    return lines
 
 
 def _grid_spacing(cfg: WireBonderConfig) -> tuple[float, float]:
@@ -498,16 +568,18 @@ def _summary(rep: dict) -> list[str]:
              + ", ".join(f"{v:.2f}" for v in c["center_over_gp_y1_interpolation"]),
              "y2: spread of centre/GP/local per test position: "
              + ", ".join(f"{100 * v:.1f} %" for v in c["y2_spread"]),
-             (f"locally periodic kernel: start pitch {rep['pitch_start'] * 1e3:.2f} mm ({rep['pitch_start_from']}), "
-             f"fitted {rep['pitch_recovered'] * 1e3:.2f} mm "
-             f"(true {rep['magnet_pitch'] * 1e3:.1f} mm, error {100 * rep['pitch_rel_error']:.2f} %); "
+             (f"locally periodic kernel: start pitch {rep['pitch_start']:.5g} m ({rep['pitch_start_from']}), "
+             f"fitted {rep['pitch_recovered']:.5g} m "
+             f"(true {rep['magnet_pitch']:.5g} m, error {100 * rep['pitch_rel_error']:.2f} %); "
              f"θ2 RMS error beyond the training range: SE {c['theta2_extrapolation_rms']['squared_exponential']:.2e}, "
              f"locally periodic {c['theta2_extrapolation_rms']['locally_periodic']:.2e} kg") if rep["config"]["locally_periodic"]
              else f"locally periodic kernel: not fitted (locally_periodic=false); start pitch from the data "
-                  f"{rep['pitch_start'] * 1e3:.2f} mm",
-             f"time: {rep['timings']['total']:.1f} s (simulation {rep['timings']['simulation']:.1f} s, ILCBF updates "
+                  f"{rep['pitch_start']:.5g} m",
+             *[f"hyperparameter at a bound: {line}" for line in rep.get("hyperparameters_at_bound", [])],
+             f"time: {rep['timings']['total']:.1f} s in total (simulation {rep['timings']['simulation']:.1f} s, ILCBF updates "
              f"{rep['timings']['ilcbf_updates']:.1f} s, GP fits "
-             f"{rep['timings']['gp_fit_squared_exponential'] + rep['timings']['gp_fit_locally_periodic']:.1f} s)"]
+             f"{rep['timings']['gp_fit_squared_exponential'] + rep['timings']['gp_fit_locally_periodic']:.1f} s, figures "
+             f"{rep['timings'].get('figures', 0.0):.1f} s)"]
     return lines
 
 
@@ -520,7 +592,7 @@ def _markdown(rep: dict) -> str:
           "|---|---|---|---|---|---|---|---|---|---|"]
     for i, t in enumerate(rep["test_positions"]):
         e = t["error_2norm"]
-        md.append(f"| {i + 1} | ({t['position_mm'][0]:.0f}, {t['position_mm'][1]:.0f}) | "
+        md.append(f"| {i + 1} | ({format_mm(t['position'][0])}, {format_mm(t['position'][1])}) | "
                   f"{'interp.' if t['interpolation'] else 'extrap.'} | {e['center'][0]:.3e} | {e['gp'][0]:.3e} | "
                   f"{e.get('gp_locally_periodic', [float('nan')])[0]:.3e} | {e['local'][0]:.3e} | {e['center'][1]:.3e} | "
                   f"{e['gp'][1]:.3e} | {e['local'][1]:.3e} |")
@@ -531,10 +603,209 @@ def _markdown(rep: dict) -> str:
     return "\n".join(md)
 
 
-def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y) -> list[str]:
+#: How the three feedforward methods are named in figures and tables (British spelling, as in the text).
+METHOD_LABELS = {"center": "centre", "gp": "GP", "local": "local ILCBF"}
+
+
+def figure_convergence(error_2norm, theta, names, position, params=(1, 3)):
+    """Fig. 5: ILCBF at one position — error 2-norm per trial and the convergence of θ.
+
+    Parameters
+    ----------
+    error_2norm : array_like, shape (n_trials, 2)
+        ‖e_j‖₂ per axis of trial j = 1 … n_trials (m).
+    theta : array_like, shape (n_trials + 1, n_theta)
+        θ before trial 1 (row 0) and after the update of each trial.
+    names : sequence of str
+        Parameter names (for the legend: ``θk (name)``).
+    position : array_like, shape (2,)
+        The position (m), for the title.
+    params : tuple of int
+        Indices of the parameters shown, each divided by its own final value (so each converges to 1).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
     from gpff_opt.report import new_figure
 
-    names = []
+    en = np.asarray(error_2norm, float)
+    th = np.asarray(theta, float)
+    n = en.shape[0]
+    trials = np.arange(1, n + 1)
+    fig = new_figure(figsize=(9, 3.4))
+    ax = fig.subplots(1, 2)
+    for a, marker in ((0, "^-"), (1, "s-")):
+        ax[0].semilogy(trials, en[:, a] / en[0, a], marker, ms=4, label=f"y{a + 1}")
+    ax[0].set_xlabel("trial j")
+    ax[0].set_ylabel("‖e_j‖₂ / ‖e_1‖₂")
+    ax[0].legend()
+    ax[0].grid(True, which="both", alpha=0.3)
+    for k, marker in zip(params, ("^-", "s-", "o-", "v-", "d-")):
+        ax[1].plot(trials, th[1:, k] / th[-1, k], marker, ms=4, label=f"θ{k + 1} / θ{k + 1}(trial {n}) ({names[k]})")
+    ax[1].set_xlabel("trial j (θ after its update)")
+    ax[1].set_ylabel("θ_k(j) / θ_k(final)")
+    ax[1].legend(fontsize=7)
+    ax[1].grid(True, alpha=0.3)
+    rho = ", ".join(format_mm(v) for v in np.ravel(position))
+    fig.suptitle(f"ILCBF at ρ = ({rho}) mm, all {n} trials (cf. Fig. 5)")
+    fig.tight_layout()
+    return fig
+
+
+def _coincide(a: np.ndarray, b: np.ndarray, std: np.ndarray) -> bool:
+    """Two GP mean curves are indistinguishable in a figure: closer than 5 % of the ±2σ band."""
+    return bool(np.max(np.abs(a - b)) <= 0.05 * 2 * max(float(np.mean(std)), 1e-300))
+
+
+def figure_theta_over_position(model, cfg, X, Y, gp_trials, lp_model=None, n_grid: int = 241):
+    """Figs. 7, 8: θ2 over ρ1 (the ripple) and θ4 over ρ2 (the weak dependence), GP mean ± 2σ,
+    the ILCBF observations and the true θ.
+
+    A second row of the other coordinate (ρ2 = 20 mm for θ2, ρ1 = 12 mm for θ4) is drawn only
+    when its GP curve differs visibly from the first; otherwise the legend says that it is the
+    same curve (a length scale at its upper bound: the GP sees no dependence on that coordinate).
+
+    Parameters
+    ----------
+    model : PositionDependentFeedforward
+        The fitted SE GPs (θ1 … θ5 over (ρ1, ρ2) in m).
+    cfg : WireBonderConfig
+    X : ndarray, shape (n_obs, 2)
+        Positions of the ILCBF observations (m).
+    Y : ndarray, shape (n_obs, 5)
+        The observations (θ of trials ``gp_trials`` at each training position).
+    gp_trials : tuple of int
+        (first, last) trial of the observations, for the legend.
+    lp_model : PositionDependentFeedforward, optional
+        GPs with the locally periodic kernel on θ2, drawn dashed at ρ2 = 0.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from gpff_opt.report import new_figure
+
+    g = np.linspace(-cfg.range_mm, cfg.range_mm, n_grid) * MM
+    fig = new_figure(figsize=(12, 5.6))
+    axs = fig.subplots(1, 2)
+    panels = ((axs[0], 1, "θ2 = m1/k [kg]", 0, (0.0, 20 * MM)), (axs[1], 3, "θ4 = m2 [kg]", 1, (0.0, 12 * MM)))
+    hyper = model.hyperparameters()
+    markers = ("^", "o", "s", "v", "D")
+    for ax_, p, label, along, rows in panels:
+        other = 1 - along
+        line = lambda row: (np.column_stack([g, np.full_like(g, row)]) if along == 0
+                            else np.column_stack([np.full_like(g, row), g]))
+        m0, s0 = model.predict(line(rows[0]))
+        ax_.plot(g / MM, m0[:, p], color="C0", label=f"GP mean, ρ{other + 1} = {format_mm(rows[0])} mm")
+        ax_.fill_between(g / MM, m0[:, p] - 2 * s0[:, p], m0[:, p] + 2 * s0[:, p], color="C0", alpha=0.2,
+                         label="GP ±2σ")
+        for j, row in enumerate(rows[1:], start=1):
+            m1, s1 = model.predict(line(row))
+            if _coincide(m1[:, p], m0[:, p], s0[:, p]):
+                ls = hyper[p].get(f"length_scale[{other}]")
+                why = (f": ℓ{other + 1} = {ls:.3g} m at its upper bound" if f"length_scale[{other}]" in
+                       hyper[p]["at_bound"] and ls is not None else "")
+                ax_.plot([], [], " ", label=f"ρ{other + 1} = {format_mm(row)} mm: the same curve{why}")
+            else:
+                ax_.plot(g / MM, m1[:, p], color=f"C{j}", label=f"GP mean, ρ{other + 1} = {format_mm(row)} mm")
+                ax_.fill_between(g / MM, m1[:, p] - 2 * s1[:, p], m1[:, p] + 2 * s1[:, p], color=f"C{j}", alpha=0.15)
+        truth = effective_theta(line(rows[0]), cfg)[:, p]
+        ax_.plot(g / MM, truth, "k--", lw=1.2, label=f"true θ{p + 1} (best fit over the move), "
+                                                   f"ρ{other + 1} = {format_mm(rows[0])} mm")
+        values = np.unique(X[:, other])
+        if len(values) <= len(markers):  # one marker per row of the other coordinate
+            for j, v in enumerate(values):
+                sel = np.isclose(X[:, other], v)
+                ax_.plot(X[sel, along] / MM, Y[sel, p], markers[j], color="C3", ms=5, mfc="none",
+                         label=f"ILCBF θ, trials {gp_trials[0]}–{gp_trials[1]}, ρ{other + 1} = {format_mm(v)} mm")
+        else:
+            ax_.plot(X[:, along] / MM, Y[:, p], "o", color="C3", ms=5, mfc="none",
+                     label=f"ILCBF θ, trials {gp_trials[0]}–{gp_trials[1]}, all {len(values)} values of ρ{other + 1}")
+        if p == 1 and lp_model is not None:
+            m, _ = lp_model.predict(line(0.0))
+            ax_.plot(g / MM, m[:, p], color="C2", ls="-.", lw=1.2, label="GP (locally periodic), ρ2 = 0 mm")
+        ax_.set_xlabel(f"ρ{along + 1} [mm]")
+        ax_.set_ylabel(label)
+        ax_.grid(True, alpha=0.3)
+        ax_.legend(fontsize=6.5, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, frameon=False)
+    fig.suptitle("GP regression of the mass parameters over position (cf. Figs. 7, 8)")
+    fig.tight_layout()
+    return fig
+
+
+def figure_error_norms(tests):
+    """Fig. 9: error 2-norm per axis at each test position, centre vs GP vs local ILCBF.
+
+    Parameters
+    ----------
+    tests : list of dict
+        The report's ``test_positions`` (``position`` in m, ``interpolation``, ``error_2norm``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from gpff_opt.report import new_figure
+
+    fig = new_figure(figsize=(9, 5.2))
+    axs = fig.subplots(2, 1, sharex=True)
+    idx = np.arange(len(tests))
+    for a, ax_ in enumerate(axs):
+        for k, (name, col) in enumerate((("center", "C3"), ("gp", "C0"), ("local", "C2"))):
+            ax_.bar(idx + (k - 1) * 0.27, [t["error_2norm"][name][a] for t in tests], 0.27, color=col,
+                    label=METHOD_LABELS[name])
+        ax_.set_ylabel(f"‖e{a + 1}‖₂ [m]")
+        ax_.grid(True, axis="y", alpha=0.3)
+    axs[0].legend(fontsize=8)
+    axs[1].set_xticks(idx, [f"({format_mm(t['position'][0])}, {format_mm(t['position'][1])})"
+                            f"{'' if t['interpolation'] else '*'}" for t in tests], fontsize=8)
+    axs[1].set_xlabel("test position ρ = (ρ1, ρ2) [mm]  (* extrapolation)")
+    fig.suptitle("Error 2-norm per test position (cf. Fig. 9)")
+    fig.tight_layout()
+    return fig
+
+
+def figure_time_domain(records, Ts: float, position):
+    """Fig. 10: the y1 error over time at one test position for centre, GP and local ILCBF.
+
+    Parameters
+    ----------
+    records : dict
+        Method name (``"center"``, ``"gp"``, ``"local"``) → TrialRecord of an evaluation trial.
+    Ts : float
+        Sample time (s).
+    position : array_like, shape (2,)
+        The test position (m), for the title.
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from gpff_opt.report import new_figure
+
+    fig = new_figure(figsize=(7.5, 3.2))
+    ax_ = fig.subplots()
+    for name, style in (("center", "--"), ("gp", "-"), ("local", ":")):
+        if name in records:
+            rec = records[name]
+            t = np.arange(rec.n_samples) * Ts * 1e3
+            ax_.plot(t, rec.e[:, 0] * 1e9, style, lw=1.2, label=METHOD_LABELS[name])
+    ax_.set_xlabel("time [ms]")
+    ax_.set_ylabel("e1 [nm]")
+    ax_.grid(True, alpha=0.3)
+    ax_.legend()
+    rho = ", ".join(format_mm(v) for v in np.ravel(position))
+    ax_.set_title(f"Time-domain error at ρ = ({rho}) mm (cf. Fig. 10)")
+    fig.tight_layout()
+    return fig
+
+
+def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y) -> dict:
+    """All figures of the study, saved to ``out``; returns name → Figure (in the order written)."""
+    from gpff_opt.report import new_figure
+
+    figs = {}
     # Fig. 6: training positions in the order measured, test positions
     fig = new_figure(figsize=(6.4, 4.2))
     ax = fig.subplots()
@@ -549,89 +820,18 @@ def _figures(out, cfg, study, training, gp_se, gp_lp, tests, recs2, centre, X, Y
     ax.set_ylabel("ρ2 [mm]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title(f"Training positions (numbered in order), magnet pitch {cfg.magnet_pitch / MM:.0f} mm")
+    ax.set_title(f"Training positions (numbered in order), magnet pitch {format_mm(cfg.magnet_pitch)} mm")
     fig.tight_layout()
-    names.append(save_figure(fig, out, "fig6_positions"))
-    # Fig. 5: ILCBF convergence at the centre
+    figs["fig6_positions"] = fig
     h = training.histories[centre]
-    fig = new_figure(figsize=(9, 3.2))
-    ax = fig.subplots(1, 2)
-    n = min(8, h.n_trials)
-    en = h.error_2norm[:n] / h.error_2norm[:1]
-    ax[0].semilogy(np.arange(1, n + 1), en[:, 0], "^-", label="y1")
-    ax[0].semilogy(np.arange(1, n + 1), en[:, 1], "s-", label="y2")
-    ax[0].set_xlabel("trial")
-    ax[0].set_ylabel("‖e‖₂ / ‖e₁‖₂")
-    ax[0].legend()
-    ax[0].grid(True, which="both", alpha=0.3)
-    ax[1].plot(np.arange(1, n + 1), h.theta[:n, 1] / h.theta[n - 1, 1], "^-", label="θ2")
-    ax[1].plot(np.arange(1, n + 1), h.theta[:n, 3] / h.theta[n - 1, 1], "s-", label="θ4")
-    ax[1].set_xlabel("trial")
-    ax[1].set_ylabel("θ / θ2(final)")
-    ax[1].legend()
-    ax[1].grid(True, alpha=0.3)
-    fig.suptitle("ILCBF at the centre position (cf. Fig. 5)")
-    fig.tight_layout()
-    names.append(save_figure(fig, out, "fig5_convergence"))
-
-    # Figs. 7, 8: θ2 over ρ1 (its ripple) and θ4 over ρ2 (its weak dependence)
-    g = np.linspace(-cfg.range_mm, cfg.range_mm, 241) * MM
-    fig = new_figure(figsize=(10, 3.6))
-    axs = fig.subplots(1, 2)
-    panels = ((axs[0], 1, "θ2 (mass y1)", 0, ((0.0, "C0"), (20 * MM, "C1")), "ρ2"),
-              (axs[1], 3, "θ4 (mass y2)", 1, ((0.0, "C0"), (12 * MM, "C1")), "ρ1"))
-    for ax_, p, label, along, rows, other in panels:
-        c0 = gp_se.theta([0.0, 0.0])[p]
-        for row, col in rows:
-            P = np.column_stack([g, np.full_like(g, row)]) if along == 0 else np.column_stack([np.full_like(g, row), g])
-            m, s_ = gp_se.predict(P)
-            ax_.plot(g / MM, m[:, p] / c0, color=col, label=f"GP, {other} = {row / MM:.0f} mm")
-            ax_.fill_between(g / MM, (m[:, p] - 2 * s_[:, p]) / c0, (m[:, p] + 2 * s_[:, p]) / c0, color=col,
-                             alpha=0.2)
-            sel = np.isclose(X[:, 1 - along], row)
-            ax_.plot(X[sel, along] / MM, Y[sel, p] / c0, "^", color=col, ms=3)
-        if p == 1 and gp_lp is not None:
-            m, _ = gp_lp.predict(np.column_stack([g, np.zeros_like(g)]))
-            ax_.plot(g / MM, m[:, p] / c0, "k--", lw=1, label="locally periodic, ρ2 = 0")
-        ax_.set_xlabel(f"ρ{along + 1} [mm]")
-        ax_.set_ylabel(f"{label} / value at centre")
-        ax_.grid(True, alpha=0.3)
-        ax_.legend(fontsize=7)
-    fig.suptitle("GP regression of the acceleration parameters (cf. Figs. 7, 8)")
-    fig.tight_layout()
-    names.append(save_figure(fig, out, "fig7_8_theta_over_position"))
-
-    # Fig. 9: error 2-norm per test position
-    fig = new_figure(figsize=(8, 5))
-    axs = fig.subplots(2, 1, sharex=True)
-    idx = np.arange(len(tests))
-    for a, ax_ in enumerate(axs):
-        for k, (name, col) in enumerate((("center", "C3"), ("gp", "C0"), ("local", "C2"))):
-            ax_.bar(idx + (k - 1) * 0.27, [t["error_2norm"][name][a] for t in tests], 0.27, color=col, label=name)
-        ax_.set_ylabel(f"‖e{a + 1}‖₂ [m]")
-        ax_.grid(True, axis="y", alpha=0.3)
-    axs[0].legend(fontsize=8)
-    axs[1].set_xticks(idx, [f"{i + 1}{'' if t['interpolation'] else '*'}" for i, t in enumerate(tests)])
-    axs[1].set_xlabel("test position (* extrapolation)")
-    fig.suptitle("Error 2-norm per test position (cf. Fig. 9)")
-    fig.tight_layout()
-    names.append(save_figure(fig, out, "fig9_error_norms"))
-
-    # Fig. 10: time-domain error at test position 2
+    figs["fig5_convergence"] = figure_convergence(h.error_2norm, h.theta, h.names, training.positions[centre])
+    figs["fig7_8_theta_over_position"] = figure_theta_over_position(gp_se, cfg, X, Y, study.gp_trials, gp_lp)
+    figs["fig9_error_norms"] = figure_error_norms(tests)
     if recs2:
-        fig = new_figure(figsize=(7, 3))
-        ax_ = fig.subplots()
-        t = np.arange(recs2["center"].n_samples) * cfg.Ts * 1e3
-        ax_.plot(t, recs2["center"].e[:, 0] * 1e9, "--", label="centre")
-        ax_.plot(t, recs2["gp"].e[:, 0] * 1e9, "-", label="GP")
-        ax_.set_xlabel("time [ms]")
-        ax_.set_ylabel("e1 [nm]")
-        ax_.grid(True, alpha=0.3)
-        ax_.legend()
-        ax_.set_title("Time-domain error at test position 2 (cf. Fig. 10)")
-        fig.tight_layout()
-        names.append(save_figure(fig, out, "fig10_time_domain"))
-    return names
+        figs["fig10_time_domain"] = figure_time_domain(recs2, cfg.Ts, study.test[1])
+    for name, fig in figs.items():
+        save_figure(fig, out, name)
+    return figs
 
 
 def diagnosis_model():
