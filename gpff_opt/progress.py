@@ -103,14 +103,15 @@ def progress_iter(iterable: Iterable[T], total: int | None = None, desc: str | N
 
 def write_line(text: str, file: IO[str] | None = None) -> None:
     """Write one line to ``file`` (default ``sys.stderr``) without tearing an active bar."""
-    stream = file if file is not None else sys.stderr
-    if bars_enabled():
+    bars = _STREAM.get()
+    if bars is not None and (file is None or file is bars or file is sys.stderr):
         from tqdm import tqdm
 
-        tqdm.write(text, file=stream)
-    else:
-        stream.write(text + "\n")
-        stream.flush()
+        tqdm.write(text, file=bars)  # the bars' own stream object: tqdm clears and redraws them around it
+        return
+    stream = file if file is not None else sys.stderr
+    stream.write(text + "\n")
+    stream.flush()
 
 
 class _StderrProxy:
