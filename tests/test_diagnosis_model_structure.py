@@ -94,12 +94,21 @@ def test_no_library_module_names_the_problem_catalogue():
     for name, path in _modules().items():
         if name in CLI_MODULES:
             continue
+        pkg = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import) and any(a.name.split(".")[0] == "problems" for a in node.names):
+            # the catalogue under either name: problems (checkout) or gpff_opt.problems (installed)
+            if isinstance(node, ast.Import) and any(_is_catalogue(a.name) for a in node.names):
                 offenders.append(name)
-            if isinstance(node, ast.ImportFrom) and not node.level and (node.module or "").split(".")[0] == "problems":
-                offenders.append(name)
+            if isinstance(node, ast.ImportFrom):
+                base = ".".join(pkg[:len(pkg) - node.level + 1] if node.level else [])
+                mod = ".".join(x for x in (base, node.module or "") if x)
+                if _is_catalogue(mod) or any(_is_catalogue(f"{mod}.{a.name}") for a in node.names):
+                    offenders.append(name)
     assert offenders == []
+
+
+def _is_catalogue(module: str) -> bool:
+    return module.split(".")[0] == "problems" or module == "gpff_opt.problems" or module.startswith("gpff_opt.problems.")
 
 
 def test_every_catalogue_problem_provides_its_model_and_declares_the_entry_point():

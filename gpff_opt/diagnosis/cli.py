@@ -37,7 +37,7 @@ def resolve_model(spec: str):
     if s.endswith(".json") or Path(s).exists() or s in registered_models():
         return load_model(s)
     try:
-        import problems
+        from .. import problems     # the catalogue: gpff_opt.problems (installed) or problems/ (checkout)
     except ImportError as exc:
         raise InputError(f"--model: {s!r} is neither a model file nor a registered model name") from exc
     try:
