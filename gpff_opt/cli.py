@@ -27,7 +27,7 @@ __all__ = ["main", "build_parser"]
 class _Parser(argparse.ArgumentParser):
     """argparse with a one-line error (``gpff: error: argument --seed: …``) and exit status 2."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {_one_line(message)} (see {self.prog} --help)\n")
 
 
@@ -95,7 +95,7 @@ def build_parser() -> argparse.ArgumentParser:
     try:
         from .diagnosis import cli as diagnosis_cli
     except ImportError:  # pragma: no cover - the diagnosis package is optional at build time
-        diagnosis_cli = None
+        diagnosis_cli = None  # type: ignore[assignment]
     if diagnosis_cli is not None and hasattr(diagnosis_cli, "add_parser"):
         diagnosis_cli.add_parser(sub)
     return p

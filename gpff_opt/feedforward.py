@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 from os import PathLike
 from pathlib import Path
+from collections.abc import Set
 from typing import Any, Sequence
 
 import numpy as np
@@ -43,7 +44,7 @@ __all__ = ["PositionDependentFeedforward", "LookupTable", "default_kernel"]
 _FORMAT = "gpff_opt.PositionDependentFeedforward"
 
 
-def default_kernel(n_pos: int = 1, length_scale: float | Sequence[float] = 1.0,
+def default_kernel(n_pos: int = 1, length_scale: float | Sequence[float] | np.ndarray = 1.0,
                    length_scale_bounds: tuple[float, float] = (1e-3, 1e3)) -> Kernel:
     """σ_f²·SE(ℓ): the paper's squared-exponential covariance (ARD when ``n_pos`` > 1)."""
     ls = np.broadcast_to(np.asarray(length_scale, dtype=float), (n_pos,)).copy()
@@ -330,7 +331,7 @@ class PositionDependentFeedforward:
         for name, gp in zip(self.names, self.gps):
             fr = gp.fit_result_
             s = float(gp.y_scale_)
-            h = {"parameter": name, **{k: float(v) for k, v in fr.hyperparameters.items()}}
+            h: dict[str, Any] = {"parameter": name, **{k: float(v) for k, v in fr.hyperparameters.items()}}
             for k, v in list(h.items()):
                 if k == "noise_variance":
                     h["noise_std_physical"] = float(np.sqrt(v)) * s
@@ -479,7 +480,7 @@ def _short(v: Any) -> str:
     return r if len(r) <= 60 else r[:57] + "..."
 
 
-def _keys(d: Any, want: set[str], where: str, optional: set[str] = frozenset()) -> dict:
+def _keys(d: Any, want: set[str], where: str, optional: Set[str] = frozenset()) -> dict:
     if not isinstance(d, dict):
         raise FileFormatError(f"{where}: expected an object, got {type(d).__name__}")
     missing = sorted(want - set(d))
@@ -569,7 +570,7 @@ def _check_gp(g: Any, where: str, n_pos: int) -> None:
         raise FileFormatError(f"{where}.fit_result.seconds: expected a number")
 
 
-def _read_v1(cls, d: dict, basis: Basis | None, where: str, optional: set[str] = frozenset()):
+def _read_v1(cls, d: dict, basis: Basis | None, where: str, optional: Set[str] = frozenset()):
     _keys(d, _TOP_KEYS, where, optional)
     n_pos = _int(d["n_pos"], f"{where}: field 'n_pos'", 1)
     try:

@@ -367,7 +367,7 @@ def _npy_from_bytes(raw: bytes, where: str) -> np.ndarray:
         elif version == (2, 0):
             shape, fortran, dtype = fmt.read_array_header_2_0(fh)
         else:
-            shape, fortran, dtype = fmt._read_array_header(fh, version)  # (3, 0): utf-8 field names
+            shape, fortran, dtype = fmt._read_array_header(fh, version)  # type: ignore[attr-defined]  # (3, 0): utf-8 names; private
     except (ValueError, TypeError, SyntaxError, KeyError, OverflowError, struct.error, UnicodeDecodeError,
             MemoryError, RecursionError) as exc:
         raise FileFormatError(f"{where}: malformed .npy array header ({type(exc).__name__}: {exc})") from exc
@@ -446,7 +446,7 @@ class _Mat5:
 
     def walk(self, data: bytes) -> bytes:
         """Check every variable; returns the file with every compressed element inflated."""
-        parts = [data[:128]]
+        parts: list[bytes | memoryview] = [data[:128]]
         pos, end = 128, len(data)
         while pos < end:
             if end - pos < 8 and not any(data[pos:end]):

@@ -114,7 +114,7 @@ def learn_at_positions(
         ``map_fn(function, positions)`` to distribute positions (default: the builtin ``map``).
     """
     design = positions if callable(getattr(positions, "sequence", None)) else None
-    P = None if design is not None else as_positions(positions, "positions")
+    P: Any = None if design is not None else as_positions(positions, "positions")  # (l, n_pos), or from the design
     n_trials = check_int(n_trials, "n_trials", minimum=1)
     if isinstance(tuner_at, ILCBFProblem):
         problem = tuner_at

@@ -445,7 +445,7 @@ def _isolated_main(src: str, out: str) -> int:
     """Entry point of the child process of ``load_trials(..., isolate=True)``."""
     try:
         raw = _read_raw(Path(src))
-        np.savez(out, **raw)
+        np.savez(out, **raw)  # type: ignore[arg-type]  # the keys are trial-file keys, never savez's own
         return 0
     except GpffError as exc:
         print(json.dumps({"class": type(exc).__name__, "message": str(exc)}))
@@ -578,7 +578,7 @@ def save_trials(path: str | os.PathLike, records: Sequence[TrialRecord], metadat
     p = _check_path(path)
     if layout not in _LAYOUTS:
         raise InputError(f"layout: expected one of {_LAYOUTS}, got {layout!r}")
-    ts = TrialSet(records, metadata)
+    ts = TrialSet(records, metadata)  # type: ignore[arg-type]  # TrialSet validates and converts both
     data: dict[str, Any] = {
         "format": np.array(FORMAT_TAG),
         "n_trials": np.array(ts.n_trials, dtype=np.int64),
@@ -620,9 +620,9 @@ def _stack(ts: TrialSet) -> dict[str, Any]:
                     f"records[{i}].{name}: records[0] {has} '{name}' but records[{i}] does not match; the "
                     "stacked layout needs every trial to have the same fields (use layout='per-trial')"
                 )
-        if r0.theta is not None and rec.theta.shape != r0.theta.shape:
+        if r0.theta is not None and rec.theta.shape != r0.theta.shape:  # type: ignore[union-attr]  # same fields checked above
             raise ShapeError(
-                f"records[{i}].theta: has length {rec.theta.shape[0]}, records[0].theta has "
+                f"records[{i}].theta: has length {rec.theta.shape[0]}, records[0].theta has "  # type: ignore[union-attr]
                 f"{r0.theta.shape[0]}; the stacked layout needs one theta length (use layout='per-trial')"
             )
     out: dict[str, Any] = {
@@ -636,7 +636,7 @@ def _stack(ts: TrialSet) -> dict[str, Any]:
         if getattr(r0, name) is not None:
             out[name] = np.stack([getattr(rec, name) for rec in recs])
     if r0.theta is not None:
-        out["theta"] = np.vstack([rec.theta for rec in recs])
+        out["theta"] = np.vstack([rec.theta for rec in recs])  # type: ignore[misc]  # every record has theta (checked above)
     if any(rec.meta for rec in recs):
         out["meta_json"] = np.array(_dump_json([rec.meta for rec in recs], "records[].meta"))
     return out

@@ -164,7 +164,7 @@ def parse_params(config: Any, params: Sequence[str]) -> Any:
             raise InputError(f"--param {key}: unknown key of {type(base).__name__}; valid keys: "
                              + ", ".join(f"{k} ({getattr(hints[k], '__name__', hints[k])})" for k in fields))
         changes[key] = _convert(value, hints[key], key, getattr(base, key))
-    return dataclasses.replace(base, **changes)
+    return dataclasses.replace(base, **changes)  # type: ignore[type-var]  # base is an instance (a class is called above)
 
 
 def configure(module: ModuleType, params: Sequence[str]) -> Any:

@@ -29,7 +29,7 @@ when they are unique in the whole tree; otherwise every name is prefixed with it
 from __future__ import annotations
 
 import copy
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -174,6 +174,11 @@ def check_position_range(kernel: "Kernel", X: np.ndarray) -> None:
 
 class _Backend:
     """Elementary functions for numpy arrays or CasADi SX expressions."""
+
+    exp: Callable[..., Any]
+    sin: Callable[..., Any]
+    cos: Callable[..., Any]
+    sqrt: Callable[..., Any]
 
     def __init__(self, casadi: bool):
         if casadi:
@@ -336,7 +341,8 @@ class Kernel:
     @property
     def bounds(self) -> np.ndarray:
         """Log-space bounds of the free hyperparameters, shape ``(n_theta, 2)``."""
-        rows = [np.log(leaf._bounds[p][e]) for leaf, p, e, fixed, _ in self._table() if not fixed]
+        rows = [np.log(leaf._bounds[p][e])  # type: ignore[index]  # a free entry has bounds (None = fixed)
+                for leaf, p, e, fixed, _ in self._table() if not fixed]
         return np.array(rows, dtype=float).reshape(-1, 2)
 
     def hyperparameters(self) -> dict[str, float]:
@@ -714,7 +720,7 @@ class _LengthScaleKernel(_Leaf):
 
     def __init__(
         self,
-        length_scale: float | Sequence[float] = 1.0,
+        length_scale: float | Sequence[float] | np.ndarray = 1.0,
         length_scale_bounds: Any = _DEFAULT_BOUNDS,
         active_dims: Sequence[int] | None = None,
     ):

@@ -206,6 +206,8 @@ class FixedMean(MeanFunction):
     """
 
     def __init__(self, function: Callable[[np.ndarray], Any] | float, name: str | None = None):
+        self.function: Callable[[np.ndarray], Any] | None
+        self.value: float | None
         if callable(function):
             self.function = function
             self.value = None

@@ -441,7 +441,7 @@ class DiscreteTF:
                 )
             return other
         if isinstance(other, numbers.Real) and not isinstance(other, bool):
-            if not np.isfinite(other):
+            if not np.isfinite(other):  # type: ignore[call-overload]  # numpy's stubs do not take numbers.Real
                 raise InputError(f"{op}: expected a finite gain, got {other!r}")
             return DiscreteTF([float(other)], [1.0], self._Ts)
         if isinstance(other, np.ndarray) and other.ndim == 0:

@@ -275,7 +275,7 @@ class Basis:
 
     terms: tuple[BasisTerm, ...]
     derivatives: str = "finite-difference"
-    n_inputs: int | None = None
+    n_inputs: int = None  # type: ignore[assignment]  # always an int once __init__ has run
 
     def __init__(self, terms: Iterable[BasisTerm], derivatives: str = "finite-difference",
                  n_inputs: int | None = None) -> None:
@@ -300,6 +300,7 @@ class Basis:
         object.__setattr__(self, "n_inputs", int(n_inputs))
 
     def __add__(self, other: "Basis | BasisTerm") -> "Basis":
+        other_terms: tuple[BasisTerm, ...]
         if isinstance(other, BasisTerm):
             other_terms, n_other = (other,), 1 + other.axis
         elif isinstance(other, Basis):

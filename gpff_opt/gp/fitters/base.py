@@ -194,7 +194,7 @@ class Fitter(ABC):
     :meth:`prepare` may build (and cache) a solver once per problem structure.
     """
 
-    name: ClassVar[str] = "fitter"
+    name: str = "fitter"  # a class attribute; CallableFitter names each instance after its optimizer
     REQUIRED_MODULES: ClassVar[tuple[str, ...]] = ()
 
     def prepare(self, problem: LMLProblem) -> None:

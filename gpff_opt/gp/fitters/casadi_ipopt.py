@@ -105,7 +105,7 @@ def _cache_get(key, build):
 class _Holder:
     """Mutable reference to the problem the callbacks evaluate (data swapped per solve)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.problem: LMLProblem | None = None
         self.errors = 0
 
@@ -299,11 +299,11 @@ class CasadiIpoptFitter(Fitter):
         self.tol = float(tol)
         self.ipopt_options = dict(ipopt_options or {})
         self.verbose = bool(verbose)
-        self._solver = None
-        self._mode = None
-        self._hess = None
-        self._p = None
-        self._holder = None
+        self._solver: Any = None  # a CasADi nlpsol Function once prepared
+        self._mode: str | None = None
+        self._hess: str | None = None
+        self._p: np.ndarray | None = None
+        self._holder: Any = None  # the _Holder of the cached callback solver
         # IPOPT's MUMPS uses casadi's own OpenBLAS: load it before any thread limit is applied
         from ..threads import preload_casadi_blas
 
@@ -356,7 +356,7 @@ class CasadiIpoptFitter(Fitter):
         import casadi as ca
 
         mode = self.mode_for(problem)
-        key = ("sx", problem.casadi_key(), self._opts_key("exact"))
+        key: tuple = ("sx", problem.casadi_key(), self._opts_key("exact"))
         if mode == "sx" and self.path == "auto" and getattr(problem, "n_starts_planned", 2) == 1 and key not in _CACHE:
             mode = "callback"  # one start (e.g. a warm refit): building the SX NLP would cost more than it saves
         self._mode = mode
@@ -388,7 +388,7 @@ class CasadiIpoptFitter(Fitter):
             self.prepare(problem)
         lo, hi = problem.bounds[:, 0], problem.bounds[:, 1]
         t0 = time.perf_counter()
-        args = {"x0": np.asarray(x0, float), "lbx": lo, "ubx": hi}
+        args: dict[str, Any] = {"x0": np.asarray(x0, float), "lbx": lo, "ubx": hi}
         if self._mode == "sx":
             args["p"] = self._p
         else:
