@@ -78,7 +78,18 @@ class LookupTable:
 
     def interpolate(self, positions: Any) -> np.ndarray:
         """Linear interpolation of θ at ``positions`` (m, n_pos) → (m, n_theta); outside the grid
-        an error is raised (a controller must not extrapolate silently)."""
+        an error is raised (a controller must not extrapolate silently).
+
+        Parameters
+        ----------
+        positions : array_like, shape (m, n_pos) or (m,) for one position dimension
+            Start positions ρ (m), inside the grid.
+
+        Returns
+        -------
+        ndarray, shape (m, n_theta)
+            θ at each position, in the parameters' physical units.
+        """
         from scipy.interpolate import RegularGridInterpolator
 
         P = as_positions(positions, "positions", n_pos=len(self.axes))
@@ -90,7 +101,13 @@ class LookupTable:
 
     def save(self, path: str | Path) -> None:
         """Write the table as ``.npz`` (axes, theta, std, names) or ``.csv`` (one row per grid
-        point: positions then parameters)."""
+        point: positions then parameters).
+
+        Parameters
+        ----------
+        path : str or Path
+            File name ending in ``.npz`` or ``.csv``.
+        """
         path = Path(path)
         if path.suffix == ".npz":
             atomic_write(path, lambda fh: np.savez(fh, theta=self.theta, std=self.std, names=np.array(self.names),
@@ -123,6 +140,8 @@ class PositionDependentFeedforward:
         Nominal model's parameters, needed for ``mean="nominal"``.
     noise_variance : float
         Initial σ_n² of eq. (5) in normalised units.
+    noise_variance_bounds : (float, float) or "fixed"
+        Search box of σ_n² (normalised units), or ``"fixed"`` to keep ``noise_variance``.
     fitter : str, Fitter or callable
         Hyperparameter fitter (default ``"casadi-ipopt"``).
     n_restarts : int
@@ -206,6 +225,13 @@ class PositionDependentFeedforward:
             training position (the paper uses trials 13–20).
         theta : array_like, shape (n_obs, n_theta)
             Learned parameters, ordered as ``basis.names``.
+        progress : bool
+            Log one INFO line per fitted GP (logger ``gpff_opt.feedforward``).
+
+        Returns
+        -------
+        PositionDependentFeedforward
+            ``self``, fitted.
         """
         X = as_positions(positions, "positions")
         Y = as_float_array(theta, "theta")
@@ -287,6 +313,13 @@ class PositionDependentFeedforward:
     def predict(self, positions: Any, return_std: bool = True):
         """θ(ρ*) at test positions, eq. (8).
 
+        Parameters
+        ----------
+        positions : array_like, shape (m, n_pos) or (m,) for one position dimension
+            Test positions ρ* (m).
+        return_std : bool
+            Also return the posterior standard deviation (default True).
+
         Returns
         -------
         mean : ndarray, shape (m, n_theta)
@@ -304,12 +337,32 @@ class PositionDependentFeedforward:
         return (mean, std) if return_std else mean
 
     def theta(self, position: Any) -> np.ndarray:
-        """θ at one position, shape (n_theta,)."""
+        """θ at one position, shape (n_theta,).
+
+        Parameters
+        ----------
+        position : array_like, shape (n_pos,)
+            Start position ρ (m).
+
+        Returns
+        -------
+        ndarray, shape (n_theta,)
+            Posterior mean θ(ρ), ordered as ``names``.
+        """
         return self.predict(np.atleast_2d(as_vector(position, "position", length=self.n_pos)),
                             return_std=False)[0]
 
     def feedforward(self, reference: Any, position: Any, Ts: float | None = None) -> np.ndarray:
         """f = Ψ(r) θ(ρ) for a reference (relative to its start) starting at ``position``.
+
+        Parameters
+        ----------
+        reference : Trajectory or array_like, shape (N, n_axes)
+            The reference (m), relative to its start position.
+        position : array_like, shape (n_pos,)
+            Start position ρ (m).
+        Ts : float, optional
+            Sampling time (s); needed when ``reference`` is a plain array.
 
         Returns
         -------
@@ -325,6 +378,14 @@ class PositionDependentFeedforward:
         ``y_scale``, so ``constant_value`` (signal variance), ``noise_variance`` and ``mean_*``
         are normalised; their physical counterparts are added as ``signal_std_physical``,
         ``noise_std_physical`` and ``mean_*_physical`` (units of the parameter).
+
+        Returns
+        -------
+        list of dict
+            One dict per parameter (ordered as ``names``): ``"parameter"``, the kernel's and the
+            noise's hyperparameters, their physical counterparts, ``"y_scale"``,
+            ``"log_marginal_likelihood"``, ``"status"``, ``"solver_status"`` and ``"at_bound"`` (the
+            hyperparameters at a bound of their search box).
         """
         self._check_fitted()
         out = []
@@ -347,7 +408,14 @@ class PositionDependentFeedforward:
     # ------------------------------------------------------------------ save / load
     def to_dict(self) -> dict:
         """JSON-compatible state (format ``gpff_opt.PositionDependentFeedforward``, version 2),
-        with the SHA-256 digest of its canonical form under ``"sha256"``."""
+        with the SHA-256 digest of its canonical form under ``"sha256"``.
+
+        Returns
+        -------
+        dict
+            Basis, number of position dimensions, every GP's state, the shared fit (or None), the
+            nominal θ (or None) and ``"sha256"``.
+        """
         self._check_fitted()
         d = {"format": _FORMAT, "version": _KIND.current, "basis": basis_to_dict(self.basis),
              "n_pos": int(self.n_pos), "gps": [gp.to_dict() for gp in self.gps], "shared_fit": self.shared_fit_,
@@ -370,6 +438,11 @@ class PositionDependentFeedforward:
         where : str
             Prefix of error messages (the file name when called by :meth:`load`).
 
+        Returns
+        -------
+        PositionDependentFeedforward
+            Fitted; predictions equal those of the model that wrote ``d``.
+
         Raises
         ------
         FileFormatError
@@ -390,6 +463,11 @@ class PositionDependentFeedforward:
     def save(self, path: str | Path) -> None:
         """Save to ``.json`` or ``.npz`` (the JSON text stored in the archive); floats round-trip
         exactly, so predictions after :meth:`load` are bit-identical.
+
+        Parameters
+        ----------
+        path : str or Path
+            File name ending in ``.json`` or ``.npz``.
 
         Raises
         ------
@@ -415,6 +493,18 @@ class PositionDependentFeedforward:
         :meth:`from_dict`.  Every failure of the container (truncated zip, bad CRC, not UTF-8,
         invalid or too deeply nested JSON) is a :class:`~gpff_opt.errors.FileFormatError`
         naming the file; a missing file raises ``FileNotFoundError``.
+
+        Parameters
+        ----------
+        path : str or Path
+            A ``.json`` or ``.npz`` file written by :meth:`save`.
+        basis : Basis, optional
+            Replaces the stored basis (needed when it holds user callables).
+
+        Returns
+        -------
+        PositionDependentFeedforward
+            Fitted; its predictions are bit-identical to those of the saved model.
         """
         if not isinstance(path, (str, PathLike)):
             raise InputTypeError(f"path: expected a file name (str or os.PathLike), got {type(path).__name__}")
@@ -438,7 +528,19 @@ class PositionDependentFeedforward:
 
     # ------------------------------------------------------------------ lookup table
     def export_lookup_table(self, axes: Sequence[Any]) -> LookupTable:
-        """Tabulate θ(ρ) on the grid ``axes`` (one increasing 1-D array per position dimension)."""
+        """Tabulate θ(ρ) on the grid ``axes`` (one increasing 1-D array per position dimension).
+
+        Parameters
+        ----------
+        axes : sequence of array_like
+            One strictly increasing 1-D grid (m), at least 2 points, per position dimension.
+
+        Returns
+        -------
+        LookupTable
+            Posterior mean and standard deviation on the grid and the largest linear-interpolation
+            error found at the cell midpoints.
+        """
         self._check_fitted()
         if len(axes) != self.n_pos:
             raise ShapeError(f"axes: expected {self.n_pos} grid axes (one per position dimension), got {len(axes)}")

@@ -58,11 +58,27 @@ class TrainingData:
         return self.positions.shape[0]
 
     def theta(self, trials: tuple[int, int]) -> np.ndarray:
-        """θ used in trials ``first…last`` (1-based) at every position: (l, n_rep, n_theta)."""
+        """θ used in trials ``first…last`` (1-based) at every position.
+
+        Parameters
+        ----------
+        trials : (int, int)
+            First and last trial number (1-based, inclusive).
+
+        Returns
+        -------
+        ndarray, shape (l, n_rep, n_theta)
+            n_rep = last − first + 1 parameter vectors per position, physical units.
+        """
         return np.stack([h.theta_of_trials(*trials) for h in self.histories])
 
     def observations(self, trials: tuple[int, int] = (13, 20)) -> tuple[np.ndarray, np.ndarray]:
         """GP training data: every trial of the window is one observation at its position.
+
+        Parameters
+        ----------
+        trials : (int, int)
+            First and last trial number (1-based, inclusive; default the paper's 13–20).
 
         Returns
         -------
@@ -75,6 +91,14 @@ class TrainingData:
         return X, th.reshape(-1, th.shape[2])
 
     def to_dict(self) -> dict:
+        """JSON-compatible summary.
+
+        Returns
+        -------
+        dict
+            ``positions`` (m), parameter ``names``, every position's θ per trial and error
+            2-norm per trial (m), and the ``seconds`` spent.
+        """
         return {"positions": self.positions.tolist(), "names": list(self.names),
                 "theta": [h.theta.tolist() for h in self.histories],
                 "error_2norm": [h.error_2norm.tolist() for h in self.histories], "seconds": self.seconds}
@@ -112,6 +136,14 @@ def learn_at_positions(
         One line per position.
     map_fn : callable, optional
         ``map_fn(function, positions)`` to distribute positions (default: the builtin ``map``).
+    stream : file-like, optional
+        Where the progress lines go; by default they are logged at INFO on the
+        ``gpff_opt.framework`` logger.
+
+    Returns
+    -------
+    TrainingData
+        The training positions P, shape (l, n_pos), and the learning history of each.
     """
     design = positions if callable(getattr(positions, "sequence", None)) else None
     P: Any = None if design is not None else as_positions(positions, "positions")  # (l, n_pos), or from the design
@@ -151,8 +183,25 @@ def fit_position_dependent(training: TrainingData, basis: Basis, trials: tuple[i
                            progress: bool = False, **kwargs: Any) -> PositionDependentFeedforward:
     """Fit one GP per parameter on trials ``trials`` of every training position (Section IV-B).
 
-    ``kwargs`` go to :class:`~gpff_opt.feedforward.PositionDependentFeedforward` (kernel, mean,
-    fitter, n_restarts, shared_kernel, …).
+    Parameters
+    ----------
+    training : TrainingData
+        The output of :func:`learn_at_positions`.
+    basis : Basis
+        Ψ(r) whose parameters were learned (the same names, in the same order).
+    trials : (int, int)
+        First and last trial (1-based, inclusive) whose θ are the GP's observations; the paper
+        uses 13–20 of 20.
+    progress : bool
+        Log one INFO line per fitted GP.
+    **kwargs
+        Passed to :class:`~gpff_opt.feedforward.PositionDependentFeedforward` (kernel, mean,
+        fitter, n_restarts, shared_kernel, …).
+
+    Returns
+    -------
+    PositionDependentFeedforward
+        Fitted: θ(ρ) ± 2σ anywhere and f = Ψ(r) θ(ρ).
     """
     if not isinstance(training, TrainingData):
         raise InputTypeError(f"training: expected the TrainingData of learn_at_positions, got {type(training).__name__}")

@@ -246,7 +246,29 @@ class AxisPlant:
         """An axis whose plant is the discrete force→position system ``tf``: a DiscreteTF, a
         python-control discrete SISO TransferFunction/StateSpace, a :class:`scipy.signal.dlti`
         or ``(num, den)`` in ascending powers of q⁻¹ (:func:`~gpff_opt.plant.lti.as_discrete_tf`;
-        ``Ts`` checks or supplies the sampling time)."""
+        ``Ts`` checks or supplies the sampling time).
+
+        Parameters
+        ----------
+        tf : DiscreteTF, python-control or scipy discrete system, or (num, den)
+            The force (N) → position (m) plant.
+        Ts : float, optional
+            Sampling time (s); needed for ``(num, den)``, checked against the system's own.
+        gain : float
+            Amplifier gain (force per unit of controller output), > 0.
+        delay : float
+            Computational delay τ/Ts in samples, ≥ 0 (integer or fractional).
+        effects : sequence of Effect
+            Unmodelled forces acting on the axis.
+        mass, damping : float, optional
+            Mass (kg) and damping (N·s/m) that describe the plant, when known (labels for the
+            diagnosis; the simulation uses ``tf``).
+
+        Returns
+        -------
+        AxisPlant
+            With ``discretisation == "tf"``.
+        """
         from .lti import as_discrete_tf
 
         return cls(mass, damping, gain, tuple(effects), "tf", delay, as_discrete_tf(tf, Ts, "tf"))
@@ -279,6 +301,20 @@ class AxisPlant:
         (numerator of G0 = y/u through gain and delay) and ``bF`` (numerator of GF = y/F_m).
 
         ``mass``, ``damping``, ``gain`` override the nominal values (recalibrated models).
+
+        Parameters
+        ----------
+        Ts : float
+            Sampling time (s).
+        mass, damping, gain : float, optional
+            Replace the axis' mass (kg), damping (N·s/m) and gain; a "tf" plant accepts only
+            ``gain``.
+
+        Returns
+        -------
+        dict
+            ``"den_factors"`` (list of ndarray), ``"b0"`` and ``"bF"`` (ndarray), ascending
+            powers of q⁻¹.
         """
         m = self.mass if mass is None else mass
         d = self.damping if damping is None else damping
@@ -296,14 +332,36 @@ class AxisPlant:
                 "bF": bF}
 
     def linear_model(self, Ts: float) -> DiscreteTF:
-        """G0: amplifier input u → position y (through gain and delay), without effects."""
+        """G0: amplifier input u → position y (through gain and delay), without effects.
+
+        Parameters
+        ----------
+        Ts : float
+            Sampling time (s).
+
+        Returns
+        -------
+        DiscreteTF
+            Amplifier input (controller units) → position (m).
+        """
         if self.is_legacy:
             return self.gain * mass_damper(self.mass, self.damping, Ts)
         p = self.polynomials(Ts)
         return DiscreteTF.from_factors([p["b0"]], p["den_factors"], Ts)
 
     def force_model(self, Ts: float) -> DiscreteTF:
-        """GF: a force acting on the machine (N, undelayed) → position y, without effects."""
+        """GF: a force acting on the machine (N, undelayed) → position y, without effects.
+
+        Parameters
+        ----------
+        Ts : float
+            Sampling time (s).
+
+        Returns
+        -------
+        DiscreteTF
+            Force (N) → position (m).
+        """
         p = self.polynomials(Ts)
         return DiscreteTF.from_factors([p["bF"]], p["den_factors"], Ts)
 

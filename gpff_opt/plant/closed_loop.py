@@ -282,32 +282,109 @@ class ClosedLoop:
         return a
 
     def plant(self, axis: int = 0) -> DiscreteTF:
-        """Plant G of ``axis``."""
+        """Plant G of ``axis``.
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        DiscreteTF
+            G: force (N) → position (m).
+        """
         return self._plants[self._axis(axis)]
 
     def controller(self, axis: int = 0) -> DiscreteTF:
-        """Controller C of ``axis``."""
+        """Controller C of ``axis``.
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        DiscreteTF
+            C: error (m) → force (N).
+        """
         return self._ctrls[self._axis(axis)]
 
     def sensitivity(self, axis: int = 0) -> DiscreteTF:
-        """S = 1/(1 + G C) of ``axis``."""
+        """S = 1/(1 + G C) of ``axis``.
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        DiscreteTF
+            S: reference (m) → error (m).
+        """
         return self._S[self._axis(axis)]
 
     def process_sensitivity(self, axis: int = 0) -> DiscreteTF:
-        """SG0 = G/(1 + G C) of ``axis``, the map from feedforward f to −e in eq. (10)."""
+        """SG0 = G/(1 + G C) of ``axis``, the map from feedforward f to −e in eq. (10).
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        DiscreteTF
+            SG0: feedforward force (N) → −error (m).
+        """
         return self._SG0[self._axis(axis)]
 
     def complementary_sensitivity(self, axis: int = 0) -> DiscreteTF:
-        """T = G C/(1 + G C) = 1 − S of ``axis``."""
+        """T = G C/(1 + G C) = 1 − S of ``axis``.
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        DiscreteTF
+            T: reference (m) → output (m).
+        """
         return self._T[self._axis(axis)]
 
     def loop_gain(self, axis: int = 0) -> DiscreteTF:
-        """Open-loop gain L = G C of ``axis``."""
+        """Open-loop gain L = G C of ``axis``.
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        DiscreteTF
+            L, dimensionless.
+        """
         a = self._axis(axis)
         return self._plants[a] * self._ctrls[a]
 
     def poles(self, axis: int = 0) -> np.ndarray:
-        """Closed-loop poles of ``axis`` (roots of a_G a_C + b_G b_C, Newton-polished), complex."""
+        """Closed-loop poles of ``axis`` (roots of a_G a_C + b_G b_C, Newton-polished).
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        ndarray of complex, shape (n_poles,)
+            Poles in the z-plane (a copy).
+        """
         return self._poles[self._axis(axis)].copy()
 
     def __repr__(self) -> str:
@@ -344,12 +421,38 @@ class ClosedLoop:
         return e
 
     def output(self, r: Any, f: Any = None) -> np.ndarray:
-        """Plant output y = r − e = T r + S G0 f (m), shape (N, n_axes)."""
+        """Plant output y = r − e = T r + S G0 f.
+
+        Parameters
+        ----------
+        r : array_like, shape (N, n_axes) or (N,) for one axis
+            Reference (m), zero before k = 0.
+        f : array_like, shape (N, n_axes) or (N,), optional
+            Feedforward force (N); zero when omitted.
+
+        Returns
+        -------
+        ndarray, shape (N, n_axes)
+            Output (m).
+        """
         r, f = self._signals(r, f)
         return r - self.error(r, f)
 
     def control_input(self, r: Any, f: Any = None) -> np.ndarray:
-        """Total plant input u = f + C e (N), shape (N, n_axes)."""
+        """Total plant input u = f + C e.
+
+        Parameters
+        ----------
+        r : array_like, shape (N, n_axes) or (N,) for one axis
+            Reference (m), zero before k = 0.
+        f : array_like, shape (N, n_axes) or (N,), optional
+            Feedforward force (N); zero when omitted.
+
+        Returns
+        -------
+        ndarray, shape (N, n_axes)
+            Plant input (N).
+        """
         r, f = self._signals(r, f)
         e = self.error(r, f)
         return f + np.column_stack([self._ctrls[i].lsim(e[:, i]) for i in range(self.n_axes)])
@@ -362,15 +465,32 @@ class ClosedLoop:
         Parameters
         ----------
         x : array_like, shape (N,) or (N, k)
+            Signals sampled at Ts, e.g. basis columns Ψ (force units, N).
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
 
         Returns
         -------
         ndarray, same shape as ``x``
+            SG0 x (position units, m, for a force input).
         """
         return self._SG0[self._axis(axis)].lsim(x)
 
     def filter_sensitivity(self, x: Any, axis: int = 0) -> np.ndarray:
-        """Filter each column of ``x`` through S of ``axis`` (factored, O(N)); same shape as ``x``."""
+        """Filter each column of ``x`` through S of ``axis`` (factored, O(N)).
+
+        Parameters
+        ----------
+        x : array_like, shape (N,) or (N, k)
+            Signals sampled at Ts (e.g. a reference or measurement noise, m).
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+
+        Returns
+        -------
+        ndarray, same shape as ``x``
+            S x, in the units of ``x``.
+        """
         return self._S[self._axis(axis)].lsim(x)
 
     # ------------------------------------------------------------------ robustness
@@ -379,6 +499,19 @@ class ClosedLoop:
 
         The grid spans 1e-5 … (1 − 1e-9) times the Nyquist frequency with ``n_freq``
         points; the crossover and phase crossover are refined with Brent's method.
+
+        Parameters
+        ----------
+        axis : int
+            Axis index, 0 … n_axes − 1 (default 0).
+        n_freq : int
+            Number of grid frequencies, ≥ 10 (default 4000).
+
+        Returns
+        -------
+        StabilityMargins
+            Modulus margin 1/‖S‖∞, peak sensitivity and its frequency (Hz), crossover (Hz), phase
+            margin (degrees) and gain margin (NaN or inf where the crossing does not exist).
         """
         a = self._axis(axis)
         n = check_int(n_freq, "n_freq", minimum=10)
@@ -466,12 +599,37 @@ class LinearTrial:
         """The same loop at another start position (and optionally another reference).
 
         The new trial draws its noise from the same generator.
+
+        Parameters
+        ----------
+        position : array_like, shape (n_pos,)
+            Start position ρ (m).
+        r : array_like, shape (N, n_axes) or (N,), optional
+            Reference (m) of the new trial; this trial's when omitted.
+
+        Returns
+        -------
+        LinearTrial
         """
         return LinearTrial(self.closed_loop, self.r if r is None else r, position,
                            self.noise_std, self._rng)
 
     def __call__(self, f: Any = None, theta: Any = None) -> TrialRecord:
-        """Run one trial with feedforward ``f`` (N), shape (N, n_axes) or (N,); None = 0."""
+        """Run one trial with feedforward ``f``.
+
+        Parameters
+        ----------
+        f : array_like, shape (N, n_axes) or (N,), optional
+            Feedforward force (N); zero when omitted.
+        theta : array_like, shape (n_theta,), optional
+            The parameters that produced ``f``, stored in the record (not used by the simulation).
+
+        Returns
+        -------
+        TrialRecord
+            Measured error e (m), output y = r − e (m), plant input u = f + C e (N), with
+            ``meta["e_true"]`` the noise-free error.
+        """
         N, n = self.r.shape
         f = np.zeros((N, n)) if f is None else as_signal(f, "f", n_samples=N, n_channels=n)
         cl = self.closed_loop

@@ -155,6 +155,21 @@ class DiscreteTF:
 
         The factors are kept apart (see the class notes), which preserves the accuracy of
         products such as S = a_G a_C / (a_G a_C + b_G b_C).
+
+        Parameters
+        ----------
+        num_factors : sequence of array_like
+            Numerator factors, each a polynomial in ascending powers of q⁻¹.
+        den_factors : sequence of array_like
+            Denominator factors, likewise.
+        Ts : float
+            Sampling time (s), > 0.
+        gain : float
+            Static factor in front (default 1).
+
+        Returns
+        -------
+        DiscreteTF
         """
         obj = object.__new__(cls)
         nf = [_coefficients(c, f"num_factors[{i}]") for i, c in enumerate(num_factors)]
@@ -223,6 +238,14 @@ class DiscreteTF:
 
         The lists hold the delay q⁻ᵏ (as ``[0, …, 0, 1]``), one ``[1, −1]`` per root at
         z = 1 and the remaining monic factors, all in ascending powers of q⁻¹.
+
+        Returns
+        -------
+        gain : float
+        num_factors : list of ndarray
+            Numerator factors, ascending powers of q⁻¹.
+        den_factors : list of ndarray
+            Denominator factors, ascending powers of q⁻¹.
         """
         num = ([np.concatenate([np.zeros(self._delay), [1.0]])] if self._delay else []) \
             + [_UNIT.copy() for _ in range(self._nu)] + [f.copy() for f in self._nf]
@@ -285,6 +308,11 @@ class DiscreteTF:
             * a real number, a static gain (needs ``Ts``).
         Ts : float, optional
             Sampling time (s).  When ``obj`` carries its own sampling time, the two must agree.
+
+        Returns
+        -------
+        DiscreteTF
+            The same system in ascending powers of q⁻¹.
 
         Raises
         ------
@@ -391,7 +419,12 @@ class DiscreteTF:
         return cls(b, a, sys_Ts)
 
     def to_scipy(self) -> signal.TransferFunction:
-        """This system as a :class:`scipy.signal.TransferFunction` with ``dt = Ts`` (descending z)."""
+        """This system as a :class:`scipy.signal.TransferFunction` with ``dt = Ts`` (descending z).
+
+        Returns
+        -------
+        scipy.signal.TransferFunction
+        """
         n = max(self._num.size, self._den.size)
         b = np.concatenate([self._num, np.zeros(n - self._num.size)])
         a = np.concatenate([self._den, np.zeros(n - self._den.size)])
@@ -518,6 +551,16 @@ class DiscreteTF:
         Computed by polynomial algebra, so an algebraic loop (both with feedthrough) is
         solved exactly: num = b₁ a₂, den = a₁ a₂ + b₁ b₂ (the numerator kept in factors).
 
+        Parameters
+        ----------
+        other : DiscreteTF, dlti, (num, den) or float
+            The feedback path (default 1, unity feedback); same sampling time.
+
+        Returns
+        -------
+        DiscreteTF
+            The closed loop.
+
         Raises
         ------
         InputError
@@ -533,6 +576,10 @@ class DiscreteTF:
 
     def inv(self) -> "DiscreteTF":
         """The inverse ``1/self``.
+
+        Returns
+        -------
+        DiscreteTF
 
         Raises
         ------
@@ -557,20 +604,41 @@ class DiscreteTF:
         return np.concatenate(parts)
 
     def poles(self) -> np.ndarray:
-        """Poles in the z-plane (complex); roots at z = 1 exact, poles at z = 0 omitted."""
+        """Poles in the z-plane (complex); roots at z = 1 exact, poles at z = 0 omitted.
+
+        Returns
+        -------
+        ndarray of complex, shape (n_poles,)
+        """
         return self._roots(self._du, self._df)
 
     def zeros(self) -> np.ndarray:
-        """Finite non-zero zeros in the z-plane (complex); delays' zeros at z = 0 omitted."""
+        """Finite non-zero zeros in the z-plane (complex); delays' zeros at z = 0 omitted.
+
+        Returns
+        -------
+        ndarray of complex, shape (n_zeros,)
+        """
         return self._roots(self._nu, self._nf)
 
     def is_stable(self) -> bool:
-        """True when every pole lies strictly inside the unit circle."""
+        """True when every pole lies strictly inside the unit circle.
+
+        Returns
+        -------
+        bool
+        """
         p = self.poles()
         return bool(p.size == 0 or np.max(np.abs(p)) < 1.0)
 
     def dcgain(self) -> float:
-        """Static gain H(z = 1); ``±inf`` for an uncancelled pole at z = 1 (integrator)."""
+        """Static gain H(z = 1); ``±inf`` for an uncancelled pole at z = 1 (integrator).
+
+        Returns
+        -------
+        float
+            Output units per input unit (e.g. m/N for a plant).
+        """
         g = self._gain * np.prod([np.sum(f) for f in self._nf]) / np.prod([np.sum(f) for f in self._df])
         if g == 0.0 or self._nu > self._du:
             return 0.0
@@ -694,6 +762,11 @@ def mass_damper(m: float, d: float, Ts: float) -> DiscreteTF:
         Viscous damping (N s/m), ≥ 0.
     Ts : float
         Sampling time (s), > 0.
+
+    Returns
+    -------
+    DiscreteTF
+        Force (N) → position (m).
     """
     m = check_positive(m, "m")
     d = check_nonnegative(d, "d")
@@ -703,5 +776,18 @@ def mass_damper(m: float, d: float, Ts: float) -> DiscreteTF:
 
 
 def mass(m: float, Ts: float) -> DiscreteTF:
-    """A rigid mass G = 1/(m·δ²) (kg, s); :func:`mass_damper` with d = 0."""
+    """A rigid mass G = 1/(m·δ²) (kg, s); :func:`mass_damper` with d = 0.
+
+    Parameters
+    ----------
+    m : float
+        Mass (kg), > 0.
+    Ts : float
+        Sampling time (s), > 0.
+
+    Returns
+    -------
+    DiscreteTF
+        Force (N) → position (m).
+    """
     return mass_damper(m, 0.0, Ts)

@@ -239,6 +239,10 @@ class TrialSimulator:
             New start position ρ (m).
         r : array_like, optional
             New reference; default the current one.
+
+        Returns
+        -------
+        TrialSimulator
         """
         new = object.__new__(TrialSimulator)
         new._init(self._machine, self.r if r is None else r, position, self.noise_std, self._rng)
@@ -246,7 +250,21 @@ class TrialSimulator:
 
     # ------------------------------------------------------------------ running
     def __call__(self, f: Any = None, theta: Any = None) -> TrialRecord:
-        """Run one trial with feedforward ``f`` (N), shape (N, n_axes) or (N,); None = 0."""
+        """Run one trial with feedforward ``f`` (N), shape (N, n_axes) or (N,); None = 0.
+
+        Parameters
+        ----------
+        f : array_like, shape (N, n_inputs) or (N,), optional
+            Feedforward force (N); zero when omitted.
+        theta : array_like, shape (n_theta,), optional
+            The parameters that produced ``f``, stored in the record.
+
+        Returns
+        -------
+        TrialRecord
+            The measured trial: error e (m), measured output y (m), plant input u (N), with
+            ``meta['e_true']`` the noise-free error.
+        """
         N, n = self.r.shape
         f = np.zeros((N, n)) if f is None else as_signal(f, "f", n_samples=N, n_channels=n)
         if np.any(self.noise_std > 0):

@@ -92,11 +92,27 @@ class TrialRecord:
         return self.f.shape[1]
 
     def error_2norm(self) -> np.ndarray:
-        """Error 2-norm ‖e‖₂ per output axis, shape (n_outputs,), metres."""
+        """Error 2-norm ‖e‖₂ per output axis, shape (n_outputs,), metres.
+
+        Returns
+        -------
+        ndarray, shape (n_outputs,)
+            ‖e‖₂ of each output axis (m).
+        """
         return np.linalg.norm(self.e, axis=0)
 
     def with_(self, **changes: Any) -> "TrialRecord":
-        """A copy with some fields replaced (validated again)."""
+        """A copy with some fields replaced (validated again).
+
+        Parameters
+        ----------
+        **changes
+            Field names and their new values (e.g. ``theta=...``).
+
+        Returns
+        -------
+        TrialRecord
+        """
         return replace(self, **changes)
 
 
@@ -113,6 +129,20 @@ class Trial(Protocol):
     r: np.ndarray
 
     def __call__(self, f: np.ndarray, theta: np.ndarray | None = None) -> TrialRecord:  # pragma: no cover
+        """Run one trial with feedforward ``f``.
+
+        Parameters
+        ----------
+        f : array_like, shape (N, n_inputs) or (N,)
+            Feedforward force (N).
+        theta : array_like, shape (n_theta,), optional
+            The parameters that produced ``f``, stored in the record.
+
+        Returns
+        -------
+        TrialRecord
+            The measured trial: error e (m) and whatever else the machine records.
+        """
         ...
 
 
@@ -143,6 +173,20 @@ class CallableTrial:
         self._count = 0
 
     def __call__(self, f: np.ndarray, theta: np.ndarray | None = None) -> TrialRecord:
+        """Run the wrapped experiment with feedforward ``f``.
+
+        Parameters
+        ----------
+        f : array_like, shape (N, n_inputs) or (N,)
+            Feedforward force (N).
+        theta : array_like, shape (n_theta,), optional
+            The parameters that produced ``f``, stored in the record.
+
+        Returns
+        -------
+        TrialRecord
+            The callable's record, or one built from the error e (m) it returned.
+        """
         f = as_signal(f, "f", n_samples=self.r.shape[0])
         out = self._fn(f)
         repeat = self._count

@@ -174,27 +174,89 @@ class CallableTerm(BasisTerm):
 
 
 def velocity(axis: int = 0) -> DerivativeTerm:
-    """Velocity term δr (viscous friction / damping parameter, N·s/m)."""
+    """Velocity term δr (viscous friction / damping parameter, N·s/m).
+
+    Parameters
+    ----------
+    axis : int
+        Index of the axis (reference column) whose derivative it is, and of the input it drives
+        (default 0).
+
+    Returns
+    -------
+    DerivativeTerm
+        A basis term; combine terms with ``+`` into a :class:`Basis`. Its column is in m/s.
+    """
     return DerivativeTerm(1, axis)
 
 
 def acceleration(axis: int = 0) -> DerivativeTerm:
-    """Acceleration term δ²r (mass parameter, kg)."""
+    """Acceleration term δ²r (mass parameter, kg).
+
+    Parameters
+    ----------
+    axis : int
+        Index of the axis (reference column) whose derivative it is, and of the input it drives
+        (default 0).
+
+    Returns
+    -------
+    DerivativeTerm
+        A basis term; combine terms with ``+`` into a :class:`Basis`. Its column is in m/s².
+    """
     return DerivativeTerm(2, axis)
 
 
 def jerk(axis: int = 0) -> DerivativeTerm:
-    """Jerk term δ³r (kg·s)."""
+    """Jerk term δ³r (kg·s).
+
+    Parameters
+    ----------
+    axis : int
+        Index of the axis (reference column) whose derivative it is, and of the input it drives
+        (default 0).
+
+    Returns
+    -------
+    DerivativeTerm
+        A basis term; combine terms with ``+`` into a :class:`Basis`. Its column is in m/s³.
+    """
     return DerivativeTerm(3, axis)
 
 
 def snap(axis: int = 0) -> DerivativeTerm:
-    """Snap term δ⁴r (compliance of a flexible mode, kg·s²)."""
+    """Snap term δ⁴r (compliance of a flexible mode, kg·s²).
+
+    Parameters
+    ----------
+    axis : int
+        Index of the axis (reference column) whose derivative it is, and of the input it drives
+        (default 0).
+
+    Returns
+    -------
+    DerivativeTerm
+        A basis term; combine terms with ``+`` into a :class:`Basis`. Its column is in m/s⁴.
+    """
     return DerivativeTerm(4, axis)
 
 
 def coulomb(axis: int = 0, v_eps: float = 1e-3) -> CoulombTerm:
-    """Smooth Coulomb friction term tanh(ṙ/v_eps) (friction level, N)."""
+    """Smooth Coulomb friction term tanh(ṙ/v_eps) (friction level, N).
+
+    Parameters
+    ----------
+    axis : int
+        Index of the axis (reference column) whose derivative it is, and of the input it drives
+        (default 0).
+    v_eps : float
+        Velocity scale of the smoothing (m/s), > 0.
+
+    Returns
+    -------
+    CoulombTerm
+        A basis term whose column is dimensionless (−1 … 1).
+    """
     return CoulombTerm(axis=axis, v_eps=v_eps)
 
 
@@ -228,12 +290,34 @@ class BasisMatrix:
         return self.values.shape[1]
 
     def force(self, theta: Any) -> np.ndarray:
-        """Feedforward f = Ψθ, shape (N, n_inputs) in newtons. Cost O(N·nθ)."""
+        """Feedforward f = Ψθ, shape (N, n_inputs) in newtons. Cost O(N·nθ).
+
+        Parameters
+        ----------
+        theta : array_like, shape (n_theta,)
+            Feedforward parameters in physical units, ordered as ``names``.
+
+        Returns
+        -------
+        ndarray, shape (N, n_inputs)
+            Feedforward force (N).
+        """
         theta = as_vector(theta, "theta", length=self.n_theta)
         return self.force_unchecked(theta)
 
     def force_unchecked(self, theta: np.ndarray) -> np.ndarray:
-        """:meth:`force` without argument checks (inner loops that already validated θ)."""
+        """:meth:`force` without argument checks (inner loops that already validated θ).
+
+        Parameters
+        ----------
+        theta : ndarray, shape (n_theta,)
+            Feedforward parameters, already validated.
+
+        Returns
+        -------
+        ndarray, shape (N, n_inputs)
+            Feedforward force (N).
+        """
         cols_t = self._columns_t
         f = np.zeros((self.n_inputs, self.n_samples))
         for c in range(self.n_theta):
@@ -247,7 +331,18 @@ class BasisMatrix:
         return np.ascontiguousarray(self.values.T)
 
     def columns_of_input(self, i: int) -> np.ndarray:
-        """Indices of the parameters that drive input ``i``."""
+        """Indices of the parameters that drive input ``i``.
+
+        Parameters
+        ----------
+        i : int
+            Input (actuator) index.
+
+        Returns
+        -------
+        ndarray of int
+            Column indices c with ``column_input[c] == i``, increasing.
+        """
         return np.flatnonzero(self.column_input == i)
 
 
@@ -340,6 +435,11 @@ class Basis:
             Reference positions (m). A Trajectory also supplies Ts and exact derivatives.
         Ts : float, optional
             Sampling time (s); required for a plain array.
+
+        Returns
+        -------
+        BasisMatrix
+            Ψ(r), shape (N, n_theta), with the column → input map, names, units and Ts.
         """
         r, ts, traj = _reference_arrays(reference, Ts)
         cols = [np.asarray(t.column(r, ts, traj, self.derivatives), dtype=float) for t in self.terms]
@@ -350,12 +450,34 @@ class Basis:
                            n_inputs=self.n_inputs, names=self.names, units=self.units, Ts=ts)
 
     def with_derivatives(self, derivatives: str) -> "Basis":
-        """The same terms with another derivative mode."""
+        """The same terms with another derivative mode.
+
+        Parameters
+        ----------
+        derivatives : {"finite-difference", "analytic"}
+            How derivative terms are computed.
+
+        Returns
+        -------
+        Basis
+        """
         return Basis(self.terms, derivatives=derivatives, n_inputs=self.n_inputs)
 
 
 def as_basis(obj: Any, name: str = "basis") -> Basis:
-    """A :class:`Basis` from a Basis or a single :class:`BasisTerm`; anything else is a TypeError."""
+    """A :class:`Basis` from a Basis or a single :class:`BasisTerm`; anything else is a TypeError.
+
+    Parameters
+    ----------
+    obj : Basis or BasisTerm
+        The basis, or one term.
+    name : str
+        Argument name used in the error message.
+
+    Returns
+    -------
+    Basis
+    """
     if isinstance(obj, Basis):
         return obj
     if isinstance(obj, BasisTerm):
@@ -369,6 +491,22 @@ def rigid_body_basis(n_axes: int = 1, coulomb_axes: Sequence[int] = (), v_eps: f
     """Velocity and acceleration per axis, plus Coulomb terms on ``coulomb_axes``.
 
     With ``n_axes=2, coulomb_axes=(1,)`` this is the paper's eq. (13).
+
+    Parameters
+    ----------
+    n_axes : int
+        Number of axes, ≥ 1.
+    coulomb_axes : sequence of int
+        Axes with a smooth Coulomb friction term.
+    v_eps : float
+        Velocity scale of the Coulomb smoothing (m/s).
+    derivatives : {"finite-difference", "analytic"}
+        How derivative terms are computed.
+
+    Returns
+    -------
+    Basis
+        θ ordered per axis as [velocity, acceleration(, coulomb)].
     """
     n_axes = check_int(n_axes, "n_axes", minimum=1)
     for ax in coulomb_axes:

@@ -42,6 +42,11 @@ def finite_difference(x: np.ndarray, order: int, Ts: float) -> np.ndarray:
         0 returns a copy; 1 is a velocity, 2 an acceleration, 3 a jerk, 4 a snap.
     Ts : float
         Sampling time (s).
+
+    Returns
+    -------
+    ndarray, same shape as ``x``
+        δ^order x, in units of ``x`` per s^order.
     """
     x = np.asarray(x, dtype=float)
     out = x.copy()

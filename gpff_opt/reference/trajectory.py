@@ -156,6 +156,11 @@ class Trajectory:
     def derivative(self, order: int) -> np.ndarray:
         """The ``order``-th time derivative: 0 → r, 1 → v, 2 → a, 3 → j, 4 → s.
 
+        Parameters
+        ----------
+        order : int
+            0 … 4.
+
         Returns
         -------
         ndarray, shape (N, n_axes)
@@ -180,6 +185,10 @@ class Trajectory:
         ----------
         offset : float or array_like, shape (n_axes,)
             Position offset per axis (m); a scalar applies to every axis.
+
+        Returns
+        -------
+        Trajectory
         """
         off = self._per_axis(offset, "offset")
         return Trajectory._from_arrays(self.Ts, self.r + off, self.v, self.a, self.j, self.s)
@@ -191,6 +200,16 @@ class Trajectory:
         are merged (the merged sample takes ``other``'s snap, right-continuous convention),
         so the result has ``self.n_samples + other.n_samples - 1`` samples and
         ``other``'s motion begins exactly at ``self``'s final time.
+
+        Parameters
+        ----------
+        other : Trajectory
+            The motion to append (same Ts and number of axes), starting at rest relative to its own
+            start.
+
+        Returns
+        -------
+        Trajectory
 
         Raises
         ------
@@ -232,6 +251,10 @@ class Trajectory:
         ----------
         before, after : float
             Dwell times (s), each rounded up to a whole number of samples.
+
+        Returns
+        -------
+        Trajectory
 
         Raises
         ------
@@ -598,6 +621,20 @@ def back_and_forth(
 
     Both moves are the profile of :func:`fourth_order_setpoint` (the return is its mirror
     image); parameters as there, ``dwell`` in seconds (rounded up to whole samples).
+
+    Parameters
+    ----------
+    distance : float or array_like, shape (n_axes,)
+        Move per axis (m); negative moves backwards.
+    v_max, a_max, j_max, s_max : float or array_like, shape (n_axes,)
+        Bounds on the magnitude of velocity (m/s), acceleration (m/s²), jerk (m/s³) and snap
+        (m/s⁴), scalar or per axis, each > 0.
+    Ts : float
+        Sampling time (s), > 0.
+    start : float or array_like, shape (n_axes,)
+        Start position (m).
+    dwell : float
+        Time at rest after each move (s), ≥ 0.
 
     Returns
     -------
