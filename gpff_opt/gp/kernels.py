@@ -346,17 +346,39 @@ class Kernel:
         return np.array(rows, dtype=float).reshape(-1, 2)
 
     def hyperparameters(self) -> dict[str, float]:
-        """All hyperparameters (free and fixed) by name, in natural units."""
+        """All hyperparameters (free and fixed) by name, in natural units.
+
+        Returns
+        -------
+        dict of str to float
+            Name (e.g. ``"k1__constant_value"``) → value.
+        """
         return {name: float(leaf._values[p][e]) for leaf, p, e, _, name in self._table()}
 
     def clone_with_theta(self, theta: Any) -> "Kernel":
-        """A deep copy of the kernel with the free log hyperparameters set to ``theta``."""
+        """A deep copy of the kernel with the free log hyperparameters set to ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (n_theta,)
+            Log-space values of the free hyperparameters, ordered as ``theta``.
+
+        Returns
+        -------
+        Kernel
+        """
         k = copy.deepcopy(self)
         k.theta = theta
         return k
 
     def period_indices(self) -> list[tuple[int, tuple[int, ...] | None]]:
-        """Positions in ``theta`` of free *period* hyperparameters, with their active dims."""
+        """Positions in ``theta`` of free *period* hyperparameters, with their active dims.
+
+        Returns
+        -------
+        list of (int, tuple of int or None)
+            Index into ``theta`` and the kernel's active dimensions (None: all).
+        """
         out = []
         i = 0
         for leaf, p, e, fixed, _ in self._table():
@@ -394,12 +416,38 @@ class Kernel:
         return K, dK, d2K
 
     def __call__(self, X: Any, Y: Any = None, eval_gradient: bool = False):
-        """``K(X, Y)`` of shape ``(n, m)``; with ``eval_gradient`` also ``∂K/∂θ`` (n, m, n_theta)."""
+        """``K(X, Y)`` of shape ``(n, m)``; with ``eval_gradient`` also ``∂K/∂θ`` (n, m, n_theta).
+
+        Parameters
+        ----------
+        X : array_like, shape (n,) or (n, n_pos)
+            Positions (m).
+        Y : array_like, shape (m,) or (m, n_pos), optional
+            Defaults to ``X``.
+        eval_gradient : bool
+            Also return the derivatives with respect to the log hyperparameters.
+
+        Returns
+        -------
+        K : ndarray, shape (n, m)
+        dK : ndarray, shape (n, m, n_theta)
+            Only with ``eval_gradient``.
+        """
         K, dK, _ = self.evaluate(X, Y, order=1 if eval_gradient else 0)
         return (K, dK) if eval_gradient else K
 
     def diag(self, X: Any) -> np.ndarray:
-        """Prior variances ``k(ρ_i, ρ_i)``, shape ``(n,)`` (all kernels here are stationary)."""
+        """Prior variances ``k(ρ_i, ρ_i)``, shape ``(n,)`` (all kernels here are stationary).
+
+        Parameters
+        ----------
+        X : array_like, shape (n,) or (n, n_pos)
+            Positions (m).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         Xa = as_positions(X, "X")
         self._check_dims(Xa.shape[1])
         return np.full(Xa.shape[0], self._diag_value())
@@ -618,6 +666,15 @@ class _Leaf(Kernel):
         raise NotImplementedError
 
     def structure_key(self):
+        """Hashable description of the kernel's structure: type, parameter sizes, which are fixed
+        (with their values) and the active dimensions.
+
+        Returns
+        -------
+        tuple
+            Equal for kernels whose symbolic likelihood is the same function of ``theta`` (used to
+            reuse a compiled CasADi solver).
+        """
         params = tuple(
             (
                 p,
@@ -630,6 +687,13 @@ class _Leaf(Kernel):
         return (type(self).__name__, params, self.active_dims)
 
     def to_dict(self):
+        """JSON-compatible description (type, values, bounds, active dimensions).
+
+        Returns
+        -------
+        dict
+            Read back by :func:`kernel_from_dict`.
+        """
         return {
             "type": type(self).__name__,
             "params": {

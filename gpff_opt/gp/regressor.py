@@ -195,6 +195,11 @@ class GaussianProcess:
         deep : bool
             Also return the parameters of arguments that have ``get_params`` (e.g. a
             scikit-learn kernel: ``kernel__length_scale``).
+
+        Returns
+        -------
+        dict of str to object
+            Argument name → value as stored (nested ``kernel__…`` entries when ``deep``).
         """
         out: dict[str, Any] = {}
         for key in self._get_param_names():
@@ -208,6 +213,17 @@ class GaussianProcess:
         """Set constructor arguments (``name=value``, nested ``kernel__length_scale=...``).
 
         Values are stored as given and validated by the next :meth:`fit`.
+
+        Parameters
+        ----------
+        **params
+            Constructor arguments by name, or nested ``<argument>__<name>`` of an argument that has
+            ``set_params``.
+
+        Returns
+        -------
+        GaussianProcess
+            ``self``.
 
         Raises
         ------
@@ -620,6 +636,13 @@ class GaussianProcess:
         fitter cannot be stored; pass them to :meth:`from_dict`. A scikit-learn kernel is
         stored as its gpff_opt conversion (and its WhiteKernel as the noise variance).
         ``n_threads`` and ``warm_start`` are run-time settings and not stored.
+
+        Returns
+        -------
+        dict
+            Format name and version, kernel (initial and fitted), mean, noise settings, fitter and
+            its options, the training data (per-position means, counts and scatter), ``y_scale``,
+            ``theta`` and the fit result.
         """
         self._check_fitted("to_dict")
         d, st = self._data, self._st
@@ -662,6 +685,11 @@ class GaussianProcess:
             Required if the GP used a :class:`FixedMean` with a callable.
         fitter : optional
             Fitter for later refits if the stored one was a callable.
+
+        Returns
+        -------
+        GaussianProcess
+            Fitted; predictions are bit-identical to those of the GP that wrote ``d``.
         """
         if not isinstance(d, dict) or d.get("format") != _FORMAT:
             raise InputError(f"from_dict: expected a dict written by GaussianProcess.to_dict (format {_FORMAT!r})")

@@ -92,7 +92,13 @@ def register_fitter(name: str, factory: Callable[..., Fitter], required_modules:
 
 
 def available_fitters() -> list[str]:
-    """Registered fitters whose modules are installed, in order of preference."""
+    """Registered fitters whose modules are installed, in order of preference.
+
+    Returns
+    -------
+    list of str
+        Names accepted by :func:`get_fitter`.
+    """
     return [n for n, (_, mods) in _REGISTRY.items() if _installed(mods)]
 
 
@@ -106,6 +112,10 @@ def get_fitter(spec: Any = "casadi-ipopt", **options) -> Fitter:
         scikit-learn-style optimizer callable (wrapped in :class:`CallableFitter`).
     **options
         Passed to the fitter's constructor (names only).
+
+    Returns
+    -------
+    Fitter
 
     Raises
     ------

@@ -108,6 +108,8 @@ class GPFitResult:
         Free hyperparameters within 0.1 % (log distance 1e-3) of a bound, e.g. a noise
         variance at its lower bound; each name is followed by ``" (lower)"``/``" (upper)"``
         in :attr:`bound_sides`.
+    bound_sides : dict of str to str
+        Name in ``at_bound`` → ``"lower"`` or ``"upper"``.
     seconds : float
         Wall time of the fit (including building/compiling the solver).
     hyperparameters : dict
@@ -145,7 +147,13 @@ class GPFitResult:
         return self.status in SUCCESS_STATUSES or self.status == SKIPPED
 
     def to_dict(self) -> dict:
-        """JSON-compatible summary (without the per-start details)."""
+        """JSON-compatible summary (without the per-start details).
+
+        Returns
+        -------
+        dict
+            The attributes above except ``starts``, as JSON numbers, strings and lists.
+        """
         return {
             "theta": [float(v) for v in self.theta],
             "lml": float(self.lml),
@@ -167,6 +175,18 @@ class GPFitResult:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GPFitResult":
+        """Rebuild a result from :meth:`to_dict` output.
+
+        Parameters
+        ----------
+        d : dict
+            As written by :meth:`to_dict`.
+
+        Returns
+        -------
+        GPFitResult
+            Without per-start details (``starts`` is empty).
+        """
         return cls(
             theta=np.asarray(d["theta"], float),
             lml=float(d["lml"]),
