@@ -699,7 +699,7 @@ class _Leaf(Kernel):
             "params": {
                 p: {
                     "value": self._values[p].tolist(),
-                    "bounds": "fixed" if self._bounds[p] is None else self._bounds[p].tolist(),
+                    "bounds": "fixed" if self._bounds[p] is None else self._bounds[p].tolist(),  # type: ignore[union-attr]
                 }
                 for p in self._order
             },

@@ -398,15 +398,15 @@ class LMLProblem:
         Hb = ca.reshape(p[o : o + l * nb], l, nb) if nb else None; o += l * nb
         scatter, n_minus_l, sumlog, log_s2_fixed = p[o], p[o + 1], p[o + 2], p[o + 3]
         th = x[self.kernel_slice.start : self.kernel_slice.stop]
-        log_s2 = log_s2_fixed if self.noise_fixed else x[self.noise_index]
+        log_s2 = log_s2_fixed if self.noise_fixed else x[self.noise_index]  # type: ignore[index]  # set when free
         s2 = ca.exp(log_s2)
         Ky = self.kernel.casadi(X, None, th) + ca.diag(s2 * w)  # K_y = K + σ² diag(1/n_p), eq. (6)
         r = ybar - mfix
         if nb:
-            r = r - ca.mtimes(Hb, x[self.mean_slice.start : self.mean_slice.stop])
+            r = r - ca.mtimes(Hb, x[self.mean_slice.start : self.mean_slice.stop])  # type: ignore[arg-type]  # nb > 0
         R = ca.chol(Ky)  # K_y = Rᵀ R, R upper triangular (CasADi's chol on SX)
         # forward substitution Rᵀ z = r, so rᵀ K_y⁻¹ r = zᵀ z
-        z = []
+        z: list = []
         for i in range(l):
             acc = r[i]
             for j in range(i):

@@ -234,11 +234,11 @@ def to_sklearn(kernel: Kernel, name: str = "kernel"):
         raise InputError(f"{name}: active_dims {active} have no scikit-learn equivalent")
 
     def val(p):
-        v = kernel._values[p]
+        v = kernel._values[p]  # type: ignore[attr-defined]  # a leaf kernel (sums/products handled above)
         return float(v[0]) if v.size == 1 else v.copy()
 
     def bnd(p):
-        b = kernel._bounds[p]
+        b = kernel._bounds[p]  # type: ignore[attr-defined]
         if b is None:
             return "fixed"
         return tuple(float(x) for x in b[0]) if b.shape[0] == 1 else b.copy()

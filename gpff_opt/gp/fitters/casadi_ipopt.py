@@ -111,7 +111,7 @@ class _Holder:
 
     def eval(self, x, order):
         try:
-            return self.problem.evaluate(np.asarray(x, float).reshape(-1), order)
+            return self.problem.evaluate(np.asarray(x, float).reshape(-1), order)  # type: ignore[union-attr]  # set per solve
         except _NotPositiveDefinite:
             self.errors += 1
             return None
