@@ -33,7 +33,7 @@ templates_path: list[str] = []
 # autodoc: members in source order, signatures with their type hints as written
 autodoc_member_order = "bysource"
 autodoc_typehints = "signature"
-autodoc_default_options = {"members": True, "undoc-members": False, "show-inheritance": True}
+autodoc_default_options = {"members": True, "undoc-members": False}
 autodoc_preserve_defaults = True
 
 # numpydoc: its own member tables would need autosummary stubs; autodoc lists the members
@@ -59,5 +59,17 @@ def _escape_bars(app, what, name, obj, options, lines: list[str]) -> None:
             lines[i] = "".join(p if k % 2 else _BARS.sub(r"\\|\1\\|", p) for k, p in enumerate(parts))
 
 
+# Dataclass fields are described in their class's Parameters/Attributes section; autodoc would
+# list each a second time as a bare attribute.
+_FIELDS = {f for name in gpff_opt._EXPORTS for f in getattr(getattr(gpff_opt, name), "__dataclass_fields__", ())}
+
+
+def _skip_fields(app, what, name, obj, skip, options):
+    if what == "class" and name in _FIELDS and not callable(obj) and not isinstance(obj, property):
+        return True
+    return None
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", _escape_bars)
+    app.connect("autodoc-skip-member", _skip_fields)
