@@ -46,7 +46,22 @@ _FORMAT = "gpff_opt.PositionDependentFeedforward"
 
 def default_kernel(n_pos: int = 1, length_scale: float | Sequence[float] | np.ndarray = 1.0,
                    length_scale_bounds: tuple[float, float] = (1e-3, 1e3)) -> Kernel:
-    """σ_f²·SE(ℓ): the paper's squared-exponential covariance (ARD when ``n_pos`` > 1)."""
+    """σ_f²·SE(ℓ): the paper's squared-exponential covariance (ARD when ``n_pos`` > 1).
+
+    Parameters
+    ----------
+    n_pos : int
+        Number of position dimensions.
+    length_scale : float or array_like, shape (n_pos,)
+        Initial length scale(s) ℓ (m).
+    length_scale_bounds : (float, float)
+        Search box of ℓ (m).
+
+    Returns
+    -------
+    Kernel
+        ``ConstantKernel(1) * SquaredExponential(ℓ)`` (σ_f² in normalised units, bounds 1e-4 … 1e4).
+    """
     ls = np.broadcast_to(np.asarray(length_scale, dtype=float), (n_pos,)).copy()
     return ConstantKernel(1.0, (1e-4, 1e4)) * SquaredExponential(ls if n_pos > 1 else float(ls[0]),
                                                                   length_scale_bounds)

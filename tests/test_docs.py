@@ -7,6 +7,7 @@ The docs themselves are built with warnings as errors by ``.ci/run``
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import pathlib
 import re
@@ -61,7 +62,9 @@ PENDING: dict[str, str] = {
 
 
 def _is_none(annotation: Any) -> bool:
-    return annotation is None or annotation in ("None", "NoReturn", "Never") or annotation is type(None)
+    """``-> None`` (and a context manager's ``-> Iterator[None]``): nothing to describe."""
+    return (annotation is None or annotation is type(None)
+            or annotation in ("None", "NoReturn", "Never", "Iterator[None]", "Generator[None, None, None]"))
 
 
 def _params(func: Any) -> list[str]:
@@ -97,11 +100,27 @@ def _problems(func: Any, doc: NumpyDocString, params_doc: NumpyDocString | None 
     return out
 
 
+#: sub-packages whose ``__all__`` is public API beside the flat names (``from gpff_opt.gp import
+#: blas_threads``); their names are checked under ``<package>.<name>``
+SUBPACKAGES = ("gpff_opt.reference", "gpff_opt.plant", "gpff_opt.gp", "gpff_opt.feedforward", "gpff_opt.io")
+
+
+def _public_names() -> dict[str, Any]:
+    names = {name: getattr(gpff_opt, name) for name in sorted(gpff_opt._EXPORTS)}
+    flat = {id(obj) for obj in names.values()}
+    for pkg in SUBPACKAGES:
+        mod = importlib.import_module(pkg)
+        for name in sorted(mod.__all__):
+            obj = getattr(mod, name)
+            if id(obj) not in flat and (inspect.isfunction(obj) or inspect.isclass(obj)):
+                names[f"{pkg}.{name}"] = obj
+    return names
+
+
 def _public_api() -> dict[str, list[str]]:
-    """Every public function, class and method of the flat API → what its docstring lacks."""
+    """Every public function, class and method of the API → what its docstring lacks."""
     found: dict[str, list[str]] = {}
-    for name in sorted(gpff_opt._EXPORTS):
-        obj = getattr(gpff_opt, name)
+    for name, obj in _public_names().items():
         if inspect.isclass(obj) and issubclass(obj, BaseException):
             continue  # error classes: a message is their whole interface
         if inspect.isfunction(obj):
@@ -109,7 +128,7 @@ def _public_api() -> dict[str, list[str]]:
         elif inspect.isclass(obj):
             cdoc = NumpyDocString(inspect.getdoc(obj) or "")
             init = obj.__init__
-            if inspect.isfunction(init) and init.__module__ and init.__qualname__.startswith(obj.__name__ + "."):
+            if inspect.isfunction(init) and init.__qualname__.startswith(obj.__name__ + "."):
                 is_dc = "__dataclass_fields__" in vars(obj)
                 found[f"{name}.__init__"] = _problems(
                     init, cdoc, needs_returns=False,
@@ -175,10 +194,17 @@ def test_checker_finds_a_missing_section():
     assert _problems(none, NumpyDocString(none.__doc__)) == []
 
 
-def test_api_reference_documents_every_exported_name():
-    text = (DOCS / "api.rst").read_text(encoding="utf-8")
-    documented = re.findall(r"^\.\. auto(?:class|function|exception|data):: (\w+)$", text, flags=re.M)
-    assert sorted(documented) == sorted(gpff_opt._EXPORTS)
+def test_api_reference_documents_every_public_name():
+    # every flat name under ``gpff_opt`` and every sub-package name checked above under its package
+    documented, module = [], ""
+    for line in (DOCS / "api.rst").read_text(encoding="utf-8").splitlines():
+        m = re.match(r"^\.\. currentmodule:: ([\w.]+)$", line)
+        if m:
+            module = m.group(1)
+        m = re.match(r"^\.\. auto(?:class|function|exception|data):: (\w+)$", line)
+        if m:
+            documented.append(m.group(1) if module == "gpff_opt" else f"{module}.{m.group(1)}")
+    assert sorted(documented) == sorted(_public_names())
 
 
 def _guide_code() -> list[str]:

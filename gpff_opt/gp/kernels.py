@@ -550,11 +550,21 @@ class Kernel:
     # -- structure and serialisation ---------------------------------------------------------
     def structure_key(self) -> tuple:
         """Hashable description of the kernel's structure (classes, dims, which are fixed and
-        the values of fixed hyperparameters) — free values excluded. Used to cache CasADi NLPs."""
+        the values of fixed hyperparameters) — free values excluded. Used to cache CasADi NLPs.
+
+        Returns
+        -------
+        tuple
+        """
         raise NotImplementedError
 
     def to_dict(self) -> dict:
-        """JSON-compatible description; ``kernel_from_dict`` restores it exactly."""
+        """JSON-compatible description; ``kernel_from_dict`` restores it exactly.
+
+        Returns
+        -------
+        dict
+        """
         raise NotImplementedError
 
     # -- algebra -----------------------------------------------------------------------------
@@ -1184,7 +1194,18 @@ _LEAF_TYPES: dict[str, type[_Leaf]] = {
 
 
 def kernel_from_dict(d: dict) -> Kernel:
-    """Rebuild a kernel from :meth:`Kernel.to_dict` output (values restored bit-for-bit)."""
+    """Rebuild a kernel from :meth:`Kernel.to_dict` output (values restored bit-for-bit).
+
+    Parameters
+    ----------
+    d : dict
+        As written by :meth:`Kernel.to_dict`.
+
+    Returns
+    -------
+    Kernel
+        With the stored hyperparameters bit for bit.
+    """
     if not isinstance(d, dict) or "type" not in d:
         raise InputTypeError("kernel_from_dict: expected a dict with a 'type' entry")
     t = d["type"]

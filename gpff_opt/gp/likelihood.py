@@ -73,7 +73,18 @@ class ReducedData:
         return int(self.X.shape[0])
 
     def scaled(self, s: float) -> "ReducedData":
-        """The data divided by ``s`` (normalisation without a shift)."""
+        """The data divided by ``s`` (normalisation without a shift).
+
+        Parameters
+        ----------
+        s : float
+            Scale, > 0.
+
+        Returns
+        -------
+        ReducedData
+            Means divided by s, scatter by s².
+        """
         return ReducedData(self.X, self.y_mean / s, self.counts, self.scatter / s**2, self.n_obs)
 
 
@@ -86,6 +97,12 @@ def reduce_observations(X: Any, y: Any) -> ReducedData:
         Positions of the N observations; identical rows are repeated observations.
     y : array_like, shape (N,)
         Observations (one feedforward parameter).
+
+    Returns
+    -------
+    ReducedData
+        Distinct positions (l, n_pos), the mean and count of the observations at each, the
+        within-position scatter and N.
 
     Raises
     ------
@@ -192,7 +209,22 @@ class LMLProblem:
 
     # -- parameter handling ------------------------------------------------------------------
     def unpack(self, x: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-        """(kernel theta, σ_n², β) from the optimisation vector."""
+        """(kernel theta, σ_n², β) from the optimisation vector.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+
+        Returns
+        -------
+        theta : ndarray
+            Kernel log hyperparameters.
+        noise_variance : float
+            σ_n² (normalised units).
+        beta : ndarray
+            Mean parameters.
+        """
         x = np.asarray(x, float).reshape(-1)
         if x.size != self.n_params:
             raise ShapeError(f"theta: expected {self.n_params} hyperparameters ({self.names}), got {x.size}")
@@ -201,7 +233,17 @@ class LMLProblem:
         return th, s2, x[self.mean_slice]
 
     def natural(self, x: np.ndarray) -> dict[str, float]:
-        """Free parameters by name in natural units (exp of the log entries)."""
+        """Free parameters by name in natural units (exp of the log entries).
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+
+        Returns
+        -------
+        dict of str to float
+        """
         x = np.asarray(x, float)
         return {n: float(np.exp(v) if lg else v) for n, v, lg in zip(self.names, x, self.log_mask)}
 
@@ -230,6 +272,22 @@ class LMLProblem:
         """Negative LML and (for ``order`` ≥ 1, 2) its gradient and Hessian w.r.t. ``x``.
 
         Raises ``_NotPositiveDefinite`` if ``K_y`` is not positive definite.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+        order : {0, 1, 2}
+            Highest derivative to compute.
+
+        Returns
+        -------
+        f : float
+            −LML.
+        g : ndarray, shape (n_params,), or None
+            Its gradient (``order`` ≥ 1).
+        H : ndarray, shape (n_params, n_params), or None
+            Its Hessian (``order`` = 2).
         """
         x = np.array(x, dtype=float).reshape(-1)  # a copy: callers may reuse their buffer
         key = x.tobytes()
@@ -325,18 +383,49 @@ class LMLProblem:
         c["H"] = 0.5 * (H + H.T)
 
     def negative_lml(self, x: Any) -> float:
-        """``−log p(y | x)``; ``+inf`` where ``K_y`` is not positive definite."""
+        """``−log p(y | x)``; ``+inf`` where ``K_y`` is not positive definite.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+
+        Returns
+        -------
+        float
+        """
         try:
             return self.evaluate(x, 0)[0]
         except _NotPositiveDefinite:
             return np.inf
 
     def lml(self, x: Any) -> float:
-        """``log p(y | x)`` (normalised units); ``−inf`` where ``K_y`` is not positive definite."""
+        """``log p(y | x)`` (normalised units); ``−inf`` where ``K_y`` is not positive definite.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+
+        Returns
+        -------
+        float
+        """
         return -self.negative_lml(x)
 
     def negative_lml_and_grad(self, x: Any) -> tuple[float, np.ndarray]:
-        """(−LML, −∂LML/∂x); (inf, 0) where ``K_y`` is not positive definite (scikit-learn convention)."""
+        """(−LML, −∂LML/∂x); (inf, 0) where ``K_y`` is not positive definite (scikit-learn convention).
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+
+        Returns
+        -------
+        f : float
+        g : ndarray, shape (n_params,)
+        """
         try:
             f, g, _ = self.evaluate(x, 1)
             return f, g.copy()
@@ -344,13 +433,31 @@ class LMLProblem:
             return np.inf, np.zeros(self.n_params)
 
     def posterior_factor(self, x: Any):
-        """(L, α) at ``x`` for eq. (8); raises ``_NotPositiveDefinite``."""
+        """(L, α) at ``x`` for eq. (8); raises ``_NotPositiveDefinite``.
+
+        Parameters
+        ----------
+        x : array_like, shape (n_params,)
+            Optimisation vector: kernel ``theta`` (log), ``log σ_n²`` (unless fixed), mean β.
+
+        Returns
+        -------
+        L : ndarray, shape (l, l)
+            Lower Cholesky factor of K_y.
+        alpha : ndarray, shape (l,)
+            K_y⁻¹ (ȳ − m(P)).
+        """
         _, _, _, L, _, alpha = self._factor(x)
         return L, alpha
 
     # -- CasADi ------------------------------------------------------------------------------
     def casadi_key(self) -> tuple:
-        """Structure of the SX likelihood; the data are NLP parameters and not part of it."""
+        """Structure of the SX likelihood; the data are NLP parameters and not part of it.
+
+        Returns
+        -------
+        tuple
+        """
         return (
             self.kernel.structure_key(),
             self.noise_fixed,
@@ -360,7 +467,12 @@ class LMLProblem:
         )
 
     def casadi_parameter_values(self) -> np.ndarray:
-        """Numeric NLP parameter vector p (layout of :meth:`casadi_objective`)."""
+        """Numeric NLP parameter vector p (layout of :meth:`casadi_objective`).
+
+        Returns
+        -------
+        ndarray
+        """
         d = self.data
         return np.concatenate(
             [

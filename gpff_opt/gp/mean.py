@@ -48,27 +48,95 @@ class MeanFunction:
         return len(self.param_names)
 
     def fixed_values(self, X: np.ndarray) -> np.ndarray:
-        """Fixed part ``m_fix(ρ)`` at positions ``X`` (n, n_pos), shape (n,), physical units."""
+        """Fixed part ``m_fix(ρ)`` at positions ``X`` (n, n_pos), shape (n,), physical units.
+
+        Parameters
+        ----------
+        X : ndarray, shape (n, n_pos)
+            Positions (m).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         return np.zeros(X.shape[0])
 
     def basis(self, X: np.ndarray) -> np.ndarray:
-        """Basis ``h(ρ)ᵀ`` of the linear part, shape (n, n_params)."""
+        """Basis ``h(ρ)ᵀ`` of the linear part, shape (n, n_params).
+
+        Parameters
+        ----------
+        X : ndarray, shape (n, n_pos)
+            Positions (m).
+
+        Returns
+        -------
+        ndarray, shape (n, n_params)
+        """
         return np.zeros((X.shape[0], 0))
 
     def initial_params(self, y_mean: np.ndarray, counts: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-        """Starting value of β (physical units) from the per-position means."""
+        """Starting value of β (physical units) from the per-position means.
+
+        Parameters
+        ----------
+        y_mean : ndarray, shape (l,)
+            Mean of the observations at each distinct position.
+        counts : ndarray of int, shape (l,)
+            Observations per position.
+        fixed : ndarray, shape (l,)
+            :meth:`fixed_values` at the positions.
+
+        Returns
+        -------
+        ndarray, shape (n_params,)
+        """
         return np.zeros(0)
 
     def param_bounds(self, y_mean: np.ndarray, fixed: np.ndarray) -> np.ndarray:
-        """Bounds of β, shape (n_params, 2), physical units."""
+        """Bounds of β, shape (n_params, 2), physical units.
+
+        Parameters
+        ----------
+        y_mean : ndarray, shape (l,)
+            Mean of the observations at each distinct position.
+        fixed : ndarray, shape (l,)
+            :meth:`fixed_values` at the positions.
+
+        Returns
+        -------
+        ndarray, shape (n_params, 2)
+        """
         return np.zeros((0, 2))
 
     def with_params(self, beta: np.ndarray) -> "MeanFunction":
-        """A copy with the fitted parameters β (physical units)."""
+        """A copy with the fitted parameters β (physical units).
+
+        Parameters
+        ----------
+        beta : ndarray, shape (n_params,)
+
+        Returns
+        -------
+        MeanFunction
+            ``self`` when there are no fitted parameters.
+        """
         return self
 
     def __call__(self, X: np.ndarray, beta: np.ndarray | None = None) -> np.ndarray:
-        """``m(ρ)`` at ``X`` (physical units)."""
+        """``m(ρ)`` at ``X`` (physical units).
+
+        Parameters
+        ----------
+        X : array_like, shape (n, n_pos) or (n,)
+            Positions (m).
+        beta : ndarray, shape (n_params,), optional
+            Linear parameters; the current ones when omitted.
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         X = np.asarray(X, dtype=float)
         if X.ndim == 1:
             X = X[:, None]
@@ -79,9 +147,22 @@ class MeanFunction:
         return out
 
     def current_params(self) -> np.ndarray:
+        """The fitted parameters β (physical units).
+
+        Returns
+        -------
+        ndarray, shape (n_params,)
+        """
         return np.zeros(0)
 
     def to_dict(self) -> dict:
+        """JSON-compatible description; :func:`mean_from_dict` rebuilds it.
+
+        Returns
+        -------
+        dict
+            ``"type"`` and the parameters of the mean.
+        """
         raise NotImplementedError
 
 

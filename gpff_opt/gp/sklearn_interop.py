@@ -210,6 +210,8 @@ def to_sklearn(kernel: Kernel, name: str = "kernel"):
     kernel : Kernel
         Built from ConstantKernel, SquaredExponential, Matern12/32/52, Periodic,
         LocallyPeriodic, sums and products, without ``active_dims``.
+    name : str
+        Argument name used in error messages (nested kernels append ``.k1``/``.k2``).
 
     Returns
     -------

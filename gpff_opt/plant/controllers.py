@@ -176,5 +176,17 @@ def pid_lowpass(
 
 
 def as_controller(obj: Any, Ts: float | None = None) -> DiscreteTF:
-    """A feedback controller in any form :meth:`DiscreteTF.from_any` accepts."""
+    """A feedback controller in any form :meth:`DiscreteTF.from_any` accepts.
+
+    Parameters
+    ----------
+    obj : DiscreteTF, python-control or scipy discrete system, (num, den) or float
+        The controller C: error (m) → force (N); ``(num, den)`` in ascending powers of q⁻¹.
+    Ts : float, optional
+        Sampling time (s); needed for ``(num, den)`` and numbers, checked against a system's own.
+
+    Returns
+    -------
+    DiscreteTF
+    """
     return DiscreteTF.from_any(obj, Ts)

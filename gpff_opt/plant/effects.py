@@ -214,23 +214,86 @@ class Effect(abc.ABC):
 
     @abc.abstractmethod
     def terms(self, ctx: StepContext) -> EffectTerms:
-        """Contribution to the axis ``ctx.axis`` at step k from values at k − 1."""
+        """Contribution to the axis ``ctx.axis`` at step k from values at k − 1.
+
+        Parameters
+        ----------
+        ctx : StepContext
+            Positions, velocities, accelerations and inputs of every axis at k − 1, the effect's
+            state and the backend ``ops`` (numpy or CasADi).
+
+        Returns
+        -------
+        EffectTerms
+            Relative mass and gain changes, added damping (N·s/m) and force (N).
+        """
 
     def check(self, axis: int, n_axes: int) -> None:
-        """Validate that the effect can act on ``axis`` of a machine with ``n_axes`` axes."""
+        """Validate that the effect can act on ``axis`` of a machine with ``n_axes`` axes.
+
+        Parameters
+        ----------
+        axis : int
+            Axis the effect acts on.
+        n_axes : int
+            Number of axes of the machine.
+
+        Raises
+        ------
+        InputError
+            The effect refers to an axis the machine does not have.
+        """
 
     def initial_state(self, x0: np.ndarray) -> np.ndarray:
-        """State before the first sample, shape (n_states,), given the start positions (m)."""
+        """State before the first sample, shape (n_states,), given the start positions (m).
+
+        Parameters
+        ----------
+        x0 : ndarray, shape (n_axes,)
+            Start positions ρ (m).
+
+        Returns
+        -------
+        ndarray, shape (n_states,)
+        """
         return np.zeros(self.n_states)
 
     def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
-        """State after sample k: ``prev`` holds k − 1 values and the old state, ``new`` x(k), v(k), a(k), u(k)."""
+        """State after sample k: ``prev`` holds k − 1 values and the old state, ``new`` x(k), v(k), a(k), u(k).
+
+        Parameters
+        ----------
+        prev : StepContext
+            Values at k − 1 and the effect's state before sample k.
+        new : StepContext
+            Values at k.
+
+        Returns
+        -------
+        sequence, length n_states
+        """
         return list(prev.state)
 
     def rest_state(self, axis: int, x0: np.ndarray, y0: Sequence[float], u0: Sequence[float]) -> Sequence[Any]:
         """State of the effect (acting on ``axis``) when the machine rests at x0 + y0 with
         inputs u0 (per-axis sequences): the static equilibrium every trial starts from
-        (:class:`~gpff_opt.plant.simulator.RestSolver`); default :meth:`initial_state`."""
+        (:class:`~gpff_opt.plant.simulator.RestSolver`); default :meth:`initial_state`.
+
+        Parameters
+        ----------
+        axis : int
+            Axis the effect acts on.
+        x0 : ndarray, shape (n_axes,)
+            Start positions ρ (m).
+        y0 : sequence of float, length n_axes
+            Static displacement from ρ of every axis at rest (m).
+        u0 : sequence of float, length n_axes
+            Static plant inputs (N).
+
+        Returns
+        -------
+        sequence, length n_states
+        """
         return list(np.asarray(self.initial_state(x0), dtype=float).ravel())
 
     def evaluate(self, x: Any, v: Any = 0.0, *, a: Any = 0.0, u: Any = 0.0, x0: Any = None,
@@ -248,6 +311,8 @@ class Effect(abc.ABC):
             Axis the effect acts on.
         state : sequence, optional
             Internal state (effects with memory).
+        Ts : float
+            Sampling time (s), for effects whose terms depend on it.
 
         Returns
         -------
@@ -317,7 +382,20 @@ class Profile(abc.ABC):
 
     @abc.abstractmethod
     def __call__(self, x: Any, ops: Any = NUMPY_OPS) -> Any:
-        """p(x)."""
+        """p(x).
+
+        Parameters
+        ----------
+        x : float, ndarray or CasADi SX
+            Position (m).
+        ops : namespace
+            Backend functions (:data:`NUMPY_OPS` or :data:`CASADI_OPS`).
+
+        Returns
+        -------
+        float, ndarray or CasADi SX
+            p(x), same kind as ``x``.
+        """
 
 
 class Polynomial(Profile):
@@ -325,6 +403,13 @@ class Polynomial(Profile):
 
     The paper's Example 1 mass m̄(1 − 2(1/2 − ρ)²) is
     ``PositionDependentMass(Polynomial([-0.5, 2.0, -2.0]))`` (on top of m0 = m̄).
+
+    Parameters
+    ----------
+    coeffs : array_like, shape (n,)
+        c_0 … c_{n−1}, ascending powers of (x − center).
+    center : float
+        Expansion point (m).
     """
 
     def __init__(self, coeffs: Any, center: float = 0.0) -> None:
@@ -343,7 +428,17 @@ class Polynomial(Profile):
 
 
 class Sinusoid(Profile):
-    """p(x) = amplitude · sin(2π x / pitch + phase)."""
+    """p(x) = amplitude · sin(2π x / pitch + phase).
+
+    Parameters
+    ----------
+    amplitude : float
+        In the units of the profile.
+    pitch : float
+        Period in position (m), > 0.
+    phase : float
+        Phase (rad).
+    """
 
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0) -> None:
         self.amplitude = real_number(amplitude, "amplitude")
@@ -362,6 +457,13 @@ class Tabulated(Profile):
 
     Written as v₀ + Σ_j s_j·(clamp(x, g_j, g_{j+1}) − g_j) with the slopes s_j, which is
     exact linear interpolation and needs only ``fmin``/``fmax`` (CasADi SX friendly).
+
+    Parameters
+    ----------
+    grid : array_like, shape (n,)
+        Strictly increasing positions (m), n ≥ 2.
+    values : array_like, shape (n,)
+        p at the grid positions.
     """
 
     def __init__(self, grid: Any, values: Any) -> None:
@@ -448,7 +550,19 @@ class PositionEffect(Effect):
             )
 
     def coordinate(self, ctx: StepContext) -> Any:
-        """The position the effect is evaluated at (m)."""
+        """The position the effect is evaluated at (m).
+
+        Parameters
+        ----------
+        ctx : StepContext
+            Values at k − 1.
+
+        Returns
+        -------
+        float or CasADi SX
+            x(k − 1) of ``of_axis`` (``schedule="position"``) or its start position ρ
+            (``schedule="start"``).
+        """
         j = ctx.axis if self.of_axis is None else self.of_axis
         return ctx.x0[j] if self.schedule == "start" else ctx.x[j]
 
@@ -467,6 +581,10 @@ class ForceConstantRipple(PositionEffect):
         Period in position (m), e.g. the magnet pitch.
     phase : float
         φ (rad).
+    of_axis : int, optional
+        Axis whose position the effect depends on (default: the axis it acts on).
+    schedule : {'position', 'start'}
+        Evaluate at the instantaneous position x(k − 1) or freeze at the start position ρ.
     """
 
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0, *,
@@ -481,7 +599,21 @@ class ForceConstantRipple(PositionEffect):
 
 
 class Cogging(PositionEffect):
-    """Cogging force F = A_c·sin(2π x/pitch_c + φ_c) (N), periodic in position."""
+    """Cogging force F = A_c·sin(2π x/pitch_c + φ_c) (N), periodic in position.
+
+    Parameters
+    ----------
+    amplitude : float
+        A_c (N).
+    pitch : float
+        pitch_c, period in position (m).
+    phase : float
+        φ_c (rad).
+    of_axis : int, optional
+        Axis whose position the effect depends on (default: the axis it acts on).
+    schedule : {'position', 'start'}
+        Evaluate at the instantaneous position x(k − 1) or freeze at the start position ρ.
+    """
 
     def __init__(self, amplitude: float, pitch: float, phase: float = 0.0, *,
                  of_axis: int | None = None, schedule: str = "position") -> None:
@@ -521,6 +653,10 @@ class DampingChange(PositionEffect):
         Δd (N s/m); the total damping d0 + Δd·p(x) should stay ≥ 0.
     profile : Profile, callable, number or polynomial coefficients, optional
         Position dependence p(x) (dimensionless).
+    of_axis : int, optional
+        Axis whose position the effect depends on (default: the axis it acts on).
+    schedule : {'position', 'start'}
+        Evaluate at the instantaneous position x(k − 1) or freeze at the start position ρ.
     """
 
     def __init__(self, delta: float, profile: Any = None, *, of_axis: int | None = None,
@@ -544,6 +680,10 @@ class PositionDependentMass(PositionEffect):
     ----------
     profile : Profile, callable ``fn(x, ops)``, number or polynomial coefficients
         Relative mass change p(x) (dimensionless, > −1 on the operating range).
+    of_axis : int, optional
+        Axis whose position the effect depends on (default: the axis it acts on).
+    schedule : {'position', 'start'}
+        Evaluate at the instantaneous position x(k − 1) or freeze at the start position ρ.
     """
 
     def __init__(self, profile: Any, *, of_axis: int | None = None, schedule: str = "position") -> None:

@@ -227,7 +227,22 @@ class FastLoop:
         return self._dc("SGF")
 
     def simulate(self, r: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """e = S r − S G0 f and u = f + C e for arrays (N, n_b, n_axes), from rest at zero."""
+        """e = S r − S G0 f and u = f + C e for arrays (N, n_b, n_axes), from rest at zero.
+
+        Parameters
+        ----------
+        r : ndarray, shape (N, n_b, n_axes)
+            References of a batch of n_b trials (m).
+        f : ndarray, shape (N, n_b, n_axes)
+            Feedforward forces (N).
+
+        Returns
+        -------
+        e : ndarray, shape (N, n_b, n_axes)
+            Error (m).
+        u : ndarray, shape (N, n_b, n_axes)
+            Plant input (N).
+        """
         e = np.empty_like(r)
         u = np.empty_like(r)
         for i in range(r.shape[2]):

@@ -726,6 +726,11 @@ def as_discrete_tf(system: Any, Ts: float | None = None, name: str = "system") -
     name : str
         Name used in error messages (e.g. ``"axes[0].plant"``).
 
+    Returns
+    -------
+    DiscreteTF
+        The same system in ascending powers of q⁻¹.
+
     Raises
     ------
     InputError

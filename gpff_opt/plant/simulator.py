@@ -594,6 +594,20 @@ class RestSolver:
         """(y0, u0), shape (n_trials, n_axes) each: rest displacement and input at the start
         positions ``X0`` (n_trials, n_axes); Newton's method on all trials at once.
 
+        Parameters
+        ----------
+        X0 : array_like, shape (n_trials, n_axes)
+            Start positions ρ (m).
+        theta : array_like, optional
+            Values of the ``extra`` symbolic parameters (when the solver was built with them).
+
+        Returns
+        -------
+        y0 : ndarray, shape (n_trials, n_axes)
+            Static displacement from ρ (m).
+        u0 : ndarray, shape (n_trials, n_axes)
+            Static plant input (N).
+
         Raises
         ------
         InputError
@@ -647,12 +661,39 @@ class RestSolver:
                          "force there cannot be held by the controller, or the rest problem is singular)")
 
     def solve(self, x0: Any, theta: Any = None) -> tuple[np.ndarray, np.ndarray]:
-        """(y0, u0), shape (n_axes,) each, at one start position (:meth:`solve_many`)."""
+        """(y0, u0), shape (n_axes,) each, at one start position (:meth:`solve_many`).
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n_axes,)
+            Start position ρ (m).
+        theta : array_like, optional
+            Values of the ``extra`` symbolic parameters (when the solver was built with them).
+
+        Returns
+        -------
+        y0 : ndarray, shape (n_axes,)
+            Static displacement from ρ (m).
+        u0 : ndarray, shape (n_axes,)
+            Static plant input (N).
+        """
         Y, U = self.solve_many(np.asarray(x0, float).reshape(1, self.n), theta)
         return Y[0], U[0]
 
     def states(self, X0: Any, theta: Any = None) -> np.ndarray:
-        """Simulator states X(−1), shape (nx, n_trials), of the rest at the start positions ``X0``."""
+        """Simulator states X(−1), shape (nx, n_trials), of the rest at the start positions ``X0``.
+
+        Parameters
+        ----------
+        X0 : array_like, shape (n_trials, n_axes)
+            Start positions ρ (m).
+        theta : array_like, optional
+            Values of the ``extra`` symbolic parameters (when the solver was built with them).
+
+        Returns
+        -------
+        ndarray, shape (nx, n_trials)
+        """
         n, lay = self.n, self.layout
         X0 = np.asarray(X0, float).reshape(-1, n)
         nb = X0.shape[0]
@@ -685,5 +726,17 @@ class RestSolver:
         return X
 
     def state(self, x0: Any, theta: Any = None) -> np.ndarray:
-        """The simulator state X(−1) of the rest at ρ = ``x0`` (see :class:`StateLayout`)."""
+        """The simulator state X(−1) of the rest at ρ = ``x0`` (see :class:`StateLayout`).
+
+        Parameters
+        ----------
+        x0 : array_like, shape (n_axes,)
+            Start position ρ (m).
+        theta : array_like, optional
+            Values of the ``extra`` symbolic parameters (when the solver was built with them).
+
+        Returns
+        -------
+        ndarray, shape (nx,)
+        """
         return self.states(np.asarray(x0, float).reshape(1, self.n), theta)[:, 0]

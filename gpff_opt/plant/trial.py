@@ -208,6 +208,21 @@ def as_trial(obj: Any, r: Any = None, Ts: float | None = None, position: Any = N
 
     Objects that already satisfy the protocol are returned unchanged; a plain callable is
     wrapped in :class:`CallableTrial`, which then needs ``r``, ``Ts`` and ``position``.
+
+    Parameters
+    ----------
+    obj : Trial or callable
+        A trial object, or ``fn(f) -> e`` (see :class:`CallableTrial`).
+    r : array_like, shape (N, n_outputs), optional
+        Reference (m); needed for a plain callable.
+    Ts : float, optional
+        Sampling time (s); needed for a plain callable.
+    position : array_like, shape (n_pos,), optional
+        Start position ρ (m); needed for a plain callable.
+
+    Returns
+    -------
+    Trial
     """
     if isinstance(obj, Trial):
         return obj

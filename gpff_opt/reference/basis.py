@@ -80,7 +80,24 @@ class BasisTerm:
     unit: str = ""
 
     def column(self, r: np.ndarray, Ts: float, trajectory: Any, derivatives: str) -> np.ndarray:
-        """Return the column values, shape (N,), for reference ``r`` of shape (N, n_axes)."""
+        """Return the column values, shape (N,), for reference ``r`` of shape (N, n_axes).
+
+        Parameters
+        ----------
+        r : ndarray, shape (N, n_axes)
+            Reference positions (m), relative to the start position.
+        Ts : float
+            Sampling time (s).
+        trajectory : Trajectory or None
+            The reference as a Trajectory when one was given (exact derivatives), else None.
+        derivatives : {"finite-difference", "analytic"}
+            How derivatives are computed.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            The column, in the term's ``unit`` per unit of its parameter.
+        """
         raise NotImplementedError
 
     def __add__(self, other: "BasisTerm | Basis") -> "Basis":
@@ -106,7 +123,19 @@ def _derivative(r: np.ndarray, Ts: float, trajectory: Any, axis: int, order: int
 
 @dataclass(frozen=True)
 class DerivativeTerm(BasisTerm):
-    """The ``order``-th derivative of reference axis ``axis`` (1 velocity … 4 snap)."""
+    """The ``order``-th derivative of reference axis ``axis`` (1 velocity … 4 snap).
+
+    Parameters
+    ----------
+    order : int
+        1 … 4.
+    axis : int
+        Reference axis and driven input.
+    name : str, optional
+        Parameter name (default e.g. ``"velocity[0]"``).
+    unit : str, optional
+        Unit of the parameter (default from the order, e.g. ``"N·s/m"``).
+    """
 
     order: int
     axis: int = 0
@@ -132,6 +161,17 @@ class CoulombTerm(BasisTerm):
     """Smooth Coulomb-friction column tanh(v/v_eps) of reference axis ``axis`` (unit N).
 
     ``v_eps`` (m/s) sets how sharply the smooth sign switches; ``v_eps → 0`` gives sign(v).
+
+    Parameters
+    ----------
+    axis : int
+        Reference axis and driven input.
+    v_eps : float
+        Velocity scale of the smoothing (m/s), > 0.
+    name : str, optional
+        Parameter name (default ``"coulomb[<axis>]"``).
+    unit : str
+        Unit of the parameter (N).
     """
 
     axis: int = 0
@@ -156,6 +196,17 @@ class CallableTerm(BasisTerm):
 
     ``trajectory`` is the Trajectory when one was given (None for a plain array), so a user
     term can use exact derivatives.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(r, Ts, trajectory) -> (N,)``.
+    axis : int
+        Driven input.
+    name : str
+        Parameter name.
+    unit : str
+        Unit of the parameter.
     """
 
     fn: Callable[..., np.ndarray] = None  # type: ignore[assignment]

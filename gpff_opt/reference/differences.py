@@ -17,6 +17,13 @@ __all__ = ["finite_difference", "difference_polynomial"]
 def difference_polynomial(order: int, Ts: float) -> np.ndarray:
     """Coefficients of δ^order = ((1 − q⁻¹)/Ts)^order in ascending powers of q⁻¹.
 
+    Parameters
+    ----------
+    order : int
+        ≥ 0.
+    Ts : float
+        Sampling time (s).
+
     Returns
     -------
     ndarray, shape (order + 1,)

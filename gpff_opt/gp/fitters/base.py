@@ -68,6 +68,24 @@ class StartOutcome:
 
     ``x`` is the final point (clipped into the bounds), ``lml`` the log marginal likelihood
     re-evaluated there by numpy (−inf if ``K_y`` is not positive definite).
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (n_params,)
+        Start point.
+    x : ndarray, shape (n_params,)
+        Final point.
+    lml : float
+        Log marginal likelihood at ``x``.
+    status : str
+        Shared status vocabulary (``optimal``, ``optimal_inaccurate``, ``failed`` …).
+    solver_status : str
+        The solver's own status.
+    message : str
+    n_iter : int or None
+        Iterations, when the solver reports them.
+    seconds : float
+        Wall time of this start.
     """
 
     x0: np.ndarray
@@ -218,11 +236,30 @@ class Fitter(ABC):
     REQUIRED_MODULES: ClassVar[tuple[str, ...]] = ()
 
     def prepare(self, problem: LMLProblem) -> None:
-        """Build whatever is reused by all starts on ``problem`` (default: nothing)."""
+        """Build whatever is reused by all starts on ``problem`` (default: nothing).
+
+        Parameters
+        ----------
+        problem : LMLProblem
+            The marginal-likelihood problem of one GP (data, kernel, bounds).
+        """
 
     @abstractmethod
     def solve(self, problem: LMLProblem, x0: np.ndarray) -> StartOutcome:
-        """Run the solver from ``x0``; return the raw outcome (``lml`` may be filled in later)."""
+        """Run the solver from ``x0``; return the raw outcome (``lml`` may be filled in later).
+
+        Parameters
+        ----------
+        problem : LMLProblem
+            The marginal-likelihood problem of one GP.
+        x0 : ndarray, shape (n_params,)
+            Start point in the optimisation vector's (log) units, inside ``problem.bounds``.
+
+        Returns
+        -------
+        StartOutcome
+            Final point, status and the solver's own status of this start.
+        """
 
     def __repr__(self):
         return f"{type(self).__name__}()"
@@ -246,6 +283,13 @@ class CallableFitter(Fitter):
     positive definite). The status is decided by a projected-gradient check at the returned
     point: ``optimal`` if its ∞-norm is ≤ ``kkt_tol·max(1, |LML|)``, else
     ``optimal_inaccurate``; a non-finite or out-of-bounds answer is ``failed``.
+
+    Parameters
+    ----------
+    optimizer : callable
+        ``optimizer(obj_func, initial_theta, bounds) -> (theta_opt, func_min)``.
+    kkt_tol : float
+        Relative tolerance of the projected-gradient check.
     """
 
     name = "callable"
