@@ -29,7 +29,7 @@ when they are unique in the whole tree; otherwise every name is prefixed with it
 from __future__ import annotations
 
 import copy
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -174,6 +174,11 @@ def check_position_range(kernel: "Kernel", X: np.ndarray) -> None:
 
 class _Backend:
     """Elementary functions for numpy arrays or CasADi SX expressions."""
+
+    exp: Callable[..., Any]
+    sin: Callable[..., Any]
+    cos: Callable[..., Any]
+    sqrt: Callable[..., Any]
 
     def __init__(self, casadi: bool):
         if casadi:
@@ -336,21 +341,44 @@ class Kernel:
     @property
     def bounds(self) -> np.ndarray:
         """Log-space bounds of the free hyperparameters, shape ``(n_theta, 2)``."""
-        rows = [np.log(leaf._bounds[p][e]) for leaf, p, e, fixed, _ in self._table() if not fixed]
+        rows = [np.log(leaf._bounds[p][e])  # type: ignore[index]  # a free entry has bounds (None = fixed)
+                for leaf, p, e, fixed, _ in self._table() if not fixed]
         return np.array(rows, dtype=float).reshape(-1, 2)
 
     def hyperparameters(self) -> dict[str, float]:
-        """All hyperparameters (free and fixed) by name, in natural units."""
+        """All hyperparameters (free and fixed) by name, in natural units.
+
+        Returns
+        -------
+        dict of str to float
+            Name (e.g. ``"k1__constant_value"``) → value.
+        """
         return {name: float(leaf._values[p][e]) for leaf, p, e, _, name in self._table()}
 
     def clone_with_theta(self, theta: Any) -> "Kernel":
-        """A deep copy of the kernel with the free log hyperparameters set to ``theta``."""
+        """A deep copy of the kernel with the free log hyperparameters set to ``theta``.
+
+        Parameters
+        ----------
+        theta : array_like, shape (n_theta,)
+            Log-space values of the free hyperparameters, ordered as ``theta``.
+
+        Returns
+        -------
+        Kernel
+        """
         k = copy.deepcopy(self)
         k.theta = theta
         return k
 
     def period_indices(self) -> list[tuple[int, tuple[int, ...] | None]]:
-        """Positions in ``theta`` of free *period* hyperparameters, with their active dims."""
+        """Positions in ``theta`` of free *period* hyperparameters, with their active dims.
+
+        Returns
+        -------
+        list of (int, tuple of int or None)
+            Index into ``theta`` and the kernel's active dimensions (None: all).
+        """
         out = []
         i = 0
         for leaf, p, e, fixed, _ in self._table():
@@ -388,12 +416,38 @@ class Kernel:
         return K, dK, d2K
 
     def __call__(self, X: Any, Y: Any = None, eval_gradient: bool = False):
-        """``K(X, Y)`` of shape ``(n, m)``; with ``eval_gradient`` also ``∂K/∂θ`` (n, m, n_theta)."""
+        """``K(X, Y)`` of shape ``(n, m)``; with ``eval_gradient`` also ``∂K/∂θ`` (n, m, n_theta).
+
+        Parameters
+        ----------
+        X : array_like, shape (n,) or (n, n_pos)
+            Positions (m).
+        Y : array_like, shape (m,) or (m, n_pos), optional
+            Defaults to ``X``.
+        eval_gradient : bool
+            Also return the derivatives with respect to the log hyperparameters.
+
+        Returns
+        -------
+        K : ndarray, shape (n, m)
+        dK : ndarray, shape (n, m, n_theta)
+            Only with ``eval_gradient``.
+        """
         K, dK, _ = self.evaluate(X, Y, order=1 if eval_gradient else 0)
         return (K, dK) if eval_gradient else K
 
     def diag(self, X: Any) -> np.ndarray:
-        """Prior variances ``k(ρ_i, ρ_i)``, shape ``(n,)`` (all kernels here are stationary)."""
+        """Prior variances ``k(ρ_i, ρ_i)``, shape ``(n,)`` (all kernels here are stationary).
+
+        Parameters
+        ----------
+        X : array_like, shape (n,) or (n, n_pos)
+            Positions (m).
+
+        Returns
+        -------
+        ndarray, shape (n,)
+        """
         Xa = as_positions(X, "X")
         self._check_dims(Xa.shape[1])
         return np.full(Xa.shape[0], self._diag_value())
@@ -496,11 +550,21 @@ class Kernel:
     # -- structure and serialisation ---------------------------------------------------------
     def structure_key(self) -> tuple:
         """Hashable description of the kernel's structure (classes, dims, which are fixed and
-        the values of fixed hyperparameters) — free values excluded. Used to cache CasADi NLPs."""
+        the values of fixed hyperparameters) — free values excluded. Used to cache CasADi NLPs.
+
+        Returns
+        -------
+        tuple
+        """
         raise NotImplementedError
 
     def to_dict(self) -> dict:
-        """JSON-compatible description; ``kernel_from_dict`` restores it exactly."""
+        """JSON-compatible description; ``kernel_from_dict`` restores it exactly.
+
+        Returns
+        -------
+        dict
+        """
         raise NotImplementedError
 
     # -- algebra -----------------------------------------------------------------------------
@@ -612,6 +676,15 @@ class _Leaf(Kernel):
         raise NotImplementedError
 
     def structure_key(self):
+        """Hashable description of the kernel's structure: type, parameter sizes, which are fixed
+        (with their values) and the active dimensions.
+
+        Returns
+        -------
+        tuple
+            Equal for kernels whose symbolic likelihood is the same function of ``theta`` (used to
+            reuse a compiled CasADi solver).
+        """
         params = tuple(
             (
                 p,
@@ -624,12 +697,19 @@ class _Leaf(Kernel):
         return (type(self).__name__, params, self.active_dims)
 
     def to_dict(self):
+        """JSON-compatible description (type, values, bounds, active dimensions).
+
+        Returns
+        -------
+        dict
+            Read back by :func:`kernel_from_dict`.
+        """
         return {
             "type": type(self).__name__,
             "params": {
                 p: {
                     "value": self._values[p].tolist(),
-                    "bounds": "fixed" if self._bounds[p] is None else self._bounds[p].tolist(),
+                    "bounds": "fixed" if self._bounds[p] is None else self._bounds[p].tolist(),  # type: ignore[union-attr]
                 }
                 for p in self._order
             },
@@ -714,7 +794,7 @@ class _LengthScaleKernel(_Leaf):
 
     def __init__(
         self,
-        length_scale: float | Sequence[float] = 1.0,
+        length_scale: float | Sequence[float] | np.ndarray = 1.0,
         length_scale_bounds: Any = _DEFAULT_BOUNDS,
         active_dims: Sequence[int] | None = None,
     ):
@@ -1114,7 +1194,18 @@ _LEAF_TYPES: dict[str, type[_Leaf]] = {
 
 
 def kernel_from_dict(d: dict) -> Kernel:
-    """Rebuild a kernel from :meth:`Kernel.to_dict` output (values restored bit-for-bit)."""
+    """Rebuild a kernel from :meth:`Kernel.to_dict` output (values restored bit-for-bit).
+
+    Parameters
+    ----------
+    d : dict
+        As written by :meth:`Kernel.to_dict`.
+
+    Returns
+    -------
+    Kernel
+        With the stored hyperparameters bit for bit.
+    """
     if not isinstance(d, dict) or "type" not in d:
         raise InputTypeError("kernel_from_dict: expected a dict with a 'type' entry")
     t = d["type"]

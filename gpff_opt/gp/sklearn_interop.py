@@ -210,6 +210,8 @@ def to_sklearn(kernel: Kernel, name: str = "kernel"):
     kernel : Kernel
         Built from ConstantKernel, SquaredExponential, Matern12/32/52, Periodic,
         LocallyPeriodic, sums and products, without ``active_dims``.
+    name : str
+        Argument name used in error messages (nested kernels append ``.k1``/``.k2``).
 
     Returns
     -------
@@ -234,11 +236,11 @@ def to_sklearn(kernel: Kernel, name: str = "kernel"):
         raise InputError(f"{name}: active_dims {active} have no scikit-learn equivalent")
 
     def val(p):
-        v = kernel._values[p]
+        v = kernel._values[p]  # type: ignore[attr-defined]  # a leaf kernel (sums/products handled above)
         return float(v[0]) if v.size == 1 else v.copy()
 
     def bnd(p):
-        b = kernel._bounds[p]
+        b = kernel._bounds[p]  # type: ignore[attr-defined]
         if b is None:
             return "fixed"
         return tuple(float(x) for x in b[0]) if b.shape[0] == 1 else b.copy()

@@ -68,6 +68,24 @@ class StartOutcome:
 
     ``x`` is the final point (clipped into the bounds), ``lml`` the log marginal likelihood
     re-evaluated there by numpy (−inf if ``K_y`` is not positive definite).
+
+    Attributes
+    ----------
+    x0 : ndarray, shape (n_params,)
+        Start point.
+    x : ndarray, shape (n_params,)
+        Final point.
+    lml : float
+        Log marginal likelihood at ``x``.
+    status : str
+        Shared status vocabulary (``optimal``, ``optimal_inaccurate``, ``failed`` …).
+    solver_status : str
+        The solver's own status.
+    message : str
+    n_iter : int or None
+        Iterations, when the solver reports them.
+    seconds : float
+        Wall time of this start.
     """
 
     x0: np.ndarray
@@ -108,6 +126,8 @@ class GPFitResult:
         Free hyperparameters within 0.1 % (log distance 1e-3) of a bound, e.g. a noise
         variance at its lower bound; each name is followed by ``" (lower)"``/``" (upper)"``
         in :attr:`bound_sides`.
+    bound_sides : dict of str to str
+        Name in ``at_bound`` → ``"lower"`` or ``"upper"``.
     seconds : float
         Wall time of the fit (including building/compiling the solver).
     hyperparameters : dict
@@ -145,7 +165,13 @@ class GPFitResult:
         return self.status in SUCCESS_STATUSES or self.status == SKIPPED
 
     def to_dict(self) -> dict:
-        """JSON-compatible summary (without the per-start details)."""
+        """JSON-compatible summary (without the per-start details).
+
+        Returns
+        -------
+        dict
+            The attributes above except ``starts``, as JSON numbers, strings and lists.
+        """
         return {
             "theta": [float(v) for v in self.theta],
             "lml": float(self.lml),
@@ -167,6 +193,18 @@ class GPFitResult:
 
     @classmethod
     def from_dict(cls, d: dict) -> "GPFitResult":
+        """Rebuild a result from :meth:`to_dict` output.
+
+        Parameters
+        ----------
+        d : dict
+            As written by :meth:`to_dict`.
+
+        Returns
+        -------
+        GPFitResult
+            Without per-start details (``starts`` is empty).
+        """
         return cls(
             theta=np.asarray(d["theta"], float),
             lml=float(d["lml"]),
@@ -194,15 +232,34 @@ class Fitter(ABC):
     :meth:`prepare` may build (and cache) a solver once per problem structure.
     """
 
-    name: ClassVar[str] = "fitter"
+    name: str = "fitter"  # a class attribute; CallableFitter names each instance after its optimizer
     REQUIRED_MODULES: ClassVar[tuple[str, ...]] = ()
 
     def prepare(self, problem: LMLProblem) -> None:
-        """Build whatever is reused by all starts on ``problem`` (default: nothing)."""
+        """Build whatever is reused by all starts on ``problem`` (default: nothing).
+
+        Parameters
+        ----------
+        problem : LMLProblem
+            The marginal-likelihood problem of one GP (data, kernel, bounds).
+        """
 
     @abstractmethod
     def solve(self, problem: LMLProblem, x0: np.ndarray) -> StartOutcome:
-        """Run the solver from ``x0``; return the raw outcome (``lml`` may be filled in later)."""
+        """Run the solver from ``x0``; return the raw outcome (``lml`` may be filled in later).
+
+        Parameters
+        ----------
+        problem : LMLProblem
+            The marginal-likelihood problem of one GP.
+        x0 : ndarray, shape (n_params,)
+            Start point in the optimisation vector's (log) units, inside ``problem.bounds``.
+
+        Returns
+        -------
+        StartOutcome
+            Final point, status and the solver's own status of this start.
+        """
 
     def __repr__(self):
         return f"{type(self).__name__}()"
@@ -226,6 +283,13 @@ class CallableFitter(Fitter):
     positive definite). The status is decided by a projected-gradient check at the returned
     point: ``optimal`` if its ∞-norm is ≤ ``kkt_tol·max(1, |LML|)``, else
     ``optimal_inaccurate``; a non-finite or out-of-bounds answer is ``failed``.
+
+    Parameters
+    ----------
+    optimizer : callable
+        ``optimizer(obj_func, initial_theta, bounds) -> (theta_opt, func_min)``.
+    kkt_tol : float
+        Relative tolerance of the projected-gradient check.
     """
 
     name = "callable"
