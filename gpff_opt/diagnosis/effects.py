@@ -553,10 +553,19 @@ class StribeckCandidate(Candidate):
     def bounds(self):
         return {"v_eps": (0.5 * self.v_lo, 0.3 * self.vm), "v_stribeck": (0.3 * self.vs_lo, self.vm)}
 
+    #: smallest Stribeck peak (F_s − F_c)/F_c that is reported as one.  Below it the "peak" is
+    #: the fit taking up what else is left: on independent machines sampled at 2–3 kHz, sharp
+    #: Coulomb friction (which reverses within a sample) gave peaks of 0.5–1 % at v_s far above
+    #: any real Stribeck velocity; measured Stribeck peaks are tens of per cent.
+    min_peak = 0.05
+
     def plausible(self, p):
         if not (p[0] > 0 and p[1] > 0):
             return False, ("negative Coulomb friction level" if p[0] <= 0 else
                            "static friction below the Coulomb level (not a Stribeck peak)")
+        if p[1] < self.min_peak * p[0]:
+            return False, (f"a Stribeck peak of {100 * p[1] / p[0]:.2g} % of the Coulomb level is below the "
+                           f"{100 * self.min_peak:.0f} % that tells Stribeck from Coulomb friction")
         return True, ""
 
     def set_from(self, coulomb_params: np.ndarray) -> None:
@@ -911,7 +920,15 @@ class FlexibleModeCandidate(Candidate):
         return bool(np.all(np.isfinite(p)) and p[0] > 0 and 2 * math.pi * math.exp(p[1]) * self.Ts < 1.2 and math.exp(p[2]) < 0.5)
 
     def plausible(self, p):
-        return (bool(p[0] > 0), "" if p[0] > 0 else "negative modal mass")
+        if not p[0] > 0:
+            return False, "negative modal mass"
+        # a damping ratio at the lower end of its range is a resonance sharper than any the
+        # data resolve: the fit is using the mode for something else (at low sampling rates,
+        # forces that change within a sample)
+        z_lo = self.bounds()["zeta"][0]
+        if math.exp(p[2]) <= 1.05 * z_lo:
+            return False, f"damping ratio at the bound of its range ({z_lo:g}): not a resolved mode"
+        return True, ""
 
     def physical(self, p, cov):
         f, z = math.exp(p[1]), math.exp(p[2])

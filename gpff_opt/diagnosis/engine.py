@@ -301,7 +301,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
                 continue
             # only where a real part of the gap is left (a trace of structure at 1e-3 of the gap
             # does not make an effect that explains the rest unstable)
-            if g_now is not None and g_nominal[e.axis] > 0 and g_now[e.axis] < 0.05 * g_nominal[e.axis]:
+            if g_now is not None and g_nominal[e.axis] > 0 and g_now[e.axis] < min_unexplained_share * g_nominal[e.axis]:
                 continue
             n_named = sum(1 for c in st.on_axis(e.axis) if c.status != "recalibration")
             p_st, what = stability_test(st, run, data, noise, e, inflate=t.ratio)
