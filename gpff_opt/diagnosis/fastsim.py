@@ -76,14 +76,29 @@ class CompiledSim:
         X, p, X0, Xn, y_new, u_new = symbolic_step(axes, ctrls, Ts, n_eff, with_noise=False, plants=base.axes)
         # second output: only what the diagnosis reads (converting all states to numpy is slow)
         self._step = ca.Function("diag_step", [X, p, X0, th], [Xn, ca.vertcat(*y_new, *u_new)])
+        # UNROLL samples per call of the time map: the same step composed UNROLL times as one SX
+        # function (CasADi merges the common subexpressions).  The map's per-call overhead, not
+        # the ~90 instructions of a step, dominates a one-sample map: 16 samples per call run
+        # the 40 × 2000-sample target case 3× faster, with bit-identical results
+        K = self.UNROLL
+        PK = ca.SX.sym("p_block", p.size1(), K)
+        Xk, outs = X, []
+        for j in range(K):
+            Xk, yu = self._step(Xk, PK[:, j], X0, th)
+            outs.append(yu)
+        self._step_block = ca.Function("diag_block", [X, ca.vec(PK), X0, th], [Xk, ca.vertcat(*outs)])
+        self._n_in = int(p.size1())
         self._rest = RestSolver(axes, base.axes, base.controllers, Ts, self.layout, extra=th)
         self._maps: dict = {}
 
-    def _batch_fn(self, N: int, nb: int):
-        key = (N, nb)
+    #: samples per call of the compiled time map (see ``__init__``)
+    UNROLL = 16
+
+    def _batch_fn(self, n_blocks: int, nb: int):
+        key = (n_blocks, nb)
         fn = self._maps.get(key)
         if fn is None:
-            fn = self._step.mapaccum("diag_trial", N).map(nb)
+            fn = self._step_block.mapaccum("diag_trial", n_blocks).map(nb)
             self._maps[key] = fn
         return fn
 
@@ -95,14 +110,21 @@ class CompiledSim:
     def run(self, theta: np.ndarray, r: np.ndarray, f: np.ndarray, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Trials (N, n_b, n_axes) → error e = r − y and input u, for parameters ``theta``."""
         N, nb, n = r.shape
-        fn = self._batch_fn(N, nb)
-        P = np.concatenate([np.transpose(r, (2, 1, 0)).reshape(n, nb * N),
-                            np.transpose(f, (2, 1, 0)).reshape(n, nb * N)], axis=0)
+        K = self.UNROLL
+        n_blocks = -(-N // K)
+        fn = self._batch_fn(n_blocks, nb)
+        # inputs (2n, nb, N) padded in time to whole blocks (the step is causal: the padding at
+        # the end changes no earlier sample), then block j of trial b in column b·n_blocks + j,
+        # sample i of the block in rows i·2n … (i + 1)·2n − 1 (vec of the (2n, K) block)
+        P = np.concatenate([np.transpose(r, (2, 1, 0)), np.transpose(f, (2, 1, 0))], axis=0)
+        if n_blocks * K != N:
+            P = np.concatenate([P, np.repeat(P[:, :, -1:], n_blocks * K - N, axis=2)], axis=2)
+        P = P.reshape(2 * n, nb, n_blocks, K).transpose(3, 0, 1, 2).reshape(K * 2 * n, nb * n_blocks)
         th = np.asarray(theta, float).reshape(-1) if self.n_theta else np.zeros(1)
         X0 = self._rest.states(positions, th)
-        x0 = np.repeat(positions.T, N, axis=1)          # mapaccum maps every input over time
+        x0 = np.repeat(positions.T, n_blocks, axis=1)          # mapaccum maps every input over time
         _, yu = fn(X0, P, x0, th)
-        out = yu.full()
-        Y = out[0:n].reshape(n, nb, N).transpose(2, 1, 0)
-        U = out[n:2 * n].reshape(n, nb, N).transpose(2, 1, 0)
+        out = yu.full().reshape(K, 2 * n, nb, n_blocks).transpose(1, 2, 3, 0).reshape(2 * n, nb, n_blocks * K)
+        Y = out[0:n, :, :N].transpose(2, 1, 0)
+        U = out[n:2 * n, :, :N].transpose(2, 1, 0)
         return r - Y, U

@@ -721,14 +721,23 @@ def _periodic_scan(cand, data: TrialData, columns, dsse_of, Q, eps_p, fm) -> lis
     # 3. *Uninformative local stage*: when the local score hardly varies with κ (spread below
     #    25 % of its largest value), the per-position coefficients are fitting something that is
     #    not periodic within a stroke (a residual gain- or delay-like error scales the input at
-    #    every κ alike; a stroke much shorter than the pitch), so its peaks say nothing about
-    #    the pitch: score the coherent model on a global grid instead, with the resolution the
-    #    phase across all positions gives (step 1/(3·span), at most 240 points).
+    #    every κ alike), so its peaks say nothing about a pitch longer than the stroke — the
+    #    range where the local fit sees less than a period: score the coherent model there on a
+    #    global grid, with the resolution the phase across all positions gives (step
+    #    1/(3·span), at most 120 points).  Shorter pitches keep the local stage's candidates (a
+    #    global grid over them, many more pitches, let a short-pitch term fit part of a large
+    #    cable force in the first step).
     flat = vals.size > 2 and float(vals.max() - vals.min()) <= 0.25 * max(float(vals.max()), 1e-300)
-    if flat or not out:
+    k_long = min(k_hi, 1.0 / max(float(cand.stroke), 1e-9))
+    if not out:
+        for kap in grid:
+            eta = {"pitch": 1.0 / kap}
+            d, _, sp = dsse_of(columns(eta))
+            out.append((d, eta, sp))
+    if flat and k_long > k_lo:
         span = max(float(getattr(cand, "span", 0.0)), 1e-9)
-        n = int(min(240, max(grid.size, math.ceil((k_hi - k_lo) * 3.0 * span) + 1)))
-        for kap in np.linspace(k_lo, k_hi, n):
+        n = int(min(120, max(2, math.ceil((k_long - k_lo) * 3.0 * span) + 1)))
+        for kap in np.linspace(k_lo, k_long, n):
             eta = {"pitch": 1.0 / kap}
             d, _, sp = dsse_of(columns(eta))
             out.append((d, eta, sp))
