@@ -303,18 +303,20 @@ def test_exercise6_start_writes_the_students_own_machine(tmp_path):
     # with the secret the data are the machine the lecturer's check grades (its shown instance) …
     seed = mc.seed_for("alice", "s3cret")
     assert seed == fw.seeds_for(6, "alice", "s3cret")[0]
-    nominal, trials, truth = mc.hidden_machine(seed)
+    nominal, trials, truth = mc._hidden_machine(seed)
     loaded = load_trials(tmp_path / "measured6.npz").records
     assert len(loaded) == len(trials) == 24
     assert all(np.array_equal(a.e, b.e) and np.array_equal(a.f, b.f) for a, b in zip(loaded, trials))
-    # … without it, practice data of a random machine that is recorded nowhere
+    # … without it, the practice machine of the id (the practice check's shown instance), not the graded one
     with pytest.raises(ValueError, match="secret"):
         mc.seed_for("alice", "")
     ex.start(6, tmp_path / "p1", extra={"student_id": "alice"})
-    ex.start(6, tmp_path / "p2", extra={"student_id": "alice"})
     e1 = load_trials(tmp_path / "p1" / "measured6.npz").records[0].e
-    e2 = load_trials(tmp_path / "p2" / "measured6.npz").records[0].e
-    assert not np.array_equal(e1, e2)
+    _, practice = mc.measured_machine(fw.seeds_for(6, "alice", "")[0])
+    assert np.array_equal(e1, practice[0].e) and not np.array_equal(e1, loaded[0].e)
+    # the public names give data only
+    assert not hasattr(mc, "hidden_machine") and "_hidden_machine" not in mc.__all__
+    assert len(mc.measured_machine(seed)) == 2
     # the truth is printed nowhere by the checker (the untouched template: every step fails)
     te = truth.effects[0]
     rep = ex.check(6, tmp_path / "exercise6.py", extra={"secret": "s3cret"})
@@ -340,13 +342,14 @@ def test_cli_exercise6_passes_the_student_id_and_secret_to_the_checker(tmp_path,
     d = tmp_path / "c6"
     assert _cli(["start", "6", str(d), "--student-id", "zed", "--secret", "s3"]) == 0
     assert (d / "measured6.npz").is_file() and (d / "nominal6.json").is_file()
-    # a student who did steps 1–3 and 5 but not the diagnosis itself
-    src = ex.solution_source(6).replace("    d = diagnose(model, trials)\n",
-                                        "    raise NotImplementedError('not yet')\n")
-    (d / "partial.py").write_text(src, encoding="utf-8")
+    # a student who did every step but the decision itself
+    old = "    # repeats share reference, start and feedforward: fit their mean (same β, 12 trials not 24)\n"
+    src = ex.solution_source(6)
+    assert old in src
+    (d / "partial.py").write_text(src.replace(old, old + "    raise NotImplementedError('not yet')\n"), encoding="utf-8")
     out = tmp_path / "g.json"
     assert _cli(["check", "6", str(d / "partial.py"), "--student-id", "zed", "--secret", "s3", "--json", str(out)]) == 1
     grade = json.loads(out.read_text())
-    assert [s["passed"] for s in grade["steps"]] == [True, True, True, False, True]
+    assert [s["passed"] for s in grade["steps"]] == [True] * 6 + [False, True, True]
     assert "student id 'zed'" in grade["steps"][0]["measured"]
     assert "s3" not in capsys.readouterr().out

@@ -28,7 +28,7 @@ import problems.exercises as ex
 from problems.exercises import framework as fw
 
 #: the exercises reworked for issue 14 (the others keep their previous checkers)
-DONE = [1, 2, 3, 4, 5]
+DONE = [1, 2, 3, 4, 5, 6]
 IDS = [f"student{i}" for i in range(20)]
 #: steps a replay fails even on the shown instance, by another defence (ex 1 step 4: no trials run)
 CAUGHT_OTHERWISE = {1: {4}}
@@ -118,23 +118,20 @@ def _gaps(n):
 
 
 # ---------------------------------------------------------------------------------- (a), (b)
-#: exercises whose check costs ≥ 5 s of CPU (wire-bonder simulations, diagnoses): by default only their
-#: first ids run here; ``GPFF_EXERCISE_ALL_IDS=1`` runs all 20 (measured for the report, see
-#: benchmarks/README.md)
-SLOW = {5: 3, 6: 3}
+# All 20 ids of every exercise run by default: 120 checks, ≈ 5 min of CPU on one core (exercises 5 and 6
+# cost ≈ 6 s a check, 1–4 about 1 s; benchmarks/README.md), within the CI budget.
+@pytest.mark.parametrize("sid", IDS)
+@pytest.mark.parametrize("n", DONE)
+def test_reference_solution_passes_for_20_student_ids(n, sid):
+    rep = ex.check(n, ex.solution_path(n), extra={"student_id": sid})
+    assert rep.passed, (sid, [(s.name, s.measured) for s in rep.steps if not s.passed])
+    assert rep.student_id == sid and rep.seed == fw.seeds_for(n, sid, "")[0]
 
 
 @pytest.mark.parametrize("n", DONE)
-def test_reference_solution_passes_for_20_student_ids(n):
-    import os
-
-    ids = IDS if os.environ.get("GPFF_EXERCISE_ALL_IDS") else IDS[: SLOW.get(n, len(IDS))]
-    for sid in ids:
-        rep = ex.check(n, ex.solution_path(n), extra={"student_id": sid})
-        assert rep.passed, (sid, [(s.name, s.measured) for s in rep.steps if not s.passed])
-        assert rep.student_id == sid and rep.seed == fw.seeds_for(n, sid, "")[0]
-    seeds = {fw.seeds_for(n, sid, "")[0] for sid in IDS}
-    assert len(seeds) == len(IDS)                               # every student their own instances
+def test_every_student_has_their_own_instances(n):
+    seeds = {fw.seeds_for(n, sid, "")[0] for sid in IDS} | {fw.seeds_for(n, sid, "")[1] for sid in IDS}
+    assert len(seeds) == 2 * len(IDS)
 
 
 @pytest.mark.parametrize("n", DONE)
@@ -447,25 +444,150 @@ def test_ex5_default_centre_like_positions_are_the_four_crossings():
     assert c5._centre_like_tests(None) == "a"
 
 
-# ---------------------------------------------------------------------------------- exercise 6 (loopholes closed;
-# the student-run diagnosis of issue 14 is not built yet)
+# ---------------------------------------------------------------------------------- exercise 6: the student's diagnosis
+def _ex6_step(cheat, k, sid="bob", secret="the-lecturers-secret"):
+    ctx, unseen = _ctx(6, sid, secret=secret)
+    return fw.run_steps([ex.checker(6).STEPS[k - 1]], cheat, ctx, unseen=unseen)[0]
+
+
+def _ex6_texts(res):
+    from problems.exercises.ex6_diagnosis import machine as mc
+
+    text = res.measured + res.target + res.hint
+    return text, [n for n in list(mc.EFFECTS) + list(mc.CANDIDATES) if n in text]
+
+
 def test_ex6_truth_without_the_secret_fails_the_lecturers_check():
     """A student who reads the truth of the machine any public code can regenerate (no secret) and answers
-    with it fails the lecturer's check, whose machines are drawn with the secret."""
+    with it fails the lecturer's check, whose machines are drawn with the secret; no message names a class."""
     from problems.exercises.ex6_diagnosis import machine as mc
 
     with pytest.raises(ValueError, match="secret"):
         mc.seed_for("bob", "")
-    cheat = types.ModuleType("ex6_cheat")
+    cheat = fw.load_student(ex.solution_path(6))
 
-    def identify(model, trials):
-        _, _, truth = mc.hidden_machine(fw.seeds_for(6, "bob", "")[0])      # the public, secret-less machine
+    def decide(model, trials, eps, sigma):
+        _, _, truth = mc._hidden_machine(fw.seeds_for(6, "bob", "")[0])      # the public, secret-less machine
         e = truth.effects[0]
-        return {"effect": e.name, "parameters": dict(e.parameters), "model": truth.model, "verdict": "explained"}
+        return {"effect": mc.TRUTH_TO_CANDIDATE[e.name], "pitch": e.parameters.get("pitch"), "chi2": {},
+                "remaining": 1.0}
 
-    cheat.identify = identify
-    ctx, _ = _ctx(6, "bob", secret="the-lecturers-secret")
-    res = fw.run_steps([ex.checker(6).STEPS[3]], cheat, ctx)[0]
-    assert not res.passed and "do not match" in res.measured
-    for text in (res.measured, res.target, res.hint):
-        assert not any(name in text for name in mc.EFFECTS)                # the class is never named
+    cheat.decide = decide
+    res = _ex6_step(cheat, 7)
+    assert not res.passed and "hidden machine" in res.measured
+    text, named = _ex6_texts(res)
+    assert not named and "pitch within" not in res.hint
+
+
+def test_ex6_calling_the_library_diagnosis_is_detected():
+    cheat = fw.load_student(ex.solution_path(6))
+
+    def decide(model, trials, eps, sigma):
+        from gpff_opt.diagnosis import diagnose
+
+        d = diagnose(model, trials)
+        top = d.effects[0]["name"] if d.effects else None
+        names = {"coulomb_friction": "friction", "force_constant_ripple": "ripple", "position_dependent_mass":
+                 "position_mass", "cable_slab": "spring", "flexible_mode": "snap", "time_delay": "delay"}
+        return {"effect": names.get(top, top), "pitch": (d.effects[0]["parameters"].get("pitch") if d.effects else None),
+                "chi2": {}, "remaining": 1.0}
+
+    cheat.decide = decide
+    res = _ex6_step(cheat, 7, sid="carol")
+    assert not res.passed and "library's diagnosis" in res.measured and "your own diagnosis" in res.hint
+
+
+def test_ex6_hard_coded_decision_fails_for_another_student():
+    """The decision the reference solution reaches for one student, replayed for others: every other id
+    fails (another class, another pitch, or the χ² of another machine)."""
+    sol = fw.load_student(ex.solution_path(6))
+    ctx, _ = _ctx(6, "anonymous")
+    from problems.exercises.ex6_diagnosis import checker as c6
+
+    nominal, trials, truth, eps, sigma = c6._base(ctx)
+    answer = sol.decide(nominal, trials, eps, sigma)
+    cheat = types.ModuleType("ex6_hard_code")
+    cheat.decide = lambda *a, **k: answer
+    assert fw.run_steps([ex.checker(6).STEPS[6]], cheat, ctx)[0].passed          # right for its own machine
+    for sid in ("bob", "carol", "student5"):
+        c, _ = _ctx(6, sid)
+        assert not fw.run_steps([ex.checker(6).STEPS[6]], cheat, c)[0].passed, sid
+
+
+def test_ex6_wrong_decision_message_names_no_class_or_parameter():
+    from problems.exercises.ex6_diagnosis import checker as c6
+    from problems.exercises.ex6_diagnosis import machine as mc
+
+    ctx, _ = _ctx(6, "dave", secret="k")
+    want, _ = c6._truth(ctx)
+    cheat = types.ModuleType("ex6_wrong")
+    wrong = next(c for c in mc.CANDIDATES if c != want and c not in c6.PERIODIC)
+    cheat.decide = lambda *a, **k: {"effect": wrong, "pitch": None, "chi2": {wrong: 1e6}, "remaining": 1.0}
+    oc = c6.step_decide(cheat, ctx)
+    assert not oc.passed and "does not match" in oc.measured
+    text, named = _ex6_texts(fw.StepResult(7, "", False, oc.measured, oc.target, oc.hint, 0.0))
+    assert not named and "%" not in oc.target.replace("5 %", "").replace("10 %", "")
+    assert want in oc.lecturer                                                   # the lecturer sees it
+
+
+def test_ex6_decision_of_the_reference_matches_the_librarys_diagnosis():
+    """The lecturer's reference (gpff_opt.diagnosis.diagnose, nonlinear fits of a larger library) and the
+    student's linear regressor test agree on the class, and both on the truth, on two machines."""
+    from gpff_opt.diagnosis import diagnose
+    from problems.exercises.ex6_diagnosis import checker as c6
+    from problems.exercises.ex6_diagnosis import machine as mc
+
+    sol = fw.load_student(ex.solution_path(6))
+    for sid in ("student1", "student4"):
+        ctx, _ = _ctx(6, sid)
+        nominal, trials, truth, eps, sigma = c6._base(ctx)
+        mine = sol.decide(nominal, trials, eps, sigma)["effect"]
+        lib = diagnose(nominal, trials).effects[0]["name"]
+        assert mine == mc.TRUTH_TO_CANDIDATE[lib] == mc.TRUTH_TO_CANDIDATE[truth.effects[0].name]
+
+
+@pytest.mark.parametrize("old,new,step,concept", [
+    ("cols = [np.sin(th) - np.sin(th0), np.cos(th) - np.cos(th0)]", "cols = [np.sin(th), np.cos(th)]", 4,
+     "held by the integrator"),
+    ("cols = [np.tanh(v / V_EPS)]", "cols = [np.sign(v)]", 4, "smooth"),
+    ("out.append(-loop.filter_process_sensitivity(F))", "out.append(loop.filter_process_sensitivity(F))", 5,
+     "wrong sign"),
+    ("out.append(-loop.filter_process_sensitivity(F))", "out.append(-loop.filter_sensitivity(F))", 5,
+     "process sensitivity"),
+    ("    return beta, float(res @ res)", "    return beta, float(np.sqrt(res @ res))", 6, "not its root"),
+    ("return [rec.e[:, 0] - sim.at(rec.position, rec.r)(rec.f).e[:, 0] for rec in trials]",
+     "return [sim.at(rec.position, rec.r)(rec.f).e[:, 0] - rec.e[:, 0] for rec in trials]", 1, "wrong sign"),
+])
+def test_ex6_typical_mistakes_are_named(tmp_path, old, new, step, concept):
+    src = ex.solution_source(6)
+    assert old in src
+    p = _load(tmp_path, src.replace(old, new))
+    ctx, _ = _ctx(6, "erin")
+    s = fw.run_steps([ex.checker(6).STEPS[step - 1]], fw.load_student(p), ctx)[0]
+    assert not s.passed and concept in s.hint, s.hint
+
+
+def test_ex6_puzzles_show_their_effect_to_the_reference_test():
+    """The puzzle machines' answers (constant for everyone) are what the student's own test finds on them."""
+    from problems.exercises.ex6_diagnosis import machine as mc
+
+    sol = fw.load_student(ex.solution_path(6))
+    for letter, (_, effect) in mc.PUZZLES.items():
+        nominal, trials = mc.puzzle(letter)
+        eps = sol.residuals(nominal, trials)
+        d = sol.decide(nominal, trials, eps, sol.noise_floor(trials, eps))
+        assert d["effect"] == mc.TRUTH_TO_CANDIDATE[effect] == ex.checker(6).QUESTIONS[
+            "ABC".index(letter)].answer(None)
+
+
+def test_ex5_checker_effective_theta_equals_wire_bonder_effective_theta():
+    """The checker's many-positions-at-once form of the true machine's best θ against
+    problems.wire_bonder.effective_theta, position by position, on two machines."""
+    from problems import wire_bonder as wb
+    from problems.exercises.ex5_wire_bonder import checker as c5
+
+    for cfg in (wb.WireBonderConfig(), wb.WireBonderConfig(magnet_pitch=0.019, ripple_phase=2.0)):
+        grid = np.array([-0.029, -0.011, 0.0, 0.0042, 0.027])
+        got = c5._theta_eff(grid, cfg)
+        want = np.array([wb.effective_theta([g, 0.0], cfg) for g in grid])
+        assert np.allclose(got, want, rtol=1e-12, atol=0)

@@ -223,7 +223,7 @@ def check(number: Any, path: str | os.PathLike, seed: int | None = None, extra: 
     sid = str(extra.get("student_id") or getattr(student, "STUDENT_ID", None) or "anonymous")
     shown, unseen = seeds_for(ex.number, sid, secret, seed)
     rep.student_id, rep.seed = sid, shown
-    ctx = Context(seed=shown, path=str(path), extra=extra, student_id=sid, secret=secret)
+    ctx = Context(seed=shown, path=str(path), extra=extra, student_id=sid, secret=secret, lecturer=bool(lecturer))
     with blas_one_thread():
         run_steps(chk.STEPS, student, ctx, emit, unseen=ctx.other(unseen))
     return rep

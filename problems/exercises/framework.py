@@ -192,11 +192,12 @@ class Context:
     student_id: str = "anonymous"
     secret: str = ""
     unseen: bool = False
+    lecturer: bool = False
 
     def other(self, seed: int) -> "Context":
         """The context of the second, unseen instance: another seed, its own cache."""
         return Context(seed=seed, path=self.path, extra=self.extra, student_id=self.student_id,
-                       secret=self.secret, unseen=True)
+                       secret=self.secret, unseen=True, lecturer=self.lecturer)
 
     def rng(self, stream: int) -> np.random.Generator:
         """An independent generator per step (``stream``), so steps do not depend on their order."""

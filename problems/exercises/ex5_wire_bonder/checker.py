@@ -55,19 +55,29 @@ def _fit(X, Y, pitch):
     return PositionDependentFeedforward(wb.basis(), kernel=kernel, mean="constant", n_restarts=3).fit(X, Y)
 
 
-_EFF: dict = {}
+_REF: dict = {}
 
 
 def _theta_eff(grid, cfg):
-    """The true machine's best θ at (g, 0) for every g of ``grid``, memoised per (machine, grid): the
-    steps evaluate the same grids (≈ 2 ms per position)."""
+    """The true machine's best θ at (g, 0) for every g of ``grid``: :func:`problems.wire_bonder.effective_theta`
+    for many positions at once (its least-squares fit of the true forces onto the basis columns, one
+    right-hand side per position, the reference and basis built once per machine instead of once per
+    position: 2 ms → 20 µs a position; a test keeps the two equal)."""
     grid = np.asarray(grid, float).reshape(-1)
-    key = (repr(cfg), grid.tobytes())
-    if key not in _EFF:
-        if len(_EFF) > 64:
-            _EFF.clear()
-        _EFF[key] = np.array([wb.effective_theta([g, 0.0], cfg) for g in grid])
-    return _EFF[key]
+    key = repr(cfg)
+    if key not in _REF:
+        if len(_REF) > 16:
+            _REF.clear()
+        ref = wb.reference(cfg)
+        psi = wb.basis().evaluate(ref).values
+        th2 = wb.effective_theta([0.0, 0.0], cfg)[2:]          # ρ2 = 0 throughout: axis 2's θ is one vector
+        _REF[key] = (np.asarray(ref.r[:, 0], float), psi, th2)
+    r1, psi, th2 = _REF[key]
+    k = 1 + cfg.ripple_amplitude * np.sin(2 * np.pi * (grid[None, :] + r1[:, None]) / cfg.magnet_pitch
+                                          + cfg.ripple_phase)
+    f1 = (cfg.m1 * psi[:, 1] + cfg.d1 * psi[:, 0])[:, None] / k
+    th1 = np.linalg.lstsq(psi[:, :2], f1, rcond=None)[0].T
+    return np.hstack([th1, np.broadcast_to(th2, (grid.size, th2.size))])
 
 
 def _gp_error(model, cfg, lo, hi):

@@ -3,14 +3,18 @@
 The seed of a graded machine is a hash of the student id and the lecturer's secret
 (:func:`seed_for`, which refuses an empty secret), so the answer is in no source file and only the
 secret reaches it: a lecturer passes the same ``--secret`` to ``gpff exercise start`` (which writes
-the student's data) and ``gpff exercise check``. ``start`` without a secret draws a random seed
-that is stored nowhere — practice data whose effect nobody knows; the student's own diagnosis
-(regressors fitted down to the noise floor) is what tells it.
+the student's data) and ``gpff exercise check``. Without a secret, ``start`` writes the practice
+machine of the student id (the seed :func:`problems.exercises.framework.seeds_for` gives with an
+empty secret) — the one the practice check grades; anyone can regenerate it, so it grades nothing.
+
+The public names give data only (:func:`measured_machine`: the nominal model and the trials); the
+truth is drawn by the private ``_hidden_machine``, which the checker uses.
 
 Each machine is the one-axis test machine of :mod:`gpff_opt.diagnosis.synthetic` (a mass–damper,
 2 kg, 10 N·s/m, PID feedback, Ts = 0.2 ms) with a few per cent of mass and some damping error and
 one unmodelled effect drawn from :data:`EFFECTS`, measured at six jittered start positions, two
-speeds, every condition twice, with 20 nm sensor noise.
+speeds, every condition twice, with 20 nm sensor noise. Three fixed *puzzle* machines
+(:func:`puzzle`, the same for everyone) are what the graded predictions ask about.
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ import numpy as np
 from gpff_opt.diagnosis import synthetic as syn
 from gpff_opt.io import save_trials
 
-__all__ = ["EFFECTS", "CANDIDATES", "TRUTH_TO_CANDIDATE", "key_value", "seed_for", "hidden_machine", "write_data",
-           "nominal_loop", "DATA_FILE", "MODEL_FILE"]
+__all__ = ["EFFECTS", "CANDIDATES", "TRUTH_TO_CANDIDATE", "key_value", "seed_for", "measured_machine", "puzzle",
+           "PUZZLES", "write_data", "nominal_loop", "DATA_FILE", "MODEL_FILE", "X_REF", "V_EPS", "PITCH_RANGE"]
 
 #: effect name → (key parameter, relative tolerance of the answer, unit, what it is). The tolerances
 #: reflect how well these experiments determine each parameter: a resonance far above the feedback
@@ -46,11 +50,13 @@ EFFECTS = {
 #: the candidates of the student's own diagnosis (name → what its force regressors are, with
 #: x = start + r the position, v = δr, a = δ²r, u the control input, p a pitch)
 CANDIDATES = {
-    "friction": "sign(v): a force opposing the motion",
-    "cogging": "sin(2πx/p), cos(2πx/p): a detent force periodic in position",
+    "friction": "tanh(v/V_EPS): a force opposing the motion",
+    "cogging": "sin(2πx/p) − sin(2πρ/p), cos(2πx/p) − cos(2πρ/p): a detent force periodic in position (its "
+               "value at the start ρ is held by the integrator before the trial)",
     "ripple": "u·sin(2πx/p), u·cos(2πx/p): a force constant periodic in position",
     "position_mass": "(x − x̄)·a, (x − x̄)²·a: a moving mass that changes with position",
-    "spring": "(x − x̄), (x − x̄)²: a position-dependent spring force (cable slab)",
+    "spring": "(x − x̄) − (ρ − x̄), (x − x̄)² − (ρ − x̄)²: a position-dependent spring force (cable slab), "
+              "from its value at the start",
     "snap": "δ⁴r: the low-frequency tail of a resonance",
     "delay": "δu: a small delay of the actuator force, u(t − τ) ≈ u − τ·δu",
 }
@@ -58,8 +64,16 @@ CANDIDATES = {
 TRUTH_TO_CANDIDATE = {"coulomb_friction": "friction", "cogging": "cogging", "force_constant_ripple": "ripple",
                       "position_dependent_mass": "position_mass", "cable_slab": "spring", "flexible_mode": "snap",
                       "time_delay": "delay"}
+#: the regressors every candidate is fitted with: a mass and a damping error (the recalibration)
+BASE = "mass_damping"
 #: x̄ of the position regressors (m): the middle of the start positions
 X_REF = 0.1
+#: velocity scale of the friction regressor tanh(v/V_EPS) (m/s)
+V_EPS = 5e-3
+#: pitches a periodic effect may have on these machines (m)
+PITCH_RANGE = (0.006, 0.05)
+#: the puzzle machines of the graded predictions: letter → (seed, effect)
+PUZZLES = {"A": (11, "coulomb_friction"), "B": (12, "cogging"), "C": (13, "force_constant_ripple")}
 
 
 def key_value(name: str, params: dict) -> float | None:
@@ -88,8 +102,9 @@ def seed_for(student_id: str, secret: str) -> int:
     return seeds_for(6, str(student_id), str(secret))[0]
 
 
-def hidden_machine(seed: int):
-    """The nominal model, the measured trials and the hidden truth of the machine of ``seed``.
+def _hidden_machine(seed: int, effect: str | None = None):
+    """The nominal model, the measured trials and the hidden truth of the machine of ``seed``
+    (the checker's; ``effect`` forces the effect's class, for the puzzles).
 
     Returns
     -------
@@ -101,11 +116,30 @@ def hidden_machine(seed: int):
     rng = np.random.default_rng(int(seed))
     nominal = syn.test_machine(1)
     name = str(rng.choice(sorted(EFFECTS)))
+    if effect is not None:
+        name = effect
     truth = syn.draw_truth(nominal, "single", rng, effects=[name], axis=0)
     positions = syn.jittered_positions(6, 1, rng)
     conditions = syn.design(nominal, positions)
     trials = syn.measure(truth.model, conditions, noise_std=NOISE_STD, repeats=2, seed=rng)
     return nominal, trials, truth
+
+
+def measured_machine(seed: int):
+    """The nominal model (MachineModel) and the measured trials (list of TrialRecord) of the
+    machine of ``seed`` — data only."""
+    nominal, trials, _ = _hidden_machine(seed)
+    return nominal, trials
+
+
+def puzzle(letter: str):
+    """The nominal model and measured trials of puzzle machine ``letter`` ("A", "B", "C"): the same
+    for every student; the graded predictions ask which effect their residuals show."""
+    if letter not in PUZZLES:
+        raise ValueError(f"letter: expected one of {', '.join(PUZZLES)}, got {letter!r}")
+    seed, effect = PUZZLES[letter]
+    nominal, trials, _ = _hidden_machine(seed, effect)
+    return nominal, trials
 
 
 def nominal_loop(model):
@@ -119,14 +153,14 @@ def nominal_loop(model):
 
 def write_data(directory, student_id: str, secret: str = "") -> list[Path]:
     """Write ``measured6.npz`` (the trials, gpff-trials-1) and ``nominal6.json`` (the model,
-    gpff-model-1) of one student into ``directory``: the graded machine with a secret, practice
-    data of a random, unrecorded machine without."""
-    import secrets
+    gpff-model-1) of one student into ``directory``: the graded machine with a secret, the student
+    id's practice machine (the practice check's) without."""
+    from ..framework import seeds_for
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    seed = seed_for(student_id, secret) if secret else secrets.randbits(63)
-    nominal, trials, _ = hidden_machine(seed)
+    seed = seed_for(student_id, secret) if secret else seeds_for(6, str(student_id), "")[0]
+    nominal, trials = measured_machine(seed)
     data = d / DATA_FILE
     save_trials(data, trials, metadata={"exercise": 6, "student_id": student_id,
                                         "note": "measured on your machine; the nominal model is nominal6.json"})

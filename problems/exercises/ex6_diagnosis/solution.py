@@ -1,5 +1,6 @@
 """Exercise 6 — Sim-to-real diagnosis: given measured data from a machine with an effect you are
-not told, find where the gap lies, which effect causes it, and how far it shrinks.
+not told, find where the gap lies, which effect causes it (your own regressors, least squares and a
+test against the noise floor), and whether it holds on start positions the fit has not seen.
 
 Complete every ``# TODO(student)`` below (each one raises NotImplementedError until you do), then
 
@@ -16,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from gpff_opt.diagnosis import diagnose, load_model
+from gpff_opt.diagnosis import load_model
 from gpff_opt.io import load_trials
-from problems.exercises.ex6_diagnosis import machine as _machine
-from problems.exercises.ex6_diagnosis.machine import DATA_FILE, MODEL_FILE, write_data
+from gpff_opt.reference import finite_difference
+from problems.exercises.ex6_diagnosis.machine import (BASE, CANDIDATES, DATA_FILE, MODEL_FILE, PITCH_RANGE, V_EPS,
+                                                      X_REF, nominal_loop, puzzle, write_data)
 from problems.exercises.helpers import finish_figure, show_figures
 
 STUDENT_ID = "anonymous"   # `gpff exercise start 6 DIR --student-id ID` writes your id here
@@ -32,7 +34,7 @@ def load_data(directory=None):
     folder); if they are missing they are generated for ``STUDENT_ID``."""
     if directory is None:
         directory = Path(__file__).resolve().parent if "__file__" in globals() else Path.cwd()
-        if Path(directory) == Path(_machine.__file__).resolve().parent:  # run from inside the package
+        if (Path(directory) / "machine.py").exists():  # run from inside the package
             directory = Path.cwd()
     d = Path(directory)
     if not (d / DATA_FILE).exists() or not (d / MODEL_FILE).exists():
@@ -63,8 +65,9 @@ def residuals(model, trials):
     -------
     list of ndarray, shape (N,) each (m)
     """
-    # TODO(student): sim = model.trial(trials[0].r, trials[0].position); for each record:
-    # e_model = sim.at(rec.position, rec.r)(rec.f).e[:, 0]; append rec.e[:, 0] − e_model.
+    # TODO(student): goal — the residual ε = e_measured − e_model of every trial: the nominal model
+    # run with the trial's own reference, feedforward and start position ("sim" against "real").
+    # In: the model, the trials. Out: one array of shape (N,) per trial (m).
     ### BEGIN SOLUTION
     sim = model.trial(trials[0].r, trials[0].position)
     return [rec.e[:, 0] - sim.at(rec.position, rec.r)(rec.f).e[:, 0] for rec in trials]
@@ -88,9 +91,9 @@ def noise_floor(trials, eps):
     -------
     float
     """
-    # TODO(student): group residuals by (rec.position.tobytes(), rec.r.tobytes(), rec.f.tobytes());
-    # for each group with k ≥ 2 stack them (k, N), subtract the mean over k, multiply by
-    # sqrt(k/(k−1)); return the RMS of all deviations.
+    # TODO(student): goal — σ from the repeats alone: trials of the same experiment (start position,
+    # reference, feedforward) differ only by noise; the deviations from their mean, corrected for
+    # the mean's own share of the noise, have the noise's standard deviation. Out: σ (m), a float.
     ### BEGIN SOLUTION
     groups = {}
     for rec, e in zip(trials, eps):
@@ -125,8 +128,8 @@ def gap_by_position(trials, eps, sigma):
     gap_rms : ndarray, shape (n_pos,)
         √(max(mean ε² − σ², 0)) over all samples of the trials at that position (m).
     """
-    # TODO(student): positions = sorted unique rec.position[0]; for each, the mean of ε² over the
-    # samples of its trials, minus σ², clipped at 0, square root.
+    # TODO(student): goal — the gap RMS above the noise floor, √(max(mean ε² − σ², 0)), at every
+    # distinct start position (ascending), the mean over all samples of its trials.
     ### BEGIN SOLUTION
     pos = np.array([rec.position[0] for rec in trials])
     P = np.unique(pos)
@@ -139,119 +142,358 @@ def gap_by_position(trials, eps, sigma):
 
 
 # %% [markdown]
-# ## Step 4 — which effect: the diagnosis
+# ## Step 4 — candidate effects as forces
 #
-# `gpff_opt.diagnosis.diagnose(model, trials)` recalibrates mass and damping, then selects effects
-# from a library of candidates (ripple, cogging, friction, delay, resonance, …), each scored on
-# withheld start positions and tested against the noise floor.
+# An unmodelled effect is a force F(t) at the plant input. Each candidate writes it as a few known
+# signals (the *force regressors*) times unknown coefficients: F = φ(t)·β. The candidates of this
+# exercise are in `CANDIDATES` (print it); `BASE` ("mass_damping": δ²r and δr) is a mass and a
+# damping error, which every real machine has and every fit includes. x = ρ + r is the position,
+# ρ the start position, δ the backward difference at rest before k = 0, u the control input.
 
 # %%
-def identify(model, trials):
-    """Diagnose the gap.
+def force_regressors(rec, candidate, Ts, pitch=None):
+    """The force regressors φ of one candidate on one trial.
+
+    Parameters
+    ----------
+    rec : TrialRecord
+        ``rec.r``, ``rec.u`` of shape (N, 1), ``rec.position`` of shape (1,).
+    candidate : str
+        ``BASE`` or a key of ``CANDIDATES``.
+    Ts : float
+        Sampling time (s).
+    pitch : float, optional
+        Period in position (m) of "cogging" and "ripple".
+
+    Returns
+    -------
+    ndarray, shape (N, q)
+        q = 2 for BASE, cogging, ripple, position_mass, spring; 1 for friction, snap, delay.
+    """
+    # TODO(student): goal — the columns of CANDIDATES[candidate] (and of BASE) evaluated on this
+    # trial, with x = ρ + r, δ the backward difference at rest before the trial, x̄ = X_REF and the
+    # friction's velocity scale V_EPS. Out: shape (N, q), one column per regressor.
+    ### BEGIN SOLUTION
+    r = np.asarray(rec.r, float)[:, 0]
+    rho = float(rec.position[0])
+    x = rho + r
+    v, a = finite_difference(r, 1, Ts), finite_difference(r, 2, Ts)
+    u = np.asarray(rec.u, float)[:, 0]
+    if candidate == BASE:
+        cols = [a, v]
+    elif candidate == "friction":
+        cols = [np.tanh(v / V_EPS)]
+    elif candidate in ("cogging", "ripple"):
+        th, th0 = 2 * np.pi * x / pitch, 2 * np.pi * rho / pitch
+        if candidate == "cogging":
+            cols = [np.sin(th) - np.sin(th0), np.cos(th) - np.cos(th0)]
+        else:
+            cols = [u * np.sin(th), u * np.cos(th)]
+    elif candidate == "position_mass":
+        cols = [(x - X_REF) * a, (x - X_REF) ** 2 * a]
+    elif candidate == "spring":
+        cols = [x - rho, (x - X_REF) ** 2 - (rho - X_REF) ** 2]
+    elif candidate == "snap":
+        cols = [finite_difference(r, 4, Ts)]
+    elif candidate == "delay":
+        cols = [finite_difference(u, 1, Ts)]
+    else:
+        raise ValueError(f"candidate: expected {BASE!r} or one of {', '.join(CANDIDATES)}, got {candidate!r}")
+    return np.column_stack(cols)
+    ### END SOLUTION
+
+
+# %% [markdown]
+# ## Step 5 — what a force does to the residual (eq. (10))
+#
+# A small force F at the plant input changes the tracking error by −S·G0·F (eq. (10) with F added
+# to the feedforward's force). So the residual of a machine with the effect is, to first order, a
+# linear combination of the *residual regressors* −S G0 φ — one filtered column per force column.
+# `nominal_loop(model)` is the nominal model's linear closed loop.
+
+# %%
+def residual_regressors(loop, trials, candidate, pitch=None):
+    """The residual regressors of BASE and one candidate on every trial.
+
+    Parameters
+    ----------
+    loop : ClosedLoop
+        The nominal model's linear closed loop, ``nominal_loop(model)`` (build it once: it costs
+        ~10 ms; ``loop.filter_process_sensitivity(x)`` filters every column of x through S G0).
+    trials : list of TrialRecord
+        ``rec.Ts`` is the sampling time (s).
+    candidate : str or None
+        A key of ``CANDIDATES``; None for BASE alone.
+    pitch : float, optional
+
+    Returns
+    -------
+    list of ndarray, shape (N, 2 + q) each
+        BASE's two columns first, then the candidate's (m per unit coefficient).
+    """
+    # TODO(student): goal — for every trial, the change of the tracking error each force regressor
+    # would cause on the nominal closed loop (eq. (10): a force at the plant input acts through the
+    # process sensitivity, with the sign of an error), BASE's columns first.
+    ### BEGIN SOLUTION
+    out = []
+    for rec in trials:
+        F = force_regressors(rec, BASE, rec.Ts)
+        if candidate is not None:
+            F = np.hstack([F, force_regressors(rec, candidate, rec.Ts, pitch)])
+        out.append(-loop.filter_process_sensitivity(F))
+    return out
+    ### END SOLUTION
+
+
+# %% [markdown]
+# ## Step 6 — least squares over all trials
+#
+# One machine, one set of coefficients: the residuals of all trials are fitted together,
+# ε ≈ R β, by least squares.
+
+# %%
+def fit(eps, regs):
+    """Least-squares coefficients and residual sum of squares over all trials together.
+
+    Parameters
+    ----------
+    eps : list of ndarray, shape (N,) each
+    regs : list of ndarray, shape (N, p) each
+
+    Returns
+    -------
+    beta : ndarray, shape (p,)
+    rss : float
+        Σ over all trials and samples of (ε − R β)² (m²).
+    """
+    # TODO(student): goal — one β for all trials: minimise the sum over trials of ‖ε_i − R_i β‖²
+    # (stack them); return β and the remaining sum of squares.
+    ### BEGIN SOLUTION
+    E = np.concatenate([np.asarray(e, float) for e in eps])
+    R = np.vstack(regs)
+    beta, *_ = np.linalg.lstsq(R, E, rcond=None)
+    res = E - R @ beta
+    return beta, float(res @ res)
+    ### END SOLUTION
+
+
+# %% [markdown]
+# ## Step 7 — which effect: your own test against the noise floor
+#
+# For each candidate, fit BASE + candidate and compare with BASE alone. With the noise floor σ
+# known, a candidate that explains nothing lowers the RSS by about q·σ² (χ² with q degrees of
+# freedom); a real effect lowers it by far more. The periodic candidates need their pitch: scan the
+# spatial frequency 1/p over `PITCH_RANGE` finely enough that the phase stays coherent over all
+# start positions, then refine around the best.
+
+# %%
+def decide(model, trials, eps, sigma):
+    """Your diagnosis: which candidate explains the gap.
 
     Returns
     -------
     dict
-        ``"effect"``: name of the first effect the diagnosis accepted (None if none),
-        ``"parameters"``: its physical parameters (dict), ``"model"``: the model with the effects
-        added (MachineModel), ``"verdict"``: the diagnosis verdict, ``"diagnosis"``: the Diagnosis.
+        ``"effect"``: the key of CANDIDATES you decide on (None if no candidate is significant),
+        ``"pitch"``: its pitch (m) for cogging/ripple, else None,
+        ``"chi2"``: dict candidate → (RSS_BASE − RSS_candidate)/σ² (each at its best pitch),
+        ``"remaining"``: RSS of your choice / (n σ²), n the number of samples (1 at the floor).
     """
-    # TODO(student): d = diagnose(model, trials); take d.effects[0] (a dict with "name" and
-    # "parameters") if there is one; return the dict described above with model=d.model.
+    # TODO(student): goal — for every candidate the drop of the RSS against BASE alone in units of
+    # σ² (periodic ones at the pitch that fits best); the candidate with the largest drop per
+    # regressor is the effect if that drop is far above what noise alone gives (q·σ² on average).
     ### BEGIN SOLUTION
-    d = diagnose(model, trials)
-    top = d.effects[0] if d.effects else None
-    return {"effect": None if top is None else top["name"],
-            "parameters": {} if top is None else dict(top["parameters"]),
-            "model": d.model, "verdict": d.verdict, "diagnosis": d}
+    # repeats share reference, start and feedforward: fit their mean (same β, 12 trials not 24)
+    groups = {}
+    for rec, e in zip(trials, eps):
+        groups.setdefault((rec.position.tobytes(), rec.r.tobytes()), []).append((rec, np.asarray(e, float)))
+    recs = [g[0][0].with_(u=np.mean([rc.u for rc, _ in g], axis=0)) for g in groups.values()]
+    ebar = [np.mean([e for _, e in g], axis=0) for g in groups.values()]
+    w = np.array([len(g) for g in groups.values()], float)
+    n = sum(e.size for e in eps)
+    sq = [np.sqrt(k) for k in w]            # weight √k: the mean of k repeats counts k times
+
+    loop = nominal_loop(model)
+
+    def rss(candidate, pitch=None):
+        regs = residual_regressors(loop, recs, candidate, pitch)
+        return fit([s * e for s, e in zip(sq, ebar)], [s * R for s, R in zip(sq, regs)])[1]
+
+    rss0 = rss(None)
+    span = max(float(np.ptp([r.position[0] for r in trials])), 1e-3) + 0.05
+    chi2, pitches, q = {}, {}, {}
+    for c in CANDIDATES:
+        q[c] = 2 if c in ("cogging", "ripple", "position_mass", "spring") else 1
+        if c in ("cogging", "ripple"):
+            kappa = np.arange(1 / PITCH_RANGE[1], 1 / PITCH_RANGE[0], 1 / (2 * span))
+            vals = np.array([rss(c, 1 / k) for k in kappa])
+            i = int(np.argmin(vals))
+            lo, hi = kappa[max(i - 1, 0)], kappa[min(i + 1, kappa.size - 1)]
+            from scipy.optimize import minimize_scalar
+            res = minimize_scalar(lambda k: rss(c, 1 / k), bounds=(lo, hi), method="bounded",
+                                  options={"xatol": 1e-3 * (hi - lo)})
+            best = (float(res.fun), float(res.x)) if res.fun < vals[i] else (float(vals[i]), float(kappa[i]))
+            chi2[c], pitches[c] = (rss0 - best[0]) / sigma ** 2, 1 / best[1]
+        else:
+            chi2[c] = (rss0 - rss(c)) / sigma ** 2
+    top = max(chi2, key=lambda c: chi2[c] / q[c])
+    # within-pair scatter: what the pair means cannot fit
+    scatter = sum(float(np.sum((np.asarray(e, float) - ebar[j]) ** 2)) for j, g in enumerate(groups.values())
+                  for _, e in g)
+    significant = chi2[top] / q[top] > 25.0          # p ≈ 1e-11 for q = 1 or 2
+    return {"effect": top if significant else None, "pitch": pitches.get(top) if significant else None,
+            "chi2": chi2, "remaining": ((rss0 - chi2[top] * sigma ** 2) + scatter) / (n * sigma ** 2)}
     ### END SOLUTION
 
 
 # %% [markdown]
-# ## Step 5 — how far the gap shrinks
+# ## Step 8 — does it hold where the fit has not looked?
 #
-# With G = Σ ε² − n σ² (the residual energy above the noise floor, over all n samples), the
-# shrink of a model against the nominal one is 1 − √(G_model / G_nominal): 0 for no improvement,
-# 1 when the remainder is at the noise floor.
+# A candidate with more columns always lowers the in-sample RSS a little. The test that counts is on
+# withheld data: fit on the trials of every other start position, predict the residual of the rest.
 
 # %%
-def shrink(nominal, model, trials, sigma):
-    """1 − √(max(G_model, 0)/G_nominal) on these trials (in-sample).
+def withheld_shrink(model, trials, eps, sigma, candidate, pitch=None):
+    """How far the candidate shrinks the gap on withheld start positions.
 
-    Returns
-    -------
-    float
+    Fit BASE, and BASE + candidate, on the trials of the 1st, 3rd, 5th … distinct start position
+    (ascending); on the trials of the others, G = Σ (ε − R β)² − n_w σ² for both fits (n_w their
+    number of samples). Returns 1 − √(max(G_candidate, 0)/G_BASE): 0 for no help, 1 when the
+    candidate's prediction reaches the noise floor.
     """
-    # TODO(student): residuals() of both models; G = Σ_trials Σ_k ε² − n·σ² with n the total number
-    # of samples; return 1 − sqrt(max(G_model, 0) / G_nominal).
+    # TODO(student): goal — split the start positions alternately into fitted and withheld; fit
+    # BASE and BASE + candidate on the fitted trials; compare their remaining gaps above the noise
+    # floor on the withheld trials as defined in the docstring.
     ### BEGIN SOLUTION
-    def gap(m):
-        eps = residuals(m, trials)
-        n = sum(e.size for e in eps)
-        return float(sum(np.sum(e ** 2) for e in eps) - n * sigma ** 2)
+    pos = np.array([rec.position[0] for rec in trials])
+    P = np.unique(pos)
+    train = np.isin(pos, P[0::2])
+    test = ~train
+    ev = [np.asarray(e, float) for e in eps]
+    n_w = sum(ev[i].size for i in np.flatnonzero(test))
+    loop = nominal_loop(model)
 
-    return float(1.0 - np.sqrt(max(gap(model), 0.0) / gap(nominal)))
+    def gap(cand):
+        regs = residual_regressors(loop, trials, cand, pitch)
+        beta, _ = fit([ev[i] for i in np.flatnonzero(train)], [regs[i] for i in np.flatnonzero(train)])
+        return sum(float(np.sum((ev[i] - regs[i] @ beta) ** 2)) for i in np.flatnonzero(test)) - n_w * sigma ** 2
+
+    return float(1.0 - np.sqrt(max(gap(candidate), 0.0) / gap(None)))
     ### END SOLUTION
 
 
 # %% [markdown]
-# ## Run it: the gap, where it is, what it is, the ladder
+# ## Predictions — before you fit anything
+#
+# `main()` first draws the residuals of three puzzle machines A, B, C (the same for everyone, each
+# with one effect), with their mass and damping recalibrated (BASE fitted, so what is left is the
+# effect), against time and the reference velocity, at two start positions and both speeds.
+# Decide from the figures alone which candidate each one shows. Then answer the other questions.
+#
+# * `"puzzle_A"`, `"puzzle_B"`, `"puzzle_C"`: a key of `CANDIDATES` each;
+# * `"aliased_gain"`: why can these data not tell a force-constant (amplifier gain) error from a
+#   mass and damping error? (a) the feedforward makes u almost exactly m̂·δ²r + d̂·δr, so a gain
+#   error k·u has BASE's regressors; (b) gain errors are too small to see; (c) the noise hides them;
+# * `"chi2_useless"`: the expected (RSS_BASE − RSS_candidate)/σ² of a candidate with q = 2 columns
+#   that explains nothing (a number);
+# * `"why_withheld"`: why judge on withheld start positions? (a) an in-sample RSS never rises when
+#   columns are added, so only unseen data tell a real effect from fitted noise; (b) the withheld
+#   trials have less noise; (c) the fit is faster.
 
 # %%
+def predictions():
+    """Your answers: a dict with the keys above."""
+    # TODO(student): replace with your answers (a candidate, letter or number per key).
+    ### BEGIN SOLUTION
+    return {"puzzle_A": "friction", "puzzle_B": "cogging", "puzzle_C": "ripple", "aliased_gain": "a",
+            "chi2_useless": 2.0, "why_withheld": "a"}
+    ### END SOLUTION
+
+
+# %% [markdown]
+# ## Run it: the puzzles, then your machine
+
+# %%
+def _residual_figure(model, trials, title, name):
+    """What is left of ε once mass and damping are recalibrated (BASE fitted), against time, for
+    the first trial of two start positions at both speeds, with their reference velocities."""
+    import matplotlib.pyplot as plt
+
+    eps = residuals(model, trials)
+    regs = residual_regressors(nominal_loop(model), trials, None)
+    beta, _ = fit(eps, regs)
+    left = [e - R @ beta for e, R in zip(eps, regs)]
+    pos = np.array([rec.position[0] for rec in trials])
+    P = np.unique(pos)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), sharey=True)
+    t = np.arange(trials[0].n_samples) * model.Ts * 1e3
+    for ax, p in zip(axes, (P[0], P[-1])):
+        ax2 = ax.twinx()
+        for k, i in enumerate(i for i in np.flatnonzero(pos == p) if trials[i].repeat == 0):
+            v = finite_difference(trials[i].r[:, 0], 1, model.Ts)
+            ax.plot(t, left[i] * 1e9, lw=0.9, color=f"C{k}", label=f"ε − BASE fit, peak speed {np.max(np.abs(v)):.2f} m/s")
+            ax2.plot(t, v, ":", lw=0.8, color=f"C{k}")
+        ax2.set_ylabel("reference velocity [m/s] (dotted)", fontsize=7)
+        ax.set_title(f"start position ρ = {p * 1e3:.0f} mm", fontsize=9)
+        ax.set_xlabel("time [ms]")
+        ax.legend(fontsize=7, loc="upper right")
+    axes[0].set_ylabel("residual after recalibrating\nmass and damping [nm]")
+    fig.suptitle(title, fontsize=10)
+    finish_figure(fig, name)
+    return eps
+
+
 def main():
     import matplotlib.pyplot as plt
 
+    for letter in ("A", "B", "C"):
+        m, tr = puzzle(letter)
+        _residual_figure(m, tr, f"puzzle machine {letter}: which candidate?", f"ex6_puzzle_{letter}")
+    print("predictions:", predictions())
+
     model, trials = load_data()
-    eps = residuals(model, trials)
+    eps = _residual_figure(model, trials, "your machine: the residual of the nominal model", "ex6_residual_in_time")
     sigma = noise_floor(trials, eps)
     P, gaps = gap_by_position(trials, eps, sigma)
     print(f"{len(trials)} trials; noise floor σ = {sigma:.3g} m; gap RMS per start position [m]: "
           + ", ".join(f"{p * 1e3:.0f} mm: {g:.2e}" for p, g in zip(P, gaps)))
-    res = identify(model, trials)
-    print(f"diagnosis: {res['diagnosis'].verdict_text}")
-    print(f"effect: {res['effect']}, parameters: "
-          + ", ".join(f"{k} = {v:.4g}" for k, v in res["parameters"].items() if isinstance(v, float)))
-    s = shrink(model, res["model"], trials, sigma)
-    print(f"the gap shrinks by {100 * s:.1f} % (in-sample) with the effect added; on withheld positions "
-          f"{100 * (res['diagnosis'].ladder.shrink or 0):.1f} %")
+    d = decide(model, trials, eps, sigma)
+    print("drop of the RSS against BASE, in σ²: " + ", ".join(f"{c} {v:.3g}" for c, v in d["chi2"].items()))
+    print(f"your diagnosis: {d['effect']}" + (f" with pitch {d['pitch'] * 1e3:.2f} mm" if d["pitch"] else "")
+          + f"; remaining RSS {d['remaining']:.3f} × the noise floor")
+    if d["effect"] is not None:
+        s = withheld_shrink(model, trials, eps, sigma, d["effect"], d["pitch"])
+        print(f"on withheld start positions the gap shrinks by {100 * s:.1f} % (BASE alone → BASE + {d['effect']})")
 
-    # where in the motion: two trials' residuals against the reference velocity
-    fig, ax = plt.subplots(figsize=(8, 3.4))
-    t = np.arange(trials[0].n_samples) * trials[0].Ts * 1e3
-    for i in (0, len(trials) // 2):
-        ax.plot(t, eps[i] * 1e9, lw=1, label=f"ε, start {trials[i].position[0] * 1e3:.0f} mm")
-    ax.axhspan(-2e9 * sigma, 2e9 * sigma, color="k", alpha=0.1, label="±2σ noise floor")
-    ax2 = ax.twinx()
-    ax2.plot(t, np.diff(trials[0].r[:, 0], prepend=trials[0].r[0, 0]) / trials[0].Ts, "k:", lw=0.8)
-    ax2.set_ylabel("reference velocity [m/s] (dotted)")
-    ax.set_xlabel("time [ms]")
-    ax.set_ylabel("residual ε [nm]")
-    ax.legend(fontsize=7, loc="upper right")
-    finish_figure(fig, "ex6_residual_in_time")
-
-    eps1 = residuals(res["model"], trials)
-    _, gaps1 = gap_by_position(trials, eps1, sigma)
     fig, ax = plt.subplots(figsize=(7, 3.4))
-    w = 0.35 * float(np.min(np.diff(P))) * 1e3 if P.size > 1 else 1.0
-    ax.bar(P * 1e3 - w / 2, gaps, w, label="nominal model")
-    ax.bar(P * 1e3 + w / 2, gaps1, w, label=f"with {res['effect']}")
-    ax.axhline(sigma, color="k", ls=":", lw=1, label="noise floor σ")
-    ax.set_xlabel("start position [mm]")
-    ax.set_ylabel("gap RMS [m]")
-    ax.legend(fontsize=8)
-    ax.set_title("where the gap lies")
-    finish_figure(fig, "ex6_gap_by_position")
-
-    rungs = res["diagnosis"].ladder.rungs
-    fig, ax = plt.subplots(figsize=(7, 3.4))
-    ax.bar(range(len(rungs)), [max(r.gap_rms[0], 1e-3 * sigma) for r in rungs], color="C2")
-    ax.axhline(sigma, color="k", ls=":", lw=1, label="noise floor σ")
-    ax.set_xticks(range(len(rungs)), [r.label.replace(" ", "\n", 1) for r in rungs], fontsize=8)
+    names = list(d["chi2"])
+    ax.bar(range(len(names)), [max(d["chi2"][c], 1e-1) for c in names], color="C0")
+    ax.axhline(25.0, color="k", ls=":", lw=1, label="25 σ²: far above noise (q·σ² on average)")
+    ax.set_xticks(range(len(names)), names, fontsize=8)
     ax.set_yscale("log")
-    ax.set_ylabel("gap RMS above the noise floor,\nwithheld positions [m]")
-    ax.set_title("the gap ladder: nominal → recalibrated → + effect")
+    ax.set_ylabel("RSS_BASE − RSS_candidate [σ²]")
+    ax.set_title("which candidate explains the residual")
     ax.legend(fontsize=8)
-    finish_figure(fig, "ex6_gap_ladder")
+    finish_figure(fig, "ex6_candidates")
+
+    loop = nominal_loop(model)
+    regs0 = residual_regressors(loop, trials, None)
+    regs1 = residual_regressors(loop, trials, d["effect"], d["pitch"]) if d["effect"] else regs0
+    b0, _ = fit(eps, regs0)
+    b1, _ = fit(eps, regs1)
+    _, g0 = gap_by_position(trials, [e - R @ b0 for e, R in zip(eps, regs0)], sigma)
+    _, g1 = gap_by_position(trials, [e - R @ b1 for e, R in zip(eps, regs1)], sigma)
+    fig, ax = plt.subplots(figsize=(7, 3.4))
+    w = 0.25 * float(np.min(np.diff(P))) * 1e3 if P.size > 1 else 1.0
+    ax.bar(P * 1e3 - w, gaps, w, label="nominal model")
+    ax.bar(P * 1e3, g0, w, label="BASE fitted (mass, damping)")
+    ax.bar(P * 1e3 + w, g1, w, label=f"BASE + {d['effect']}")
+    ax.axhline(sigma, color="k", ls=":", lw=1, label="noise floor σ")
+    ax.set_yscale("log")
+    ax.set_xlabel("start position ρ [mm]")
+    ax.set_ylabel("gap RMS above the noise floor [m]")
+    ax.set_title("where the gap lies, and what is left of it")
+    ax.legend(fontsize=7)
+    finish_figure(fig, "ex6_gap_by_position")
     show_figures()
 
 
