@@ -572,12 +572,16 @@ def test_ex6_puzzles_show_their_effect_to_the_reference_test():
     from problems.exercises.ex6_diagnosis import machine as mc
 
     sol = fw.load_student(ex.solution_path(6))
-    for letter, (_, effect) in mc.PUZZLES.items():
+    answers = {}
+    for letter, seed in mc.PUZZLES.items():
         nominal, trials = mc.puzzle(letter)
         eps = sol.residuals(nominal, trials)
         d = sol.decide(nominal, trials, eps, sol.noise_floor(trials, eps))
-        assert d["effect"] == mc.TRUTH_TO_CANDIDATE[effect] == ex.checker(6).QUESTIONS[
-            "ABC".index(letter)].answer(None)
+        effect = mc._hidden_machine(seed)[2].effects[0].name
+        assert d["effect"] == mc.TRUTH_TO_CANDIDATE[effect] == ex.checker(6).QUESTIONS["ABC".index(letter)].answer(None)
+        answers[letter] = d["effect"]
+    assert len(set(answers.values())) == 3                 # three different effects
+    assert not any(name in json.dumps(mc.PUZZLES) for name in list(mc.EFFECTS) + list(mc.CANDIDATES))
 
 
 def test_ex5_checker_effective_theta_equals_wire_bonder_effective_theta():

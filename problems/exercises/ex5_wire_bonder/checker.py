@@ -123,6 +123,11 @@ def step_positions(student, ctx):
         return Outcome(False, shown + " — " + "; ".join(problems),
                        "spacing ≤ pitch/4, ends covered within pitch/8, at most 6 per pitch",
                        hint="np.linspace(lo, hi, n) with n = ceil((hi − lo)/(pitch/4)) + 1")
+    if ctx.unseen:
+        # the unseen instance (another pitch and range) checks the rules, which a position list copied from
+        # the shown instance breaks; the consequence below (ILCBF at every position and a GP, 60 % of this
+        # step's cost) is measured on the shown instance
+        return Outcome(True, shown, "spacing ≤ pitch/4, ends covered within pitch/8, at most 6 per pitch")
     # the consequence: the checker learns at these positions and fits its GP
     machine, problem, theta0 = _setup(cfg, seed=ctx.seed)
     X, Y = _learn(machine, problem, theta0, P)

@@ -19,6 +19,7 @@ of the student's code path:
 from __future__ import annotations
 
 import os
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -403,10 +404,13 @@ def step_withheld(student, ctx):
     nominal, trials, truth, eps0, sigma = _base(ctx)
     want, pitch = _truth(ctx)
     rng = ctx.rng(80)
-    other = str(rng.choice([c for c in mc.CANDIDATES if c != want and c not in PERIODIC]))
+    # candidates drawn independently of the machine (calling the student's code with the hidden effect
+    # would hand it the answer): one periodic at a random pitch, one other
+    periodic = (str(rng.choice(PERIODIC)), float(rng.uniform(*mc.PITCH_RANGE)))
+    other = (str(rng.choice([c for c in mc.CANDIDATES if c not in PERIODIC])), None)
     h = _impulse(_loop(nominal), trials[0].n_samples)
     worst, vals = 0.0, []
-    for cand, p in ((want, pitch), (other, None)):
+    for cand, p in (periodic, other):
         got = float(call(student, "withheld_shrink", nominal, list(trials), [e.copy() for e in eps0], sigma, cand, p))
         ref = _shrink(h, trials, eps0, sigma, cand, p)
         worst = max(worst, abs(got - ref))
@@ -416,7 +420,8 @@ def step_withheld(student, ctx):
                    f"≤ {tol:g}: fit on the 1st, 3rd, … start position, 1 − √(G_candidate/G_BASE) on the others",
                    hint="the withheld trials are those of the 2nd, 4th, … distinct start position; G subtracts n_w·σ² "
                         "with n_w the withheld samples; both fits on the same fitted trials",
-                   lecturer=f"checker: {want} {vals[0]:.3f}, {other} {vals[1]:.3f}")
+                   lecturer=f"checker: {periodic[0]} at {periodic[1]:.4g} m {vals[0]:.3f}, {other[0]} {vals[1]:.3f}; "
+                            f"hidden {want}: {_shrink(h, trials, eps0, sigma, want, pitch):.3f}")
 
 
 def prepare(directory, source: str, extra: dict) -> tuple[str, list]:
@@ -430,8 +435,13 @@ def prepare(directory, source: str, extra: dict) -> tuple[str, list]:
 _CHOICES = {c: mc.CANDIDATES[c].split(":")[1].strip() if ":" in mc.CANDIDATES[c] else c for c in mc.CANDIDATES}
 
 
+@lru_cache(maxsize=None)
+def _puzzle_effect(letter):
+    return mc._hidden_machine(mc.PUZZLES[letter])[2].effects[0].name
+
+
 def _puzzle_answer(letter):
-    return lambda ctx: mc.TRUTH_TO_CANDIDATE[mc.PUZZLES[letter][1]]
+    return lambda ctx: mc.TRUTH_TO_CANDIDATE[_puzzle_effect(letter)]
 
 
 QUESTIONS = [

@@ -72,8 +72,8 @@ X_REF = 0.1
 V_EPS = 5e-3
 #: pitches a periodic effect may have on these machines (m)
 PITCH_RANGE = (0.006, 0.05)
-#: the puzzle machines of the graded predictions: letter → (seed, effect)
-PUZZLES = {"A": (11, "coulomb_friction"), "B": (12, "cogging"), "C": (13, "force_constant_ripple")}
+#: the puzzle machines of the graded predictions: letter → seed (their effects are drawn like every machine's)
+PUZZLES = {"A": 101, "B": 105, "C": 104}
 
 
 def key_value(name: str, params: dict) -> float | None:
@@ -102,9 +102,9 @@ def seed_for(student_id: str, secret: str) -> int:
     return seeds_for(6, str(student_id), str(secret))[0]
 
 
-def _hidden_machine(seed: int, effect: str | None = None):
+def _hidden_machine(seed: int):
     """The nominal model, the measured trials and the hidden truth of the machine of ``seed``
-    (the checker's; ``effect`` forces the effect's class, for the puzzles).
+    (the checker's).
 
     Returns
     -------
@@ -116,8 +116,6 @@ def _hidden_machine(seed: int, effect: str | None = None):
     rng = np.random.default_rng(int(seed))
     nominal = syn.test_machine(1)
     name = str(rng.choice(sorted(EFFECTS)))
-    if effect is not None:
-        name = effect
     truth = syn.draw_truth(nominal, "single", rng, effects=[name], axis=0)
     positions = syn.jittered_positions(6, 1, rng)
     conditions = syn.design(nominal, positions)
@@ -137,9 +135,7 @@ def puzzle(letter: str):
     for every student; the graded predictions ask which effect their residuals show."""
     if letter not in PUZZLES:
         raise ValueError(f"letter: expected one of {', '.join(PUZZLES)}, got {letter!r}")
-    seed, effect = PUZZLES[letter]
-    nominal, trials, _ = _hidden_machine(seed, effect)
-    return nominal, trials
+    return measured_machine(PUZZLES[letter])
 
 
 def nominal_loop(model):
