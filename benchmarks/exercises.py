@@ -14,7 +14,7 @@ reports the CPU time of the process tree (user + system, ``resource.getrusage`` 
 on a shared machine the wall time grows with the load, the CPU time hardly does, so the CPU time
 is the number to compare with the times the exercise texts state.
 
-    python benchmarks/exercises.py [--quick] [--json FILE]
+    python benchmarks/exercises.py [--quick] [--only N ...] [--json FILE]
 """
 
 from __future__ import annotations
@@ -76,9 +76,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="exercise 6 for one student id only")
     ap.add_argument("--json", type=Path, default=None, help="write the results to this file")
+    ap.add_argument("--only", type=int, nargs="+", default=None, metavar="N", help="time only these exercises")
     args = ap.parse_args(argv)
     ids6 = ["anonymous"] if args.quick else ["anonymous", "student3", "student7", "student45", "student89"]
     plan = [(n, None) for n in range(1, 6)] + [(6, s) for s in ids6]
+    if args.only:
+        plan = [(n, s) for n, s in plan if n in args.only]
     rows = []
     for n, sid in plan:
         r = time_exercise(n, sid)

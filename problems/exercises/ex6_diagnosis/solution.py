@@ -302,6 +302,8 @@ def decide(model, trials, eps, sigma):
     # σ² (periodic ones at the pitch that fits best); the candidate with the largest drop per
     # regressor is the effect if that drop is far above what noise alone gives (q·σ² on average).
     ### BEGIN SOLUTION
+    from scipy.optimize import minimize_scalar
+
     # repeats share reference, start and feedforward: fit their mean (same β, 12 trials not 24)
     groups = {}
     for rec, e in zip(trials, eps):
@@ -319,6 +321,8 @@ def decide(model, trials, eps, sigma):
         return fit([s * e for s, e in zip(sq, ebar)], [s * R for s, R in zip(sq, regs)])[1]
 
     rss0 = rss(None)
+    # the positions the axis visits: the spread of the starts plus the 20 mm stroke (with margin); a step
+    # of 1/(2·span) in 1/p keeps the phase error over them below ½ turn, so the scan cannot miss the dip
     span = max(float(np.ptp([r.position[0] for r in trials])), 1e-3) + 0.05
     chi2, pitches, q = {}, {}, {}
     for c in CANDIDATES:
@@ -328,7 +332,6 @@ def decide(model, trials, eps, sigma):
             vals = np.array([rss(c, 1 / k) for k in kappa])
             i = int(np.argmin(vals))
             lo, hi = kappa[max(i - 1, 0)], kappa[min(i + 1, kappa.size - 1)]
-            from scipy.optimize import minimize_scalar
             res = minimize_scalar(lambda k: rss(c, 1 / k), bounds=(lo, hi), method="bounded",
                                   options={"xatol": 1e-3 * (hi - lo)})
             best = (float(res.fun), float(res.x)) if res.fun < vals[i] else (float(vals[i]), float(kappa[i]))
