@@ -81,8 +81,8 @@ EXERCISES: tuple[Exercise, ...] = (
              "centre vs GP vs local ILCBF; where to put training positions given the magnet pitch"),
     Exercise(6, "sim-to-real-diagnosis", "Sim-to-real diagnosis", "problems.exercises.ex6_diagnosis",
              "eq. (10) with an unmodelled force; Section IV-C",
-             "measured data with a hidden effect drawn from your student id: where the gap lies, which effect, "
-             "how far it shrinks"),
+             "measured data with a hidden effect drawn from your student id: where the gap lies, your own "
+             "regressor test of which effect, and whether it holds on withheld start positions"),
 )
 
 
