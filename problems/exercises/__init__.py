@@ -81,8 +81,8 @@ EXERCISES: tuple[Exercise, ...] = (
              "centre vs GP vs local ILCBF; where to put training positions given the magnet pitch"),
     Exercise(6, "sim-to-real-diagnosis", "Sim-to-real diagnosis", "gpff_opt.problems.exercises.ex6_diagnosis",
              "eq. (10) with an unmodelled force; Section IV-C",
-             "measured data with a hidden effect drawn from your student id: where the gap lies, which effect, "
-             "how far it shrinks"),
+             "measured data with a hidden effect drawn from your student id: where the gap lies, your own "
+             "regressor test of which effect, and whether it holds on withheld start positions"),
 )
 
 
@@ -223,7 +223,7 @@ def check(number: Any, path: str | os.PathLike, seed: int | None = None, extra: 
     sid = str(extra.get("student_id") or getattr(student, "STUDENT_ID", None) or "anonymous")
     shown, unseen = seeds_for(ex.number, sid, secret, seed)
     rep.student_id, rep.seed = sid, shown
-    ctx = Context(seed=shown, path=str(path), extra=extra, student_id=sid, secret=secret)
+    ctx = Context(seed=shown, path=str(path), extra=extra, student_id=sid, secret=secret, lecturer=bool(lecturer))
     with blas_one_thread():
         run_steps(chk.STEPS, student, ctx, emit, unseen=ctx.other(unseen))
     return rep
