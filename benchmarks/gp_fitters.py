@@ -14,6 +14,10 @@ built from scratch (the build is included); ``seconds_warm`` is a re-fit with ne
 the same size (the NLP is cached: the case of one GP per feedforward parameter). Each time
 is the fastest of ``--repeat`` runs (the machine may be shared).
 
+CasADi+IPOPT runs twice with the same 9 starts: every start (``n_agree=None``), and the
+library default ``n_agree=3`` (the multi-start stops once 3 starts reached the best LML);
+the summary (≤ ½ of scikit-learn-10's time, LML ≥ scikit-learn-10's) is for the default.
+
 Usage::
 
     python benchmarks/gp_fitters.py --quick --json gp.json     # ≲ 1 minute
@@ -49,6 +53,8 @@ AMP_BOUNDS = (1e-3, 1e3)
 LS_BOUNDS = (1e-3, 1e2)
 N_RESTARTS_MULTI = 8
 SKLEARN_RESTARTS = 10
+N_AGREE = 3  # the library default (GaussianProcess(n_agree=3)): stop once 3 starts reached the best LML
+DEFAULT_ROW = f"casadi-ipopt (≤ {N_RESTARTS_MULTI + 1} starts, n_agree={N_AGREE})"
 
 
 @dataclass
@@ -125,20 +131,20 @@ def _gp(kind, fitter, n_restarts, **kw):
                            fitter=fitter, n_restarts=n_restarts, normalize_y=False, seed=0, **kw)
 
 
-def run_ours(ds, fitter, n_restarts, warm_y, repeat):
+def run_ours(ds, fitter, n_restarts, warm_y, repeat, n_agree=None):
     secs, warm = [], []
     for _ in range(repeat):
         casadi_ipopt.clear_cache()
         t0 = time.perf_counter()
-        gp = _gp(ds.kind, fitter, n_restarts).fit(ds.X, ds.y)
+        gp = _gp(ds.kind, fitter, n_restarts, n_agree=n_agree).fit(ds.X, ds.y)
         secs.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        _gp(ds.kind, fitter, n_restarts).fit(ds.X, warm_y)
+        _gp(ds.kind, fitter, n_restarts, n_agree=n_agree).fit(ds.X, warm_y)
         warm.append(time.perf_counter() - t0)
-    return gp.theta_, min(secs), min(warm), gp.fit_result_.status
+    return gp.theta_, min(secs), min(warm), gp.fit_result_.status, gp.fit_result_.n_starts
 
 
-def run_warm_refit(ds, fitter, n_restarts, repeat):
+def run_warm_refit(ds, fitter, n_restarts, repeat, n_agree=None):
     """Refit with ``warm_start=True`` after one position is added (the design loop's case).
 
     The GP is first fitted (cold, multi-start) without the last distinct position; the timed
@@ -148,7 +154,7 @@ def run_warm_refit(ds, fitter, n_restarts, repeat):
     keep = ~np.all(ds.X == last, axis=1)
     secs = []
     for _ in range(repeat):
-        gp = _gp(ds.kind, fitter, n_restarts, warm_start=True).fit(ds.X[keep], ds.y[keep])
+        gp = _gp(ds.kind, fitter, n_restarts, warm_start=True, n_agree=n_agree).fit(ds.X[keep], ds.y[keep])
         t0 = time.perf_counter()
         gp.fit(ds.X, ds.y)
         secs.append(time.perf_counter() - t0)
@@ -214,16 +220,18 @@ def main(argv=None):
                 return float(ref.log_marginal_likelihood(np.asarray(theta, float)))
 
             rows = []
-            for label, fitter, nr in [
-                ("casadi-ipopt (1 start)", "casadi-ipopt", 0),
-                (f"casadi-ipopt ({N_RESTARTS_MULTI + 1} starts)", "casadi-ipopt", N_RESTARTS_MULTI),
-                (f"scipy-lbfgsb ({N_RESTARTS_MULTI + 1} starts)", "scipy-lbfgsb", N_RESTARTS_MULTI),
+            for label, fitter, nr, agree in [
+                ("casadi-ipopt (1 start)", "casadi-ipopt", 0, None),
+                (f"casadi-ipopt ({N_RESTARTS_MULTI + 1} starts)", "casadi-ipopt", N_RESTARTS_MULTI, None),
+                (DEFAULT_ROW, "casadi-ipopt", N_RESTARTS_MULTI, N_AGREE),
+                (f"scipy-lbfgsb ({N_RESTARTS_MULTI + 1} starts)", "scipy-lbfgsb", N_RESTARTS_MULTI, None),
             ]:
                 try:
-                    th, secs, warm, status = run_ours(ds, fitter, nr, warm_y, repeat)
-                    row = dict(fitter=label, lml=score(th), seconds=secs, seconds_warm=warm, status=status)
-                    if nr == N_RESTARTS_MULTI:
-                        row["seconds_refit"], th_r = run_warm_refit(ds, fitter, nr, repeat)
+                    th, secs, warm, status, n_run = run_ours(ds, fitter, nr, warm_y, repeat, agree)
+                    row = dict(fitter=label, lml=score(th), seconds=secs, seconds_warm=warm, status=status,
+                               n_starts_run=n_run)
+                    if label == DEFAULT_ROW:
+                        row["seconds_refit"], th_r = run_warm_refit(ds, fitter, nr, repeat, agree)
                         row["refit_lml_gap"] = float(row["lml"] - score(th_r))
                     rows.append(row)
                 except Exception as exc:  # a failed fit is a result, not a crash
@@ -249,18 +257,26 @@ def main(argv=None):
 
     # ---------------------------------------------------------------- report
     datasets = list(dict.fromkeys(c["dataset"] for c in cases))
-    multi = f"casadi-ipopt ({N_RESTARTS_MULTI + 1} starts)"
+    multi = DEFAULT_ROW  # the library default: what a user gets
     sk10 = f"sklearn ({SKLEARN_RESTARTS} restarts)"
-    print("\n| dataset | l | fitter | LML | worse than best | seconds | seconds (warm) | refit +1 position "
-          "(warm_start) | refit LML gap |")
-    print("|---|---:|---|---:|---:|---:|---:|---:|---:|")
+    print("\n| dataset | l | fitter | starts run | LML | worse than best | seconds | seconds (warm) | "
+          "refit +1 position (warm_start) | refit LML gap |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|")
     for c in cases:
         warm = f"{c['seconds_warm']:.3f}" if "seconds_warm" in c else ""
         refit = f"{c['seconds_refit']:.3f}" if "seconds_refit" in c else ""
         gap = f"{c['refit_lml_gap']:.1e}" if "refit_lml_gap" in c else ""
-        print(f"| {c['dataset']} | {c['n_train']} | {c['fitter']} | {c['lml']:.6f} | {c['worse_than_best']:.1e} | "
-              f"{c['seconds']:.3f} | {warm} | {refit} | {gap} |")
-    n_best = n_faster = n_half = n_refit = 0
+        print(f"| {c['dataset']} | {c['n_train']} | {c['fitter']} | {c.get('n_starts_run', '')} | {c['lml']:.6f} | "
+              f"{c['worse_than_best']:.1e} | {c['seconds']:.3f} | {warm} | {refit} | {gap} |")
+    print("\n| dataset | l | default cold (s) | sklearn-10 (s) | default / sklearn-10 | LML default − sklearn-10 |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for d in datasets:
+        cs = {c["fitter"]: c for c in cases if c["dataset"] == d}
+        if sk10 in cs:
+            m, k = cs[multi], cs[sk10]
+            print(f"| {d} | {m['n_train']} | {m['seconds']:.3f} | {k['seconds']:.3f} | {m['seconds'] / k['seconds']:.2f} "
+                  f"| {m['lml'] - k['lml']:+.1e} |")
+    n_best = n_faster = n_half = n_refit = n_geq = 0
     for d in datasets:
         cs = {c["fitter"]: c for c in cases if c["dataset"] == d}
         m = cs[multi]
@@ -269,8 +285,10 @@ def main(argv=None):
         if sk10 in cs:
             n_faster += m["seconds"] < cs[sk10]["seconds"]
             n_half += m["seconds"] <= 0.5 * cs[sk10]["seconds"]
+            n_geq += m["lml"] >= cs[sk10]["lml"] - 1e-8 * max(1.0, abs(cs[sk10]["lml"]))
         n_refit += m.get("seconds_refit", np.inf) <= 0.2 * m["seconds"]
     print(f"\n{multi}: best LML (within 1e-6 relative) on {n_best}/{len(datasets)} datasets; "
+          f"LML ≥ {sk10}'s on {n_geq}/{len(datasets)}; "
           f"faster than {sk10} on {n_faster}/{len(datasets)}, at most half its time on {n_half}/{len(datasets)} "
           f"(cold, build included); warm refit after one added position ≤ 20 % of the cold fit on "
           f"{n_refit}/{len(datasets)}; total {total:.1f} s")

@@ -184,7 +184,7 @@ def test_locally_periodic_kernel_recovers_the_period_within_2_percent():
     y = 3.0 + force_ripple + 0.1 * rng.standard_normal(X.size)
     k = ConstantKernel(1.0) * LocallyPeriodic(1.0, 0.2, 1.0, period_bounds=(0.02, 0.5),
                                               decay_length_scale_bounds=(1e-2, 1e2))
-    gp = GaussianProcess(k, mean=ConstantMean(), fitter="casadi-ipopt", n_restarts=6).fit(X, y)
+    gp = GaussianProcess(k, mean=ConstantMean(), fitter="casadi-ipopt", n_restarts=6, n_agree=None).fit(X, y)
     res = gp.fit_result_
     assert res.n_starts == 1 + 1 + 6  # initial, spectral period start, Latin hypercube
     assert res.hyperparameters["period"] == pytest.approx(pitch, rel=0.02)
@@ -197,7 +197,7 @@ def test_result_reports_status_bounds_and_hyperparameters():
     y = np.sin(3 * x)  # noise-free: σ_n² goes to its lower bound
     gp = GaussianProcess(ConstantKernel(1.0) * SquaredExponential(0.3, (1e-2, 1e2)), noise_variance=1e-3,
                          noise_variance_bounds=(1e-6, 1.0), fitter="casadi-ipopt", n_restarts=3,
-                         normalize_y=False).fit(x, y)
+                         n_agree=None, normalize_y=False).fit(x, y)
     res = gp.fit_result_
     assert res.status == "optimal" and res.solver_status == "Solve_Succeeded"
     assert res.n_starts == 4 and res.n_failed_starts == 0 and len(res.starts) == 4
@@ -302,3 +302,73 @@ def test_starts_are_seeded_inside_the_bounds_and_begin_with_the_initial_value():
     assert s1.shape == (1 + 1 + 8, pr.n_params)  # + spectral period start
     assert np.all(s1 >= pr.bounds[:, 0]) and np.all(s1 <= pr.bounds[:, 1])
     assert not np.array_equal(make_starts(pr, 8, seed=4), s1)
+
+
+# --------------------------------------------------------------------- early stop of the multi-start
+class _ScriptedFitter(Fitter):
+    """Returns scripted end points, one per start, in order (to test the multi-start's bookkeeping)."""
+
+    name = "scripted"
+
+    def __init__(self, points):
+        self.points = [np.asarray(p, float) for p in points]
+        self.calls = 0
+
+    def solve(self, problem, x0):
+        x = self.points[self.calls]
+        self.calls += 1
+        return StartOutcome(x0, x, np.nan, "optimal", "ok", "", 1, 0.0)
+
+
+def test_n_agree_stops_once_the_best_lml_is_confirmed_and_a_better_start_restarts_the_count():
+    from gpff_opt.gp.fitters.base import run_multistart
+
+    gp, problem = problem_of("ard-2d")
+    good = GaussianProcess(ConstantKernel(0.7) * SquaredExponential([0.3, 0.6]), noise_variance=0.05,
+                           normalize_y=False, n_agree=None).fit(*data_2d(1)).theta_
+    bad = problem.x0.copy()
+    assert problem.lml(good) > problem.lml(bad) + 1.0  # two points, the second clearly better
+    starts = np.tile(problem.x0, (6, 1))
+    # bad, good, bad, good: the second "good" confirms the best → stop after 4 of 6 starts
+    f = _ScriptedFitter([bad, good, bad, good, good, good])
+    res, x = run_multistart(f, problem, starts, n_agree=2)
+    assert f.calls == 4 and res.n_starts == 4 and len(res.starts) == 4
+    np.testing.assert_array_equal(x, good)
+    assert "stopped after 4 of 6 planned" in res.message
+    # bad, bad: agreement on a worse point also stops (the rule counts, it does not know the optimum)
+    f = _ScriptedFitter([bad, bad, good])
+    res, x = run_multistart(f, problem, starts[:3], n_agree=2)
+    assert f.calls == 2 and res.n_starts == 2
+    # None: every start runs
+    f = _ScriptedFitter([good] * 6)
+    res, _ = run_multistart(f, problem, starts, n_agree=None)
+    assert f.calls == 6 and res.n_starts == 6 and "stopped" not in res.message
+
+
+@pytest.mark.parametrize("case", ["1d-0", "2d-2", "ripple"])
+def test_early_stopped_multistart_reaches_the_lml_of_every_start_and_of_sklearn(case):
+    """The default n_agree=3 runs fewer starts but reaches the optimum of all 9 starts, which is
+    at least scikit-learn's with 10 restarts (the independent reference)."""
+    from sklearn.gaussian_process.kernels import RBF, ConstantKernel as C, ExpSineSquared, WhiteKernel
+
+    if case == "ripple":
+        rng = np.random.default_rng(5)
+        x = np.sort(rng.uniform(0.0, 1.0, 40))
+        y = 0.05 * np.sin(2 * np.pi * x / 0.1) * (1.0 + 0.5 * x) + 0.01 * rng.standard_normal(x.size)
+        X, y = x[:, None], (y - y.mean()) / y.std()
+        ours = ConstantKernel(1.0, (1e-3, 1e3)) * LocallyPeriodic(
+            1.0, 0.3, 1.0, length_scale_bounds=(1e-2, 1e2), period_bounds=(0.03, 1.0),
+            decay_length_scale_bounds=(1e-2, 1e2))
+        ks = C(1.0, (1e-3, 1e3)) * (ExpSineSquared(1.0, 0.3, (1e-2, 1e2), (0.03, 1.0)) * RBF(1.0, (1e-2, 1e2)))
+    else:
+        X, y = data_1d(0, 18) if case == "1d-0" else data_2d(2, 16)
+        ls0 = 0.3 if X.shape[1] == 1 else [0.3, 0.3]
+        ours = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(ls0, (1e-3, 1e2))
+        ks = C(1.0, (1e-3, 1e3)) * RBF(ls0, (1e-3, 1e2))
+    lml_sk, _ = sklearn_best_lml(X, y, ks + WhiteKernel(1e-2, (1e-8, 1e1)))
+    kw = dict(noise_variance=1e-2, noise_variance_bounds=(1e-8, 1e1), n_restarts=8, normalize_y=False, seed=0)
+    every = GaussianProcess(ours, n_agree=None, **kw).fit(X, y)
+    early = GaussianProcess(ours, **kw).fit(X, y)
+    assert early.fit_result_.n_starts < every.fit_result_.n_starts == (10 if case == "ripple" else 9)  # + spectral start
+    assert early.fit_result_.lml == pytest.approx(every.fit_result_.lml, abs=1e-6 * max(1.0, abs(every.fit_result_.lml)))
+    assert early.fit_result_.lml >= lml_sk - 1e-8 * max(1.0, abs(lml_sk))

@@ -289,11 +289,11 @@ def test_warm_start_refit_after_an_added_position_reaches_the_cold_optimum():
     x = np.sort(rng.uniform(0.0, 1.0, 25))
     y = np.sin(4.0 * x) + 0.02 * rng.standard_normal(x.size)
     kern = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(0.3, (1e-3, 1e2))
-    gp = GaussianProcess(kern, warm_start=True, n_restarts=8).fit(x[:-1], y[:-1])
+    gp = GaussianProcess(kern, warm_start=True, n_restarts=8, n_agree=None).fit(x[:-1], y[:-1])
     assert gp.fit_result_.n_starts == 9  # first fit: the full multi-start
     gp.fit(x, y)
     assert gp.fit_result_.n_starts == 1 and "warm start" in gp.fit_result_.message
-    cold = GaussianProcess(kern, n_restarts=8).fit(x, y)  # reference: cold multi-start on the same data
+    cold = GaussianProcess(kern, n_restarts=8, n_agree=None).fit(x, y)  # reference: every start, same data
     assert gp.log_marginal_likelihood_value_ == pytest.approx(cold.log_marginal_likelihood_value_, abs=1e-6)
     np.testing.assert_allclose(gp.predict(x), cold.predict(x), rtol=1e-5, atol=1e-6)
     # another hyperparameter layout: no warm start, the multi-start runs again

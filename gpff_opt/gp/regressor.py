@@ -76,6 +76,10 @@ class GaussianProcess:
     n_restarts : int
         Starts in addition to the initial value, spread over the bounds (Latin hypercube);
         a periodic kernel also gets a start from the spectrum of the data.
+    n_agree : int or None
+        Stop the multi-start once this many starts have reached the best LML found so far
+        (the optimum confirmed from that many different starts; a better start restarts the
+        count), so ``n_restarts`` is a maximum. Default 3. None: run every start.
     normalize_y : bool
         Divide the data by ``y_scale`` = RMS of (data − initial mean function) before fitting
         (feedforward parameters span 1e-9 to 10); predictions are returned in physical units.
@@ -161,6 +165,7 @@ class GaussianProcess:
         fitter: str | Fitter | Callable | None = "casadi-ipopt",
         fitter_options: dict | None = None,
         n_restarts: int = 8,
+        n_agree: int | None = 3,
         normalize_y: bool = True,
         seed: int | None = 0,
         raise_on_failure: bool = True,
@@ -175,6 +180,7 @@ class GaussianProcess:
         self.fitter = fitter
         self.fitter_options = fitter_options
         self.n_restarts = n_restarts
+        self.n_agree = n_agree
         self.normalize_y = normalize_y
         self.seed = seed
         self.raise_on_failure = raise_on_failure
@@ -293,6 +299,7 @@ class GaussianProcess:
         options = dict(self.fitter_options or {})
         fitter = None if self.fitter is None else get_fitter(self.fitter, **options)
         n_restarts = check_int(self.n_restarts, "n_restarts", minimum=0)
+        n_agree = None if self.n_agree is None else check_int(self.n_agree, "n_agree", minimum=1)
         seed = None if self.seed is None else check_int(self.seed, "seed", minimum=0)
         flags = {}
         for name in ("normalize_y", "raise_on_failure", "warm_start"):
@@ -301,7 +308,7 @@ class GaussianProcess:
                 raise InputTypeError(f"{name}: expected True or False, got {v!r}")
             flags[name] = bool(v)
         return _Settings(kernel, mean, noise, noise_b, fitter, options, n_restarts, flags["normalize_y"], seed,
-                         flags["raise_on_failure"], check_n_threads(self.n_threads), flags["warm_start"])
+                         flags["raise_on_failure"], check_n_threads(self.n_threads), flags["warm_start"], n_agree)
 
     # ------------------------------------------------------------------------------------------
     def _build_problem(self, data: ReducedData, st: _Settings, scale: float | None = None) -> tuple[LMLProblem, float]:
@@ -395,7 +402,8 @@ class GaussianProcess:
                 starts = np.clip(previous, problem.bounds[:, 0], problem.bounds[:, 1])[None, :]
             else:
                 starts = make_starts(problem, st.n_restarts, st.seed)
-            res, x = run_multistart(st.fitter, problem, starts, raise_on_failure=st.raise_on_failure)
+            res, x = run_multistart(st.fitter, problem, starts, raise_on_failure=st.raise_on_failure,
+                                    n_agree=st.n_agree)
             if previous is not None:
                 res.message += " (warm start from the previous fit)"
         res.y_scale = s
@@ -636,6 +644,7 @@ class GaussianProcess:
             "fitter": fitter,
             "fitter_options": st.fitter_options if fitter is not None else {},
             "n_restarts": int(st.n_restarts),
+            "n_agree": st.n_agree,
             "normalize_y": bool(st.normalize_y),
             "seed": st.seed,
             "raise_on_failure": bool(st.raise_on_failure),
@@ -676,6 +685,7 @@ class GaussianProcess:
             fitter=fitter if fitter is not None else d["fitter"],
             fitter_options=d.get("fitter_options") if fitter is None else None,
             n_restarts=d["n_restarts"],
+            n_agree=d.get("n_agree"),  # absent in files written before it existed: every start ran
             normalize_y=d["normalize_y"],
             seed=d["seed"],
             raise_on_failure=d["raise_on_failure"],
@@ -725,6 +735,7 @@ class _Settings:
     raise_on_failure: bool
     n_threads: int | None
     warm_start: bool
+    n_agree: int | None = None
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -104,6 +104,7 @@ class GPFitResult:
         The solver's own status of the best start (IPOPT's ``return_status``, scipy's
         message, …) or a summary of the failures.
     n_starts, n_failed_starts : int
+        Starts run (fewer than planned if the multi-start stopped early, ``n_agree``) and failed.
     at_bound : list of str
         Free hyperparameters within 0.1 % (log distance 1e-3) of a bound, e.g. a noise
         variance at its lower bound; each name is followed by ``" (lower)"``/``" (upper)"``
@@ -426,13 +427,32 @@ def _checked_outcome(fitter: Fitter, problem: LMLProblem, x0: np.ndarray) -> Sta
     return out
 
 
+#: two starts "reached the same optimum" if their LMLs differ by at most this (relative to max(1, |LML|))
+AGREE_RTOL = 1e-6
+
+
 def run_multistart(
     fitter: Fitter,
     problem: LMLProblem,
     starts: np.ndarray,
     raise_on_failure: bool = True,
+    n_agree: int | None = None,
 ) -> tuple[GPFitResult, np.ndarray | None]:
-    """Run ``fitter`` from every start and keep the best LML among the successful starts.
+    """Run ``fitter`` from the starts in order and keep the best LML among the successful starts.
+
+    Parameters
+    ----------
+    fitter : Fitter
+    problem : LMLProblem
+    starts : ndarray, shape (n_starts, n_params)
+        In the order they are tried (:func:`make_starts`: the initial value, a spectral period
+        start, then Latin-hypercube points).
+    raise_on_failure : bool
+    n_agree : int, optional
+        Stop early once ``n_agree`` successful starts have reached the best LML found so far
+        (within :data:`AGREE_RTOL`): the optimum has then been confirmed from that many
+        different starts and further starts rarely find a better one. A start that improves on
+        the best restarts the count. None (default): run every start.
 
     Returns
     -------
@@ -456,16 +476,29 @@ def run_multistart(
         if isinstance(exc, (KeyboardInterrupt, SystemExit)):
             raise
         prep_error = f"{type(exc).__name__}: {exc}"
+    stopped_early = False
     if prep_error is None:
-        for s in starts:
+        best_lml, n_at_best = -np.inf, 0
+        for k, s in enumerate(starts):
             out = _checked_outcome(fitter, problem, np.asarray(s, float))
             if out.status != FAILED:
                 x = np.clip(out.x, lo, hi)
                 out.x = x
                 out.lml = problem.lml(x)  # solver-independent value (−inf if K_y is not positive definite)
             outcomes.append(out)
+            if n_agree is None or not (out.success and np.isfinite(out.lml)):
+                continue
+            tol = AGREE_RTOL * max(1.0, abs(out.lml))
+            if out.lml > best_lml + tol:
+                best_lml, n_at_best = out.lml, 1
+            elif out.lml >= best_lml - tol:
+                best_lml, n_at_best = max(best_lml, out.lml), n_at_best + 1
+            if n_at_best >= n_agree and k + 1 < len(starts):
+                stopped_early = True
+                break
+    n_run = len(outcomes) if prep_error is None else len(starts)
     ok = [o for o in outcomes if o.success]
-    n_failed = len(starts) - len(ok)
+    n_failed = n_run - len(ok)
     seconds = time.perf_counter() - t0
     if not ok:
         counts = Counter(o.solver_status for o in outcomes)
@@ -480,19 +513,21 @@ def run_multistart(
         x_ref = np.asarray(starts[0], float)
         res = GPFitResult(
             theta=x_ref, lml=problem.lml(x_ref), status=FAILED, solver_status=reason,
-            n_starts=len(starts), n_failed_starts=n_failed, at_bound=[], seconds=seconds,
+            n_starts=n_run, n_failed_starts=n_failed, at_bound=[], seconds=seconds,
             hyperparameters=problem.natural(x_ref), names=list(problem.names), bounds=problem.bounds.copy(),
             fitter=fitter.name, message=msg, starts=outcomes,
         )
         return res, None
     best = max(ok, key=lambda o: o.lml)
     names, sides = _at_bound(problem, best.x)
-    msg = f"best of {len(ok)}/{len(starts)} successful start(s)"
+    msg = f"best of {len(ok)}/{n_run} successful start(s)"
+    if stopped_early:
+        msg += f" (stopped after {n_run} of {len(starts)} planned: {n_agree} starts reached the best LML)"
     if names:
         msg += "; at a bound: " + ", ".join(f"{n} ({sides[n]})" for n in names)
     res = GPFitResult(
         theta=best.x.copy(), lml=best.lml, status=best.status, solver_status=best.solver_status,
-        n_starts=len(starts), n_failed_starts=n_failed, at_bound=names, seconds=seconds,
+        n_starts=n_run, n_failed_starts=n_failed, at_bound=names, seconds=seconds,
         hyperparameters=problem.natural(best.x), names=list(problem.names), bounds=problem.bounds.copy(),
         fitter=fitter.name, message=msg, bound_sides=sides, starts=outcomes,
     )
