@@ -9,8 +9,9 @@ Cases
   (mutual information, feedforward variance, posterior variance). Each case is a full run of the
   study: ILCBF at the training positions, SE GPs, local ILCBF at the test positions.
 * flexible stage (``problems/flexible_stage.py``): θ_snap(ρ) over a 2-D range; MI, max variance,
-  a regular grid and random designs (median over seeds) of the same size, scored on the 21 × 21
-  test grid.
+  random designs (median over seeds) of the same size, and MI beside a regular 3 × 3 grid at 9
+  positions, scored on the 21 × 21 test grid (``all_max_gp_over_local``: every design on the same
+  441 test positions, extrapolation outside its hull included).
 
 For every case: ``max_gp_over_local`` is the worst ratio of the GP feedforward's error 2-norm to
 local ILCBF's over the problem's test positions inside the convex hull of the training positions
@@ -87,11 +88,15 @@ def flexible_stage_cases(quick: bool, seed: int = 0, out_dir: Path | None = None
 
 
 def markdown(cases: list[dict]) -> str:
-    rows = ["| problem | variant | design | positions | max GP/local | median GP/local | s |",
-            "|---|---|---|---|---|---|---|"]
+    """Table of the cases; "all test positions" (flexible stage) scores every design on the same
+    test grid, extrapolation included, beside the hull-only ``max_gp_over_local``."""
+    rows = ["| problem | variant | design | positions | max GP/local (hull) | median GP/local (hull) | "
+            "max GP/local (all test positions) | s |",
+            "|---|---|---|---|---|---|---|---|"]
     for c in cases:
+        allmax = f"{c['all_max_gp_over_local']:.3f}" if "all_max_gp_over_local" in c else ""
         rows.append(f"| {c['problem']} | {c['variant']} | {c['design']} | {c['n_positions']} | "
-                    f"{c['max_gp_over_local']:.3f} | {c['median_gp_over_local']:.3f} | {c['seconds']:.1f} |")
+                    f"{c['max_gp_over_local']:.3f} | {c['median_gp_over_local']:.3f} | {allmax} | {c['seconds']:.1f} |")
     return "\n".join(rows)
 
 

@@ -11,24 +11,33 @@ One axis, sampled at 5 kHz, rigid body plus one flexible mode seen at the point 
 
     G_ρ(δ) = 1/(m δ²) + γ(ρ) / (m (δ² + 2ζω δ + ω²)),     δ = (1 − q⁻¹)/Ts
 
-with m = 5 kg, f = 200 Hz, ζ = 0.03, and the mode's participation at the point of interest
-(the product of the mode shape at the actuator and at ρ, the position on a 0.3 m × 0.3 m range)
+with m = 5 kg, f = 120 Hz, ζ = 0.03, and the mode's participation at the point of interest
+(the product of the mode shape at the actuator and at ρ, the position on a 0.3 m × 0.3 m range):
+a plate's first bending shape plus its first torsion shape,
 
-    γ(ρ) = γ̄ + γ̃ · cos(2πρ1/L) · cos(πρ2/L),   γ̄ = 0.35, γ̃ = 0.2, L = 0.3 m, ρ ∈ [−L/2, L/2]².
+    γ(ρ) = γ̄ + γ_b · cos(πρ1/L) · cos(πρ2/L) + γ_t · 4ρ1ρ2/L²,
+    γ̄ = 0.3, γ_b = 0.2, γ_t = 0.15, L = 0.3 m, ρ ∈ [−L/2, L/2]²
 
+(0.5 at the centre, 0.3 at the edge midpoints, 0.45 and 0.15 at opposite corners).
 Below the mode, G_ρ⁻¹ ≈ m δ² − (m γ(ρ)/ω²) δ⁴: an acceleration + snap basis with
-θ_snap(ρ) ≈ −m γ(ρ)/ω², which varies by a factor 3.7 over the range (θ_acc = m does not vary).
+θ_snap(ρ) ≈ −m γ(ρ)/ω², which varies by a factor 3.4 over the range (θ_acc = m does not vary).
 PID with low-pass at 20 Hz; ILCBF's nominal model is the rigid body with m̂ = 1.1 m. The
 reference is a 10 mm back-and-forth move (a ≤ 20 m/s², s ≤ 2·10⁶ m/s⁴); encoder noise 10 nm.
 
 The study
 ---------
 ILCBF (8 trials, the GP on trials 4–8) at the training positions; one GP per parameter over ρ
-(squared exponential, ARD); designs of the same size compared: MI and maximum variance
+(squared exponential with one length scale: the range is square and a fit of two ARD length
+scales on the five positions of the first refit ran both to their lower bound); designs of the
+same size compared: MI, maximum variance and feedforward variance
 (:class:`gpff_opt.design.SequentialDesign`, one start at the centre, candidates the 21 × 21
-grid), a regular 3 × 3 grid (9 positions), random designs (median over seeds).
+grid), random designs (median over seeds); and at 9 positions a regular 3 × 3 grid beside MI
+with the same number of positions.
 
-Scoring is on the 21 × 21 test grid, against local ILCBF at every test position. To keep it
+Scoring is on the 21 × 21 test grid, against local ILCBF at every test position. Every design is
+judged on the **same** 441 test positions (``all_max_gp_over_local``: extrapolation outside a
+design's training hull counts); ``max_gp_over_local`` (the benchmark's field) is over the test
+positions inside the design's hull, which flatters designs with small hulls. To keep it
 cheap, local ILCBF there is its **closed-form limit** rather than a trial loop: ILCBF with
 W_e = 1, W_f = W_Δf = 0 converges to the θ where Φ̂ᵀe(θ) = 0, i.e.
 θ∞ = (Φ̂ᵀΦ)⁻¹Φ̂ᵀ S r with Φ = S G_ρ Ψ of the true loop and Φ̂ of the nominal model (the tests check
@@ -182,9 +191,13 @@ class LocalLimit:
 def gp_template(cfg: Config, fitter=None, seed: int = 0) -> PositionDependentFeedforward:
     h = 0.5 * cfg.size
     # ℓ ≥ 0.3·L/2: the first modes of a plate of size L do not vary on shorter scales, and a fit on
-    # a few positions otherwise runs to the lower bound (a 3 × 3 grid: ℓ = 15 mm, θ_snap 67 % off)
+    # a few positions otherwise runs to the lower bound (a 3 × 3 grid: ℓ = 15 mm, θ_snap 67 % off).
+    # One length scale for both axes (the range is square): with ARD, the first refit of the
+    # sequential designs (5 positions: centre and corners) put both length scales on the lower
+    # bound 45 mm, and MI then chose interior positions (MI 8 positions: 1.93× local on the test
+    # grid with ARD, 1.41× with one length scale; see benchmarks/README.md)
     ls = cfg.prior_length_scale * h
-    k = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential([ls, ls], (0.3 * h, 20 * h))
+    k = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(ls, (0.3 * h, 20 * h))
     return PositionDependentFeedforward(basis(), kernel=k, mean="constant", fitter=fitter or "casadi-ipopt",
                                         n_restarts=4, seed=seed, noise_variance=1e-2,
                                         noise_variance_bounds=(1e-8, 1e1))
@@ -250,6 +263,17 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         designs[crit] = {"training": training, "model": model, "score": sc, "design": d}
         cases.append(_case(crit, training.positions, sc, time.perf_counter() - t0))
         say(f"[flexible-stage] {crit}: {_line(cases[-1])}")
+    # MI with as many positions as the 3 × 3 grid (like for like)
+    t0 = time.perf_counter()
+    n9 = 9
+    d = SequentialDesign(grid, gp_template(cfg, fitter, seed), start=centre, criterion="mi", budget=n9, batch=1,
+                         trials=tuple(cfg.gp_trials), basis_matrix=psi, parameters=list(cfg.design_parameters))
+    training = learn(d)
+    model = d.model_ if d.model_ is not None else fit(training)
+    sc = _score(model, local, training.positions)
+    designs["mi9"] = {"training": training, "model": model, "score": sc, "design": d}
+    cases.append(_case(f"mi ({n9})", training.positions, sc, time.perf_counter() - t0))
+    say(f"[flexible-stage] mi ({n9}): {_line(cases[-1])}")
     # a regular 3 × 3 grid over the range (9 positions)
     t0 = time.perf_counter()
     h = 0.5 * cfg.size
@@ -279,12 +303,17 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     designs["random"] = {"training": rand[med_i][1], "model": rand[med_i][2], "score": rand[med_i][0]}
     say(f"[flexible-stage] random (median of {n_random}): {_line(cases[-1])}")
 
+    # judged on the same 441 test positions for every design (extrapolation counted): the hull
+    # metric leaves out where a design with a small hull fails
     mi = next(c for c in cases if c["design"] == "mi")
+    mi9 = next(c for c in cases if c["design"] == f"mi ({n9})")
     rnd = cases[-1]
     g3 = next(c for c in cases if c["design"] == "grid 3x3")
-    checks = {"mi_within_1_2": mi["max_gp_over_local"] <= 1.2,
-              "mi_beats_median_random": mi["max_gp_over_local"] < rnd["max_gp_over_local"],
-              "grid3x3_as_good_as_mi": g3["max_gp_over_local"] <= mi["max_gp_over_local"]}
+    checks = {"mi_within_1_2": mi["all_max_gp_over_local"] <= 1.2,
+              "mi_beats_median_random": mi["all_max_gp_over_local"] < rnd["all_max_gp_over_local"],
+              "mi9_within_1_2": mi9["all_max_gp_over_local"] <= 1.2,
+              "grid3x3_as_good_as_mi": g3["all_max_gp_over_local"] <= mi["all_max_gp_over_local"],
+              "grid3x3_as_good_as_mi9": g3["all_max_gp_over_local"] <= mi9["all_max_gp_over_local"]}
     figs = _figures(out, cfg, grid, local, designs)
     theta_snap_true = local.theta[:, 1]
     report = {
@@ -298,8 +327,9 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
     }
     report["summary"] = [f"{c['design']:>9s}: {_line(c)}" for c in cases] + [
         f"θ_snap over the range: {theta_snap_true.min():.3e} … {theta_snap_true.max():.3e} kg·s² (local ILCBF limit)",
-        f"MI ≤ 1.2: {checks['mi_within_1_2']}; MI beats the median random design: {checks['mi_beats_median_random']}; "
-        f"3×3 grid as good as MI: {checks['grid3x3_as_good_as_mi']}",
+        f"on all {len(grid)} test positions: MI ({cfg.budget}) ≤ 1.2: {checks['mi_within_1_2']}; MI beats the median "
+        f"random design: {checks['mi_beats_median_random']}; MI ({n9}) ≤ 1.2: {checks['mi9_within_1_2']}; 3×3 grid "
+        f"as good as MI ({cfg.budget}): {checks['grid3x3_as_good_as_mi']}, as MI ({n9}): {checks['grid3x3_as_good_as_mi9']}",
         f"time: {report['timings']['total']:.1f} s"]
     md = ["# Flexible stage: snap feedforward θ_snap(ρ) and training-position designs", "",
           f"Seed {seed}{' (quick)' if quick else ''}. Error 2-norm ratio GP / local ILCBF (closed-form limit) on the "
@@ -362,7 +392,7 @@ def _figures(out: Path, cfg: Config, grid: np.ndarray, local: LocalLimit, design
     fig.tight_layout()
     names.append(save_figure(fig, out, "theta_snap_surface_mi"))
     # error maps: GP / local per design
-    keys = [k for k in ("mi", "variance", "feedforward", "grid", "random") if k in designs]
+    keys = [k for k in ("mi", "variance", "feedforward", "random", "mi9", "grid") if k in designs]
     fig = new_figure(figsize=(4.2 * len(keys), 3.8))
     axs = fig.subplots(1, len(keys), squeeze=False)
     vmax = max(float(np.max(designs[k]["score"]["ratio"])) for k in keys)

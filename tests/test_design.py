@@ -193,6 +193,32 @@ def test_mi_and_variance_choices_do_not_depend_on_measured_theta(criterion):
     np.testing.assert_allclose([c.value for c in a], [c.value for c in b], rtol=1e-12)
 
 
+@pytest.mark.parametrize("criterion", ["mi", "variance"])
+def test_ties_of_a_symmetric_candidate_set_go_to_the_lowest_candidate_index(criterion):
+    """A square grid with the start at its centre: the four corners (or edge midpoints) tie exactly
+    in exact arithmetic; round-off of order 1e-15 (BLAS build, thread count) must not pick the
+    design. The choice equals a brute-force argmax that treats values within 1e-9 as equal."""
+    from gpff_opt.design.criteria import GreedyState, observation_covariance
+
+    C = _grid(7)
+    centre = [24]
+    d = SequentialDesign(C, _model(fitter=None), start=C[centre], criterion=criterion, budget=9, trials=(1, 3))
+    picks = d.propose(None, C[centre], 4)
+    # reference: the same state, ties resolved by hand (lowest index among values within 1e-9)
+    k = d.model._kernel_for(0, d.pool)
+    nz = float(d.model.noise_variance)
+    st = GreedyState([observation_covariance(k, d.pool, nz, 3)] * 2, [nz / 3] * 2, centre, criterion)
+    ref = []
+    for r in range(4):
+        rem, val = st.scores()
+        tied = rem[val >= val.max() - 1e-9 * max(1.0, abs(val.max()))]
+        if r == 0:
+            assert tied.size >= 4  # symmetric: the first choice is a real (eight-fold) tie
+        ref.append(int(tied.min()))
+        st.add(ref[-1])
+    assert [c.index for c in picks] == ref
+
+
 @pytest.mark.parametrize("criterion", ["mi", "variance", "feedforward"])
 @pytest.mark.parametrize("seed", [0, 1])
 def test_design_proposes_candidates_only_and_never_twice(criterion, seed):

@@ -69,14 +69,21 @@ def test_quick_run_report(tmp_path):
     rep = fs.run(tmp_path, quick=True, progress=False, cfg=cfg)
     on_disk = json.loads((tmp_path / "report.json").read_text())
     designs = [c["design"] for c in on_disk["cases"]]
-    assert designs == ["mi", "variance", "feedforward", "grid 3x3", "random"]
+    assert designs == ["mi", "variance", "feedforward", "mi (9)", "grid 3x3", "random"]
     cand = fs.grid_positions(cfg)
     for c in on_disk["cases"]:
         assert c["max_gp_over_local"] >= c["median_gp_over_local"] > 0
-        if c["design"] in ("mi", "variance", "feedforward"):
+        # every design is also scored on the whole test grid; inside its hull the worst case is no worse
+        assert c["all_max_gp_over_local"] >= c["max_gp_over_local"]
+        if c["design"] in ("mi", "variance", "feedforward", "mi (9)"):
             P = np.asarray(c["positions"])
-            assert len(P) == 6 and len(np.unique(P, axis=0)) == 6
+            n = 9 if c["design"] == "mi (9)" else 6
+            assert len(P) == n and len(np.unique(P, axis=0)) == n
             assert all(np.min(np.max(np.abs(cand - p), axis=1)) < 1e-12 for p in P)
     assert len(on_disk["design_mi"]["choices"]) == 6
+    mi = next(c for c in on_disk["cases"] if c["design"] == "mi")
+    rnd = next(c for c in on_disk["cases"] if c["design"] == "random")
+    # the checks compare designs on the same (whole) test grid
+    assert on_disk["checks"]["mi_beats_median_random"] == (mi["all_max_gp_over_local"] < rnd["all_max_gp_over_local"])
     for f in on_disk["figures"]:
         assert (tmp_path / f).exists()

@@ -41,6 +41,9 @@ __all__ = ["SequentialDesign", "Choice", "DesignStep"]
 
 log = logging.getLogger(__name__)
 
+#: criterion values within this relative distance of the best are ties (broken by candidate order)
+_TIE_RTOL = 1e-9
+
 
 @dataclass
 class Choice:
@@ -323,10 +326,15 @@ class SequentialDesign:
             rem, val = rem[is_cand], val[is_cand]
             if rem.size == 0:
                 break
-            order = np.argsort(-val, kind="stable")
-            best = int(rem[order[0]])
-            runner = float(val[order[1]]) if rem.size > 1 else None
-            v = float(val[order[0]])
+            # ties (symmetric candidate sets give exactly equal values, up to round-off that
+            # depends on the BLAS build and thread count) go to the lowest candidate index, so
+            # the same seed gives the same design on every machine
+            top = float(np.max(val))
+            k = int(np.flatnonzero(val >= top - _TIE_RTOL * max(1.0, abs(top)))[0])  # rem is increasing
+            best = int(rem[k])
+            others = np.delete(val, k)
+            runner = float(np.max(others)) if others.size else None
+            v = float(val[k])
             unit = {"mi": "nat", "variance": "(normalised)", "feedforward": "N²"}[self.criterion]
             reason = (f"{self.criterion}: {v:.4g} {unit}, best of {rem.size} remaining candidates"
                       + (f" (next {runner:.4g})" if runner is not None else "")
