@@ -195,7 +195,7 @@ def gp_template(cfg: Config, fitter=None, seed: int = 0) -> PositionDependentFee
     # One length scale for both axes (the range is square): with ARD, the first refit of the
     # sequential designs (5 positions: centre and corners) put both length scales on the lower
     # bound 45 mm, and MI then chose interior positions (MI 8 positions: 1.93× local on the test
-    # grid with ARD, 1.41× with one length scale; see benchmarks/README.md)
+    # grid with ARD, 1.38× with one length scale; see benchmarks/README.md)
     ls = cfg.prior_length_scale * h
     k = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(ls, (0.3 * h, 20 * h))
     return PositionDependentFeedforward(basis(), kernel=k, mean="constant", fitter=fitter or "casadi-ipopt",
