@@ -48,6 +48,7 @@ S), so a GP whose θ equals local ILCBF's scores 1.
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -68,6 +69,8 @@ from gpff_opt.reference.differences import difference_polynomial
 from gpff_opt.reference.trajectory import back_and_forth
 from gpff_opt.report import save_figure, write_report
 from gpff_opt.tuning import ILCBFProblem, ILCBFWeights, filter_basis
+
+logger = logging.getLogger("gpff_opt.catalogue.flexible_stage")
 
 
 @dataclass(frozen=True)
@@ -223,7 +226,7 @@ def run(out_dir, *, seed: int = 0, quick: bool = False, solver=None, fitter=None
         raise InputError(f"n_trials: {cfg.n_trials} is below the last GP trial {cfg.gp_trials[1]}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    say = print if progress else (lambda *a, **k: None)
+    say = logger.info if progress else (lambda *a, **k: None)
     t_start = time.perf_counter()
     n_random = max(3, cfg.n_random // 2) if quick else cfg.n_random
     ref = reference(cfg)
