@@ -100,8 +100,9 @@ def test_block_update_equals_lifted_eq12(two_axes, weighted):
 
 def test_multi_round_updates_reuse_one_compiled_problem():
     """The row budget is fixed per problem: a learning run whose updates need 1–3 constraint-
-    generation rounds compiles the cvxpy problem once (in ILCBF's set-up), never per round, and
-    the memory of the set-up is N·Σ per-axis terms (4 axes × 4 terms)."""
+    generation rounds of the solver (``screening=False``: every round is a cvxpy solve) compiles
+    the cvxpy problem once (in ILCBF's set-up), never per round, and the memory of the set-up is
+    N·Σ per-axis terms (4 axes × 4 terms)."""
     from gpff_opt.plant import ClosedLoop, LinearTrial, mass_damper, pid_lowpass
     from gpff_opt.reference import back_and_forth, snap
     from gpff_opt.tuning import ILCBF, get_solver, learn
@@ -124,7 +125,7 @@ def test_multi_round_updates_reuse_one_compiled_problem():
     free = ILCBFProblem(psi, fb)
     e0 = machine(psi.force(np.zeros(16))).e
     fmax = 0.7 * np.max(np.abs(psi.force(free.closed_form(e0, np.zeros(16)))), axis=0)
-    prob = ILCBFProblem(psi, fb, force_limit=fmax)
+    prob = ILCBFProblem(psi, fb, force_limit=fmax, screening=False)
     slv = get_solver("cvxpy-osqp")
     hist = learn(machine, ILCBF(prob, solver=slv), n_trials=4)
     rounds = [res.constraint_rounds for res in hist.results]

@@ -27,11 +27,22 @@ unconstrained solution has unit ∞-norm (unscaled, cond(R) reaches 1e14 and OSQ
 
 Force limits |f_i(k)| ≤ f_max,i on all N samples are solved exactly by constraint generation:
 solve with the rows at the violated extrema of |Ψθ|, check all N samples, add the violated
-extrema, repeat (one to three rounds in practice). The answer is optimal for the full problem
-because it is optimal for a relaxation and feasible for all rows. Every QP of a problem has at
-most :attr:`ILCBFProblem.row_budget` rows (bounds + nθ + two rounds of new rows per input; rows
-with zero multiplier are dropped when new ones would not fit), so a solver that compiles per shape
-(cvxpy) is set up once, not once per round.
+extrema, repeat. The answer is optimal for the full problem because it is optimal for a
+relaxation and feasible for all rows. The rows of the first QP are, on a cold start, the extrema
+of |f| at the unconstrained optimum (12) that violate or come within ``margin`` of the limit, and
+on a warm start the rows active in the previous trial. A clipped peak becomes a plateau whose
+active samples move by a few samples from round to round (and from trial to trial), so the cold
+first update needed three rounds where later ones needed one; each round is a solver call, a
+polish and an O(N·nθ) check. Therefore the rounds are first run on gpff_opt's own exact QP
+(:func:`~gpff_opt.tuning.qp.solve_ldp`, one compiled NNLS call: *screening*) until its optimum
+meets all N samples, and the selected solver then solves the QP of the last round — one solver
+call per update whenever the screened rows contain the rows active at the full optimum
+(``TuningResult.constraint_rounds`` counts the solver's rounds, ``info["screening_rounds"]``
+the screening's). The solver's answer is polished and checked on all N samples as always, and
+further solver rounds follow if it is not feasible for them, so screening changes the cost, never
+the result. Every QP of a problem has at most :attr:`ILCBFProblem.row_budget` rows (bounds + nθ +
+two rounds of new rows per input; rows with zero multiplier are dropped when new ones would not
+fit), so a solver that compiles per shape (cvxpy) is set up once, not once per round.
 """
 
 from __future__ import annotations
@@ -42,11 +53,11 @@ from typing import Any
 import numpy as np
 import scipy.linalg as sla
 
-from .._validation import as_signal, as_vector, check_finite, check_int, check_positive
+from .._validation import as_signal, as_vector, check_finite, check_int, check_nonnegative, check_positive
 from ..errors import InputError, InputTypeError, ShapeError
 from ..reference.basis import Basis, BasisMatrix, as_basis
 from .filtered import FilteredBasis, filter_basis, filter_basis_blocks
-from .qp import QuadraticProgram, is_feasible, kkt_residuals, polish_active_set
+from .qp import QuadraticProgram, is_feasible, kkt_residuals, polish_active_set, solve_ldp
 from .registry import DEFAULT_SOLVER, get_solver
 from .result import POLISH_CHANGE_FLOOR, ActiveConstraint, RawAccuracy, SolverOutput, TuningResult
 from .solvers.base import QPSolver
@@ -65,6 +76,35 @@ def _local_maxima(a: np.ndarray, candidates: np.ndarray) -> np.ndarray:
     v = a[candidates]
     keep = (v >= left) & (v >= right)
     return candidates[keep]
+
+
+class _RowSet:
+    """The force rows (input i, sample k) of the current constraint-generation round, each with its
+    key (:meth:`ILCBFProblem._row_keys`: equal keys are the same constraint), computed once."""
+
+    __slots__ = ("rows", "keys", "seen")
+
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, int]] = []
+        self.keys: list[tuple] = []
+        self.seen: set[tuple] = set()
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def add(self, row: tuple[int, int], key: tuple) -> bool:
+        if key in self.seen:
+            return False
+        self.seen.add(key)
+        self.rows.append(row)
+        self.keys.append(key)
+        return True
+
+    def keep(self, mask: np.ndarray) -> None:
+        """Keep only the rows where ``mask`` is true."""
+        self.rows = [r for r, m in zip(self.rows, mask) if m]
+        self.keys = [k for k, m in zip(self.keys, mask) if m]
+        self.seen = set(self.keys)
 
 
 class ILCBFProblem:
@@ -91,7 +131,14 @@ class ILCBFProblem:
     max_rounds : int
         Maximum number of constraint-generation rounds.
     rows_per_round : int
-        At most this many new force rows (per input) are added in one round.
+        At most this many new force-limit extrema (per input) are added in one round.
+    margin : float
+        Rows of the first round (cold start): the extrema of |f| at the unconstrained optimum (12)
+        with |f| ≥ (1 − margin)·f_max — violated or nearly reaching the limit (default 0.05).
+    screening : bool
+        Find the force rows of the solver's QP first by constraint generation on gpff_opt's own
+        active-set method (:meth:`_screen`), so that the selected solver typically solves one QP
+        per update instead of one per round (default True).
     """
 
     def __init__(
@@ -104,6 +151,8 @@ class ILCBFProblem:
         force_tol: float = 1e-9,
         max_rounds: int = 30,
         rows_per_round: int = 16,
+        margin: float = 0.05,
+        screening: bool = True,
     ) -> None:
         if not isinstance(basis_matrix, BasisMatrix):
             raise InputTypeError(f"basis_matrix: expected a BasisMatrix, got {type(basis_matrix).__name__}")
@@ -128,6 +177,8 @@ class ILCBFProblem:
                              f"{fb.n_samples} and {fb.n_theta}")
         self.psi = psi
         self._input_cols = [psi.columns_of_input(i) for i in range(psi.n_inputs)]
+        # (n_inputs, nθ): 1 where column c drives input i
+        self._input_mask = (np.asarray(psi.column_input)[None, :] == np.arange(psi.n_inputs)[:, None]).astype(float)
         self.n_samples, self.n_outputs, self.n_theta = N, fb.n_outputs, nth
         self.n_inputs = psi.n_inputs
         self.weights = weights if weights is not None else ILCBFWeights()
@@ -175,6 +226,8 @@ class ILCBFProblem:
         self._P = 0.5 * (self._P + self._P.T)
         try:
             self._P_cho = sla.cho_factor(self._P, lower=True)
+            # L⁻¹ with P = LLᵀ (cho_factor leaves the upper triangle undefined), for solve_ldp
+            self._P_L_inv = sla.solve_triangular(np.tril(self._P_cho[0]), np.eye(nth), lower=True)
         except np.linalg.LinAlgError as exc:
             raise InputError(
                 "basis: the columns of Ψ filtered by SG0 are linearly dependent (R of eq. (12) is "
@@ -193,6 +246,12 @@ class ILCBFProblem:
         self.force_tol = check_positive(force_tol, "force_tol")
         self.max_rounds = check_int(max_rounds, "max_rounds", minimum=1)
         self.rows_per_round = check_int(rows_per_round, "rows_per_round", minimum=1)
+        if not isinstance(screening, (bool, np.bool_)):
+            raise InputTypeError(f"screening: expected True or False, got {type(screening).__name__} {screening!r}")
+        self.screening = bool(screening)
+        self.margin = check_nonnegative(margin, "margin")
+        if self.margin >= 1.0:
+            raise InputError(f"margin: expected a number in [0, 1), got {self.margin!r}")
         # fixed row budget of every QP of this problem (bound rows + force rows): the rows active at
         # an optimum (≤ nθ independent ones) plus two rounds of new rows per limited input (most
         # updates need ≤ 2 rounds; later rounds first drop inactive rows); solvers that compile per
@@ -200,7 +259,9 @@ class ILCBFProblem:
         n_lim = 0 if self.force_limit is None else int(np.sum(np.isfinite(self.force_limit)))
         self.row_budget = int(np.sum(np.isfinite(self.lower) | np.isfinite(self.upper))) + (
             nth + 2 * n_lim * self.rows_per_round if n_lim else 0)
-        self._warm: dict[int, tuple[SolverOutput, list[tuple[int, int]], float]] = {}
+        # warm start per learner: (answer, active force rows with keys, κ, their multipliers by key,
+        # the bound rows' multipliers)
+        self._warm: dict[int, tuple[SolverOutput, list[tuple[tuple[int, int], tuple]], float, dict, np.ndarray]] = {}
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -377,25 +438,41 @@ class ILCBFProblem:
 
         bound_rows = np.flatnonzero(np.isfinite(self.lower) | np.isfinite(self.upper))
         prev = self._warm.get(warm_key)
-        rows: list[tuple[int, int]] = []
-        keys: set[tuple] = set()
+        a_unc = self._abs_force_rows(theta_unc) if self.force_limit is not None else None
+        rows = _RowSet()
         if self.force_limit is not None:
             if prev is not None and prev[1]:
                 # warm start: last trial's active rows; the check after solving adds any others
-                for row in prev[1]:
-                    self._add_row(row, rows, keys)
+                for row, key in prev[1]:
+                    rows.add(row, key)
             else:
-                self._add_violated(self._abs_force_rows(theta_unc), rows, keys)
+                # cold start: the extrema of |f| at the unconstrained optimum that violate or nearly
+                # reach the limit (``margin``)
+                self._add_selected(a_unc, rows, level=1.0 - self.margin)
+        unc_feasible = not self._bounds_violated(theta_unc) and (
+            self.force_limit is None or self._violation(a_unc) <= self.force_tol)
 
-        if not slv.SUPPORTS_CONSTRAINTS and self.has_constraints and (
-                rows or self._bounds_violated(theta_unc) or self.max_force_violation(theta_unc) > self.force_tol):
+        if not slv.SUPPORTS_CONSTRAINTS and self.has_constraints and not unc_feasible:
             msg = (f"solver '{slv.name}' solves only the unconstrained case, but constraints are active at "
                    f"the unconstrained optimum ({self._violation_text(theta_unc)}); use e.g. 'cvxpy-osqp'")
             return self._failed(Status.SOLVER_ERROR, slv.name, msg, t_start)
 
+        n_screen = 0
+        if self.screening and self.force_limit is not None and slv.SUPPORTS_CONSTRAINTS and not unc_feasible:
+            # the rows of the solver's QP: constraint generation with gpff_opt's own exact QP (NNLS)
+            n_screen = self._screen(q, scale, bound_rows, rows)
         warm = None
         if prev is not None and prev[0].x is not None:
-            warm = SolverOutput(prev[0].x * prev[2] / kappa, None, Status.OPTIMAL)
+            # last trial's answer in this trial's scaling (x ∝ 1/κ; row multipliers ∝ 1/κ², bound
+            # multipliers ∝ 1/κ), the force rows' multipliers matched by key
+            c = prev[2] / kappa
+            y_prev = prev[3]
+            y0 = np.zeros(len(bound_rows) + len(rows))
+            y0[:len(bound_rows)] = prev[4] * c
+            for r, key in enumerate(rows.keys):
+                if key in y_prev:
+                    y0[len(bound_rows) + r] = y_prev[key] * c * c
+            warm = SolverOutput(prev[0].x * c, y0, Status.OPTIMAL)
         total_it, solve_time, n_rounds = 0, 0.0, 0
         out: SolverOutput | None = None
         x = y = None
@@ -441,13 +518,13 @@ class ILCBFProblem:
             viol = self._violation(a_rows)
             if viol <= self.force_tol:
                 break
-            new = self._violated_rows(a_rows, keys)
+            new = self._violated_rows(a_rows, rows.seen)
             if not new:
                 break
             if len(bound_rows) + len(rows) + len(new) > self.row_budget:
-                self._drop_inactive(rows, keys, y, len(bound_rows))
-            for row in new:
-                self._add_row(row, rows, keys)
+                self._drop_inactive(rows, y, len(bound_rows))
+            for row, key in new:
+                rows.add(row, key)
             warm = SolverOutput(x, None, Status.OPTIMAL)
         else:
             msg = f"constraint generation did not converge in {self.max_rounds} rounds"
@@ -478,15 +555,17 @@ class ILCBFProblem:
                        f"force violation {viol:.2e}")
         active = self._active(qp, y, bound_rows, rows)
         # keep the active force rows and the solution to warm-start the next trial
-        act_rows = [rows[i] for i in range(len(rows)) if abs(y[len(bound_rows) + i]) > 0]
-        self._warm[warm_key] = (SolverOutput(x, None, Status.OPTIMAL), act_rows, kappa)
+        act_rows = [(r, k) for r, k, yi in zip(rows.rows, rows.keys, y[len(bound_rows):]) if abs(yi) > 0]
+        nb = len(bound_rows)
+        y_force = {k: float(yi) for k, yi in zip(rows.keys, y[nb:]) if yi != 0}
+        self._warm[warm_key] = (SolverOutput(x, None, Status.OPTIMAL), act_rows, kappa, y_force, y[:nb].copy())
         return TuningResult(
             theta=theta, cost=self._cost(theta, thj, ee, b), status=status, solver=slv.name,
             iterations=total_it, solve_time=solve_time, total_time=time.perf_counter() - t_start,
             active_constraints=active, constraint_rounds=n_rounds, max_force_violation=float(viol),
             kkt_residual=float(kkt), raw=raw,
             polish_changed=bool(not raw.certified or raw.x_deviation > POLISH_CHANGE_FLOOR), message=message,
-            info={"polished": polished, "raw_status": out.raw_status, **out.info},
+            info={"polished": polished, "raw_status": out.raw_status, "screening_rounds": n_screen, **out.info},
         )
 
     def _raw_accuracy(self, slv: QPSolver, out: SolverOutput, qp: QuadraticProgram, x: np.ndarray,
@@ -523,18 +602,43 @@ class ILCBFProblem:
                            x_deviation=dev, theta_deviation=th_dev, max_force_violation=float(fviol),
                            within_tolerance=within, certified=certified)
 
-    def _drop_inactive(self, rows: list, keys: set, y: np.ndarray, off: int) -> None:
+    def _screen(self, q: np.ndarray, scale: np.ndarray, bound_rows: np.ndarray, rows: _RowSet) -> int:
+        """Find the force rows of the solver's QP before the solver runs; returns the rounds taken.
+
+        Constraint generation as in :meth:`solve`, but each round's QP is solved by
+        :func:`~gpff_opt.tuning.qp.solve_ldp` (exact: the QP as a least-distance problem, one
+        compiled NNLS call on the nθ-dimensional scaled QP) instead of the selected solver, so a
+        round costs one O(N·nθ) force check and one NNLS, not a solver call and a polish. Stops
+        when the round's optimum meets every force row on all N samples — ``rows`` then holds the
+        rows active at the optimum of the full problem and the solver's one QP is the last round —
+        or when NNLS reports failure, leaving the rows found so far. Either way the solver's own
+        rounds in :meth:`solve` follow and decide the result (its answer is polished and checked
+        on all N samples as without this step), so the result never depends on it.
+        """
+        off = len(bound_rows)
+        for n in range(1, self.max_rounds + 1):
+            qp = self._assemble(self._P, q, scale, bound_rows, rows)
+            x, y, ok = solve_ldp(qp, self._P_L_inv)
+            if not ok:
+                return n
+            a_rows = self._abs_force_rows(scale * x)
+            if self._violation(a_rows) <= self.force_tol:
+                return n
+            new = self._violated_rows(a_rows, rows.seen)
+            if not new:
+                return n
+            if off + len(rows) + len(new) > self.row_budget:
+                self._drop_inactive(rows, y, off)
+            for row, key in new:
+                rows.add(row, key)
+        return self.max_rounds
+
+    def _drop_inactive(self, rows: _RowSet, y: np.ndarray, off: int) -> None:
         """Keep the QP within :attr:`row_budget`: when the new rows would not fit, drop the force
         rows with a zero multiplier at the current optimum. That optimum is also the optimum of the
         rows kept, and adding a violated row raises the objective strictly, so no set of rows
         repeats and constraint generation still ends."""
-        keep = [rows[i] for i in range(len(rows)) if abs(y[off + i]) > 0]
-        if len(keep) == len(rows):
-            return
-        rows.clear()
-        keys.clear()
-        for row in keep:
-            self._add_row(row, rows, keys)
+        rows.keep(np.abs(y[off:off + len(rows)]) > 0)
 
     # ------------------------------------------------------------------ helpers
     def force(self, theta: Any) -> np.ndarray:
@@ -563,48 +667,35 @@ class ILCBFProblem:
     def _bounds_violated(self, theta: np.ndarray) -> bool:
         return self._bound_violation(theta) > 1e-12
 
-    def _row_keys(self, i: int, ks: np.ndarray) -> np.ndarray:
-        """Keys of force rows (i, k) for samples ``ks``, shape (len(ks), n_cols): Ψ_k of input i's
-        columns divided by its signed largest entry and rounded — equal keys are the same
-        constraint. The rows are two-sided (|Ψ_k θ| ≤ f_max), so Ψ_k and −Ψ_k (the forward and the
-        backward move of a back-and-forth reference) share a key. An all-zero row has NaN keys."""
-        V = self.psi.values[np.asarray(ks)[:, None], self._input_cols[i][None, :]]
+    def _row_keys(self, i: int, ks: np.ndarray) -> list[tuple | None]:
+        """Keys of force rows (i, k) for samples ``ks``: Ψ_k of input i's columns divided by its
+        signed largest entry and rounded to 12 digits — equal keys are the same constraint. The
+        rows are two-sided (|Ψ_k θ| ≤ f_max), so Ψ_k and −Ψ_k (the forward and the backward move
+        of a back-and-forth reference) share a key. An all-zero row (no constraint) has key None."""
+        ks = np.asarray(ks, dtype=np.intp)
+        V = self.psi.values[ks[:, None], self._input_cols[i][None, :]]
         piv = V[np.arange(V.shape[0]), np.argmax(np.abs(V), axis=1)] if V.shape[1] else np.zeros(V.shape[0])
         with np.errstate(divide="ignore", invalid="ignore"):
-            K = np.round(V / piv[:, None], 12)
-        K[piv == 0] = np.nan
-        return K
+            K = np.round(V / piv[:, None], 12) + 0.0  # + 0.0: −0.0 and 0.0 are one key
+        return [None if p == 0 else (i, r.tobytes()) for p, r in zip(piv, K)]
 
-    def _row_key(self, row: tuple[int, int]) -> tuple:
-        i, k = row
-        K = self._row_keys(i, np.array([k]))[0]
-        return (i, "zero") if np.isnan(K).any() else (i,) + tuple(K)
-
-    def _add_row(self, row: tuple[int, int], rows: list, keys: set) -> bool:
-        i, k = row
-        if not (0 <= i < self.n_inputs and 0 <= k < self.n_samples):
-            return False
-        key = self._row_key(row)
-        if key in keys or key[-1] == "zero":
-            return False
-        keys.add(key)
-        rows.append((int(i), int(k)))
-        return True
-
-    def _violated_rows(self, a_rows: np.ndarray, keys: set) -> list[tuple[int, int]]:
-        """Force rows at the violated local extrema of |f_i| (largest first, at most
-        ``rows_per_round`` per input) not yet among ``keys``; ``a_rows`` = |Ψθ| as
-        (n_inputs, N) (:meth:`_abs_force_rows`). Cost O(M log M) for M violated extrema; a
-        distinct row that ties another's |f| exactly is picked up in the next round (while it is
-        still violated), or the update ends ``optimal_inaccurate`` naming the violation."""
-        seen = set(keys)
-        out: list[tuple[int, int]] = []
+    def _violated_rows(self, a_rows: np.ndarray, seen: set,
+                       level: float | None = None) -> list[tuple[tuple[int, int], tuple]]:
+        """New force rows (with their keys) at the local extrema of |f_i| above ``level``·f_max,i
+        (default 1 + force_tol: the violated extrema), largest first, at most ``rows_per_round``
+        extrema per input; rows whose key is in ``seen`` are skipped. ``a_rows`` = |Ψθ| as (n_inputs, N)
+        (:meth:`_abs_force_rows`). Cost O(M log M) for M extrema above the level; a distinct row
+        that ties another's |f| exactly is picked up in the next round (while it is still
+        violated), or the update ends ``optimal_inaccurate`` naming the violation."""
+        level = 1.0 + self.force_tol if level is None else level
+        seen = set(seen)
+        out: list[tuple[tuple[int, int], tuple]] = []
         for i in range(self.n_inputs):
             lim = self.force_limit[i]
             if not np.isfinite(lim):
                 continue
             a = a_rows[i]
-            cand = np.flatnonzero(a > lim * (1.0 + self.force_tol))
+            cand = np.flatnonzero(a > lim * level)
             cand = _local_maxima(a, cand)
             if not cand.size:
                 continue
@@ -618,24 +709,21 @@ class ILCBFProblem:
                 blk = reps[pos:pos + chunk]
                 pos += chunk
                 chunk *= 2
-                for k, kr in zip(blk, self._row_keys(i, blk)):
-                    if np.isnan(kr[0]):
-                        continue
-                    key = (i,) + tuple(kr)
-                    if key in seen:
+                for k, key in zip(blk, self._row_keys(i, blk)):
+                    if key is None or key in seen:
                         continue
                     seen.add(key)
-                    out.append((i, int(k)))
+                    out.append(((i, int(k)), key))
                     n_here += 1
                     if n_here >= self.rows_per_round:
                         break
         return out
 
-    def _add_violated(self, a_rows: np.ndarray, rows: list, keys: set) -> int:
+    def _add_selected(self, a_rows: np.ndarray, rows: _RowSet, level: float | None = None) -> int:
         """Add the rows of :meth:`_violated_rows`; returns how many."""
-        new = self._violated_rows(a_rows, keys)
-        for row in new:
-            self._add_row(row, rows, keys)
+        new = self._violated_rows(a_rows, rows.seen, level)
+        for row, key in new:
+            rows.add(row, key)
         return len(new)
 
     def _assemble(self, P, q, scale, bound_rows, rows) -> QuadraticProgram:
@@ -650,11 +738,13 @@ class ILCBFProblem:
             lo[r] = self.lower[c] / scale[c]
             hi[r] = self.upper[c] / scale[c]
         off = len(bound_rows)
-        for r, (i, k) in enumerate(rows):
-            cols = self._input_cols[i]
-            A[off + r, cols] = self.psi.values[k, cols] * scale[cols] / self.force_limit[i]
-            lo[off + r] = -1.0
-            hi[off + r] = 1.0
+        if len(rows):
+            R = np.asarray(rows.rows, dtype=np.intp)  # (input, sample) per force row
+            # row (i, k): Ψ_k on input i's columns, scaled: Ψ_k,c·scale_c/f_max,i (0 off input i)
+            M = self._input_mask * (scale[None, :] / self.force_limit[:, None])
+            A[off:] = self.psi.values[R[:, 1]] * M[R[:, 0]]
+            lo[off:] = -1.0
+            hi[off:] = 1.0
         return QuadraticProgram(P=P, q=q, A=A, l=lo, u=hi, capacity=self.row_budget)
 
     def _active(self, qp, y, bound_rows, rows) -> tuple[ActiveConstraint, ...]:
@@ -667,10 +757,10 @@ class ILCBFProblem:
                 out.append(ActiveConstraint("bound", "upper" if y[r] > 0 else "lower", parameter=int(c),
                                             multiplier=float(y[r])))
         off = len(bound_rows)
-        for r, (i, k) in enumerate(rows):
-            if abs(y[off + r]) > thr:
-                out.append(ActiveConstraint("force", "upper" if y[off + r] > 0 else "lower", input=int(i),
-                                            sample=int(k), multiplier=float(y[off + r])))
+        for r in np.flatnonzero(np.abs(y[off:]) > thr):
+            i, k = rows.rows[r]
+            out.append(ActiveConstraint("force", "upper" if y[off + r] > 0 else "lower", input=int(i),
+                                        sample=int(k), multiplier=float(y[off + r])))
         return tuple(out)
 
     def _violation_text(self, theta: np.ndarray) -> str:

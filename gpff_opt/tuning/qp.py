@@ -240,7 +240,8 @@ def _polish_core(
     x : ndarray, shape (n,)
         The solver's answer.
     y : ndarray, optional
-        The solver's multipliers (unused by the method; accepted for symmetry).
+        The solver's multipliers: the rows they name start the working set (a hint — the result
+        is verified either way; from an exact solver's answer the method then takes one step).
     tol : float
         Tolerance on the step, the multipliers' signs and feasibility (scaled problem).
 
@@ -260,31 +261,58 @@ def _polish_core(
         return x, (np.zeros(m) if y is None else y), False, 0
     xk = x0
     ax = qp.A @ xk
-    # working set: (row, side) with side +1 upper, −1 lower; start from rows active at xk
+    # working set: (row, side) with side +1 upper, −1 lower; start from the rows the solver's
+    # multipliers name (largest first, on the side of their sign, if within 1e-6 of that bound —
+    # the step below closes the gap), then the rows active at xk (within 1e-12)
     work: list[tuple[int, int]] = []
     span = 1.0 + np.abs(ax)
-    # independence by incremental Gram–Schmidt on the working rows (Q orthonormal, O(n²) per row)
-    Q = np.zeros((0, n))
-    amax = 0.0
+    cand: list[tuple[int, int]] = []
+    yv = None if y is None else np.asarray(y, dtype=float)
+    if yv is not None and yv.shape == (m,) and np.all(np.isfinite(yv)) and np.any(yv != 0):
+        thr = 1e-9 * float(np.max(np.abs(yv)))
+        for i in np.argsort(-np.abs(yv)):
+            if abs(yv[i]) <= thr:
+                break
+            side = 1 if yv[i] > 0 else -1
+            bound = qp.u[i] if side > 0 else qp.l[i]
+            if np.isfinite(bound) and abs(bound - ax[i]) <= 1e-6 * span[i]:
+                cand.append((int(i), side))
     for i in np.argsort(np.minimum(np.abs(qp.u - ax), np.abs(ax - qp.l))):
         side = 1 if abs(qp.u[i] - ax[i]) <= abs(ax[i] - qp.l[i]) else -1
         gap = abs((qp.u[i] if side > 0 else qp.l[i]) - ax[i])
-        if gap > 1e-12 * span[i] or len(work) >= n:
+        if gap > 1e-12 * span[i]:
             break
+        cand.append((int(i), side))
+    # independence by incremental Gram–Schmidt on the working rows (Q orthonormal, O(n²) per row)
+    Q = np.zeros((0, n))
+    amax = 0.0
+    in_work: set[int] = set()
+    for i, side in cand:
+        if len(work) >= n:
+            break
+        if i in in_work:
+            continue
         a = qp.A[i]
         amax = max(amax, float(np.max(np.abs(a), initial=0.0)))
         r = a - Q.T @ (Q @ a)
         r = r - Q.T @ (Q @ r)  # re-orthogonalise once
         nr = float(np.linalg.norm(r))
         if nr > 1e-10 * max(1.0, amax):
-            work.append((int(i), side))
+            work.append((i, side))
+            in_work.add(i)
             Q = np.vstack([Q, r / nr])
     for it in range(1, max_iter + 1):
         g = qp.P @ xk + qp.q
         k = len(work)
         Aw = qp.A[[i for i, _ in work]] if k else np.zeros((0, n))
-        K = np.block([[qp.P, Aw.T], [Aw, np.zeros((k, k))]])
-        rhs = np.concatenate([-g, np.zeros(k)])
+        K = np.zeros((n + k, n + k))
+        K[:n, :n] = qp.P
+        K[:n, n:] = Aw.T
+        K[n:, :n] = Aw
+        # the step also closes the working rows' gaps (rows taken as active within 1e-12 of their
+        # bound): the polished point lies on its active rows exactly, not 1e-12 beside them
+        bw = np.array([qp.u[i] if side > 0 else qp.l[i] for i, side in work])
+        rhs = np.concatenate([-g, bw - Aw @ xk if k else np.zeros(0)])
         try:
             sol = np.linalg.solve(K, rhs)
             if not np.all(np.isfinite(sol)) or np.linalg.norm(K @ sol - rhs) > 1e-10 * (1 + np.linalg.norm(rhs)):
@@ -329,3 +357,63 @@ def _polish_core(
                 work.pop(int(np.argmax(cos)))
             work.append(new)
     return x, (np.zeros(m) if y is None else y), False, max_iter
+
+
+def solve_ldp(qp: QuadraticProgram, L_inv: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    """Solve ``qp`` exactly as a least-distance problem by non-negative least squares.
+
+    With P = LLᵀ and z = Lᵀx + L⁻¹q the QP becomes min ½‖z‖² s.t. Gz ≥ h (one row per finite side
+    of l ≤ Ax ≤ u), which Lawson & Hanson (*Solving Least Squares Problems*, 1974, ch. 23) solve
+    by one NNLS problem min ‖Eμ − f‖, μ ≥ 0, with E = [Gᵀ; hᵀ] and f = (0, …, 0, 1): with the
+    residual ρ = Eμ − f, z = −ρ_{1:n}/ρ_{n+1} and the multipliers are μ/(−ρ_{n+1}); ρ = 0
+    means the rows are infeasible. scipy's NNLS is a compiled active-set method, so this is the
+    library's fast exact QP for the small ILCBF problem (a few rows active among dozens).
+
+    Parameters
+    ----------
+    qp : QuadraticProgram
+        P ≻ 0.
+    L_inv : ndarray, shape (n, n)
+        Inverse of the lower Cholesky factor L of ``qp.P`` (formed once per problem: the products
+        with it are plain matrix products, no LAPACK call per QP).
+
+    Returns
+    -------
+    x : ndarray, shape (n,)
+    y : ndarray, shape (m,)
+        Multipliers in OSQP's sign convention (y > 0: upper side active).
+    ok : bool
+        False when the rows are infeasible or NNLS failed (then x is the unconstrained minimiser).
+    """
+    from scipy.optimize import nnls
+
+    n, m = qp.n, qp.m
+    w = L_inv @ qp.q  # L⁻¹q
+    x_unc = -(L_inv.T @ w)
+    if m == 0:
+        return x_unc, np.zeros(0), True
+    iu = np.flatnonzero(np.isfinite(qp.u))
+    il = np.flatnonzero(np.isfinite(qp.l))
+    C = np.vstack([qp.A[iu], -qp.A[il]])  # Cx ≤ d
+    d = np.concatenate([qp.u[iu], -qp.l[il]])
+    if C.shape[0] == 0:
+        return x_unc, np.zeros(m), True
+    B = C @ L_inv.T  # C L⁻ᵀ: Cx ≤ d ⟺ Bz ≤ d + Bw
+    E = -np.vstack([B.T, (d + B @ w)[None, :]])  # [Gᵀ; hᵀ] with G = −B, h = −(d + Bw)
+    f = np.zeros(n + 1)
+    f[n] = 1.0
+    try:
+        mu, _ = nnls(E, f, maxiter=50 * (n + 1 + C.shape[0]))
+    except RuntimeError:
+        return x_unc, np.zeros(m), False
+    rho = E @ mu - f
+    denom = -rho[n]  # 1 − hᵀμ: > 0 when the rows are feasible
+    if not denom > 1e-12:
+        return x_unc, np.zeros(m), False
+    z = rho[:n] / denom  # = −ρ_{1:n}/ρ_{n+1}
+    x = L_inv.T @ (z - w)
+    lam = mu / denom
+    y = np.zeros(m)
+    y[iu] += lam[:iu.size]
+    y[il] -= lam[iu.size:]
+    return x, y, True

@@ -46,9 +46,13 @@ class OSQPDirectSolver(QPSolver):
         self._key: tuple[int, int] | None = None
 
     def prepare(self, n: int, capacity: int) -> None:
-        """Import osqp now, so that the first update does not pay for it (OSQP's own set-up is
-        per shape and takes well under a millisecond for this QP)."""
-        import osqp  # noqa: F401
+        """Set OSQP up now for ``n`` variables and ``capacity`` rows (one solve of an inert problem:
+        P = I, q = 0, padding rows −1 ≤ 0 ≤ 1), so that the first update only calls ``update``
+        like every later one — the set-up (allocation, KKT factorisation) is not in its time."""
+        cap = _capacity(capacity, capacity)
+        if self._model is not None and self._key == (n, cap):
+            return
+        self.solve(QuadraticProgram(np.eye(n), np.zeros(n), np.zeros((0, n)), np.zeros(0), np.zeros(0), capacity=cap))
 
     def solve(self, qp: QuadraticProgram, warm_start: SolverOutput | None = None) -> SolverOutput:
         import osqp
