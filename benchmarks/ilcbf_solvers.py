@@ -69,6 +69,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.signal as ss
+from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -213,7 +214,7 @@ def build_project(N: int, n_axes: int, terms: str):
     return machine, nominal, basis.evaluate(r, TS)
 
 
-def project_cases(sizes, configs, solvers, n_trials, do_ref):
+def project_cases(sizes, configs, solvers, n_trials, do_ref, repeat=3, screenings=(True, False)):
     rows, latency = [], []
     for N in sizes:
         for n_axes, terms in configs:
@@ -231,7 +232,7 @@ def project_cases(sizes, configs, solvers, n_trials, do_ref):
             e0 = machine(psi.force(theta0)).e
             th_u = prob0.closed_form(e0, theta0)
             fmax = 0.7 * np.max(np.abs(psi.force(th_u)), axis=0)
-            prob = ILCBFProblem(psi, fb, force_limit=fmax)
+            probs = {sc: ILCBFProblem(psi, fb, force_limit=fmax, screening=sc) for sc in screenings}
             # reference for the first update (θ_j = 0, e_0)
             ref, cert, J = None, np.nan, None
             if do_ref and (nth == 2 or N <= 100_000):
@@ -247,37 +248,52 @@ def project_cases(sizes, configs, solvers, n_trials, do_ref):
             base = {"set": "project", "N": N, "axes": n_axes, "terms": terms, "n_theta": nth,
                     "setup_s": t_setup, "setup_peak_bytes": peak, "blocks_bytes": fb.nbytes,
                     "dense_bytes": dense_bytes, "ref_kkt": cert}
-            for name in solvers:
-                slv = get_solver(name)
-                if not slv.SUPPORTS_CONSTRAINTS:
+            for name, sc in [(n, sc) for n in solvers for sc in screenings]:
+                if not get_solver(name).SUPPORTS_CONSTRAINTS:
                     continue
-                tuner = ILCBF(prob, solver=slv)
-                times, cpu, statuses, rounds, first = [], [], [], [], None
-                ok = True
-                for j in range(n_trials):
-                    rec = machine(psi.force(tuner.theta), theta=tuner.theta)
-                    t0, c0 = time.perf_counter(), time.process_time()
-                    try:
-                        res = tuner.update(rec)
-                    except Exception as exc:  # a failed update ends this solver's run (reported)
-                        statuses.append(f"error: {type(exc).__name__}")
-                        ok = False
+                prob = probs[sc]
+                # the learning run `repeat` times from scratch (new learner, new solver set-up; the
+                # trials are deterministic, so every repetition sees the same θ_j, e_j); per trial
+                # the fastest repetition: on a shared machine single runs are dominated by preemption
+                wall = np.full((repeat, n_trials), np.nan)
+                cpu = np.full((repeat, n_trials), np.nan)
+                statuses, rounds, screened, first, ok = [], [], [], None, True
+                for rp in range(repeat):
+                    tuner = ILCBF(prob, solver=get_solver(name))
+                    for j in range(n_trials):
+                        rec = machine(psi.force(tuner.theta), theta=tuner.theta)
+                        with threadpool_limits(1):  # BLAS threads only spin on this nθ-sized work
+                            t0, c0 = time.perf_counter(), time.process_time()
+                            try:
+                                res = tuner.update(rec)
+                            except Exception as exc:  # a failed update ends this solver's run (reported)
+                                statuses.append(f"error: {type(exc).__name__}")
+                                ok = False
+                                break
+                            wall[rp, j] = time.perf_counter() - t0
+                            cpu[rp, j] = time.process_time() - c0
+                        if rp == 0:
+                            statuses.append(res.status.value)
+                            rounds.append(res.constraint_rounds)
+                            screened.append(res.info.get("screening_rounds", 0))
+                            if j == 0:
+                                first = res
+                    if not ok:
                         break
-                    times.append(time.perf_counter() - t0)
-                    cpu.append(time.process_time() - c0)
-                    statuses.append(res.status.value)
-                    rounds.append(res.constraint_rounds)
-                    if j == 0:
-                        first = res
-                row = dict(base, solver=name, statuses=statuses, rounds=rounds, ok=ok,
-                           median_ms=float(np.median(times) * 1e3) if times else None,
-                           worst_ms=float(np.max(times) * 1e3) if times else None)
-                row["worst_over_median"] = (row["worst_ms"] / row["median_ms"]) if times else None
+                times = np.min(wall, axis=0) if ok else np.zeros(0)
+                cpu_t = np.min(cpu, axis=0) if ok else np.zeros(0)
+                row = dict(base, solver=name, screening=sc, repeat=repeat, statuses=statuses, rounds=rounds,
+                           screening_rounds=screened, ok=ok,
+                           median_ms=float(np.median(times) * 1e3) if times.size else None,
+                           worst_ms=float(np.max(times) * 1e3) if times.size else None,
+                           first_ms=float(times[0] * 1e3) if times.size else None)
+                row["worst_over_median"] = (row["worst_ms"] / row["median_ms"]) if times.size else None
                 # CPU time of the update (process_time): on a shared machine the wall-clock worst case
                 # is set by preemption, the CPU-time worst case by the update itself
-                row["cpu_median_ms"] = float(np.median(cpu) * 1e3) if cpu else None
-                row["cpu_worst_ms"] = float(np.max(cpu) * 1e3) if cpu else None
-                row["cpu_worst_over_median"] = (row["cpu_worst_ms"] / row["cpu_median_ms"]) if cpu else None
+                row["cpu_median_ms"] = float(np.median(cpu_t) * 1e3) if cpu_t.size else None
+                row["cpu_worst_ms"] = float(np.max(cpu_t) * 1e3) if cpu_t.size else None
+                row["cpu_first_ms"] = float(cpu_t[0] * 1e3) if cpu_t.size else None
+                row["cpu_worst_over_median"] = (row["cpu_worst_ms"] / row["cpu_median_ms"]) if cpu_t.size else None
                 if first is not None:
                     row.update(raw_x_dev=first.raw.x_deviation, raw_status=first.raw.raw_status,
                                status_first=first.status.value,
@@ -288,10 +304,11 @@ def project_cases(sizes, configs, solvers, n_trials, do_ref):
                         if np.isfinite(cert):  # θ errors only against a certified reference
                             row.update(raw_theta_err=rel(first.raw.theta, ref), polished_theta_err=rel(first.theta, ref))
                 rows.append(row)
-                print(f"[project] N={N:>8d} {n_axes}x{terms:4s} nθ={nth:2d} {name:14s} "
+                print(f"[project] N={N:>8d} {n_axes}x{terms:4s} nθ={nth:2d} {name:14s} {'screen' if sc else 'plain '} "
                       f"median {row['median_ms'] or np.nan:8.2f} ms  worst/med {row['worst_over_median'] or np.nan:5.2f} "
+                      f"CPU {row['cpu_median_ms'] or np.nan:8.2f} ms  worst/med {row['cpu_worst_over_median'] or np.nan:5.2f} "
                       f"raw {row.get('raw_theta_err', np.nan):.1e} pol {row.get('polished_theta_err', np.nan):.1e} "
-                      f"{row.get('status_first', statuses[:1])} rounds {rounds}", flush=True)
+                      f"{row.get('status_first', statuses[:1])} rounds {rounds} screening {screened}", flush=True)
             latency.append(base)
             print(f"[setup]   N={N:>8d} {n_axes}x{terms:4s} {t_setup:.2f} s, peak {peak / 1e6:.1f} MB, blocks "
                   f"{fb.nbytes / 1e6:.1f} MB vs dense {dense_bytes / 1e6:.1f} MB", flush=True)
@@ -489,6 +506,10 @@ def main(argv=None) -> int:
                     help="project configs (axes + terms) run at N = 1e5, 1e6 in the full run (all run below)")
     ap.add_argument("--sizes", default=None, help="project N values, comma-separated (overrides the defaults)")
     ap.add_argument("--configs", default=None, help="project configs, e.g. 1va,4vajs (with --sizes)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="learning runs per solver (project set); per trial the fastest run is reported")
+    ap.add_argument("--screening", choices=("both", "on", "off"), default="both",
+                    help="project set: updates with screening (the default of ILCBFProblem), without, or both side by side")
     ap.add_argument("--skip-project", action="store_true")
     ap.add_argument("--skip-random", action="store_true")
     args = ap.parse_args(argv)
@@ -504,10 +525,12 @@ def main(argv=None) -> int:
     if args.sizes:
         sizes = [int(float(v)) for v in args.sizes.split(",")]
         configs = [(int(c[0]), c[1:]) for c in (args.configs or "1va,4vajs").split(",")]
-    proj, setup = ([], []) if args.skip_project else project_cases(sizes, configs, solvers, args.trials, do_ref=True)
+    screenings = {"both": (True, False), "on": (True,), "off": (False,)}[args.screening]
+    kw = dict(repeat=args.repeat, screenings=screenings)
+    proj, setup = ([], []) if args.skip_project else project_cases(sizes, configs, solvers, args.trials, do_ref=True, **kw)
     if not args.quick and not args.skip_project and not args.sizes:
         large = [(int(c[0]), c[1:]) for c in args.large_configs.split(",") if c]
-        p2, s2 = project_cases([100_000, 1_000_000], large, solvers, args.trials, do_ref=True)
+        p2, s2 = project_cases([100_000, 1_000_000], large, solvers, args.trials, do_ref=True, **kw)
         proj, setup = proj + p2, setup + s2
     rnd, dropped = ([], 0) if args.skip_random else random_cases(n_cases, rsizes, solvers, args.seed)
     summary = summarise_random(rnd, solvers, args.time_limit) if rnd else []
@@ -536,15 +559,33 @@ def main(argv=None) -> int:
                   f"{a['raw_err_max']:.1e} | {a['polished_err_max']:.1e} | {a['median_ms']:.2f} | {a['sgm_rel']:.1f} | "
                   f"{b['sgm_rel']:.1f} |")
     print("\n### Project problems (force limit active; first update vs reference, then a learning run)\n")
-    print("| N | axes × terms | nθ | solver | raw KKT | raw θ err | polished θ err | raw obj. gap | "
+    print("| N | axes × terms | nθ | solver | screening | raw KKT | raw θ err | polished θ err | raw obj. gap | "
           "median ms | worst ms | worst/median | CPU worst/median |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in proj:
         print(f"| {r['N']:.0e} | {r['axes']}×{len(TERMS[r['terms']])} | {r['n_theta']} | {r['solver']} | "
+              f"{'on' if r.get('screening', True) else 'off'} | "
               f"{f(r.get('raw_kkt'), '.0e')} | {f(r.get('raw_theta_err'), '.1e')} | {f(r.get('polished_theta_err'), '.1e')} | "
               f"{f(r.get('raw_gap'), '.0e')} | "
               f"{f(r['median_ms'], '.2f')} | {f(r['worst_ms'], '.2f')} | {f(r['worst_over_median'], '.2f')} | "
               f"{f(r.get('cpu_worst_over_median'), '.2f')} |")
+    print(f"\n### Latency: one learning run of {args.trials} trials per solver (trial 1 cold), per trial the "
+          f"fastest of {args.repeat} runs; CPU ms (process_time, BLAS on one thread)\n")
+    print("| N | axes × terms | nθ | solver | screening: rounds (solver / screening) | median | first | worst | "
+          "worst/median | without screening: rounds | median | first | worst | worst/median |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in [x for x in proj if x.get("screening", True)]:
+        o = next((x for x in proj if x["N"] == r["N"] and x["axes"] == r["axes"] and x["terms"] == r["terms"]
+                  and x["solver"] == r["solver"] and x.get("screening") is False), {})
+
+        def cells(x):
+            if not x:
+                return "— | — | — | — | —"
+            return (f"{','.join(map(str, x['rounds']))} | {f(x['cpu_median_ms'], '.2f')} | {f(x['cpu_first_ms'], '.2f')} | "
+                    f"{f(x['cpu_worst_ms'], '.2f')} | {f(x['cpu_worst_over_median'], '.2f')}")
+        scr = f"{','.join(map(str, r['rounds']))} / {','.join(map(str, r['screening_rounds']))}"
+        print(f"| {r['N']:.0e} | {r['axes']}×{len(TERMS[r['terms']])} | {r['n_theta']} | {r['solver']} | "
+              + scr + " | " + cells(r).split(" | ", 1)[1] + " | " + cells(o) + " |")
     print("\n| N | axes × terms | set-up s | set-up peak MB | blocks MB | dense Φ MB |")
     print("|---|---|---|---|---|---|")
     for r in setup:

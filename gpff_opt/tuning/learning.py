@@ -78,6 +78,8 @@ class ILCBF:
         self.solver = get_solver(problem.default_solver() if solver is None else solver,
                                  **(solver_options or {}))
         self.accept_inaccurate = bool(accept_inaccurate)
+        # a new learner starts cold: drop a warm start a dead learner left under the same id()
+        problem._warm.pop(id(self), None)
         # set up once per problem (compile / allocate for the fixed row budget) before trial 1
         if problem.has_constraints:
             self.solver.prepare(n, problem.row_budget)
