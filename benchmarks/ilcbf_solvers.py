@@ -7,10 +7,13 @@ Two problem sets
    back-and-forth reference tiled to N samples (exactly repeated force rows), nominal model
    20–30 % off. Bases of 1, 2 or 4 axes × {velocity, acceleration} (nθ = 2, 4, 8) and
    × {velocity, acceleration, jerk, snap} (nθ = 4, 8, 16); force limit 70 % of the peak the
-   unconstrained optimum needs (active). A learning run of ``--trials`` updates per solver and N:
-   median and worst time per update (the worst/median ratio is the latency target, ≤ 3), with the
-   set-up (filtering Φ by block) timed and its memory measured (tracemalloc peak, and the blocks'
-   bytes against the dense (N, n_outputs, nθ) array).
+   unconstrained optimum needs (active). A learning run of ``--trials`` updates per solver and N,
+   with and without screening of the force rows (``ILCBFProblem(screening=...)``, ``--screening``),
+   repeated ``--repeat`` times from scratch (new learner, new solver set-up; the trials are
+   deterministic): per trial the fastest repetition, then the median and worst time per update
+   over the trials (the worst/median ratio is the latency target, ≤ 3; trial 1 is the cold one),
+   BLAS on one thread while timed; with the set-up (filtering Φ by block) timed and its memory
+   measured (tracemalloc peak, and the blocks' bytes against the dense (N, n_outputs, nθ) array).
 2. *Random ILCBF QPs*, generated here independently of the library's plant code: 1–4 decoupled
    axes, each a random mass–damper (m ∈ [0.5, 5] kg, d ∈ [1, 20] N·s/m) with a random PD loop
    (bandwidth 20–80 Hz), filtered by ``scipy.signal.lfilter``; a random reference per axis (a sum of
@@ -422,13 +425,14 @@ def random_cases(n_cases, sizes, solvers, seed):
             if not slv.SUPPORTS_CONSTRAINTS:
                 continue
             slv.prepare(nth, prob.row_budget)
-            t0 = time.perf_counter()
-            try:
-                res = prob.solve(e, theta0, solver=slv)
-                err = None
-            except Exception as exc:
-                res, err = None, f"{type(exc).__name__}: {exc}"
-            sec = time.perf_counter() - t0
+            with threadpool_limits(1):
+                t0 = time.perf_counter()
+                try:
+                    res = prob.solve(e, theta0, solver=slv)
+                    err = None
+                except Exception as exc:
+                    res, err = None, f"{type(exc).__name__}: {exc}"
+                sec = time.perf_counter() - t0
             row = {"set": "random", "case": case, "N": N, "n_theta": nth, "axes": psi.n_inputs, "solver": name,
                    "seconds": sec, "ref_kkt": cert, "status": None if res is None else res.status.value,
                    "error": err}

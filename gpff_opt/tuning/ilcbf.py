@@ -67,15 +67,14 @@ from .weights import ILCBFWeights
 __all__ = ["ILCBFProblem", "filter_basis"]
 
 
-def _local_maxima(a: np.ndarray, candidates: np.ndarray) -> np.ndarray:
-    """Indices among ``candidates`` where ``a`` has a (weak) local maximum."""
-    if candidates.size == 0:
-        return candidates
-    left = np.where(candidates > 0, a[np.maximum(candidates - 1, 0)], -np.inf)
-    right = np.where(candidates < a.shape[0] - 1, a[np.minimum(candidates + 1, a.shape[0] - 1)], -np.inf)
-    v = a[candidates]
-    keep = (v >= left) & (v >= right)
-    return candidates[keep]
+def _local_maxima_above(a: np.ndarray, threshold: float) -> np.ndarray:
+    """Indices k with a[k] > threshold where ``a`` has a (weak) local maximum (a[k] ≥ both
+    neighbours): a few vectorised O(N) passes, whatever the number of samples above the threshold
+    (a clipped plateau can hold most of them)."""
+    m = a > threshold
+    m[1:] &= a[1:] >= a[:-1]
+    m[:-1] &= a[:-1] >= a[1:]
+    return np.flatnonzero(m)
 
 
 class _RowSet:
@@ -137,8 +136,10 @@ class ILCBFProblem:
         with |f| ≥ (1 − margin)·f_max — violated or nearly reaching the limit (default 0.05).
     screening : bool
         Find the force rows of the solver's QP first by constraint generation on gpff_opt's own
-        active-set method (:meth:`_screen`), so that the selected solver typically solves one QP
-        per update instead of one per round (default True).
+        exact QP (:func:`~gpff_opt.tuning.qp.solve_ldp`, NNLS; see :meth:`_screen`), so that the
+        selected solver solves one QP per update instead of one per round (default True). The
+        result is the same either way (the solver's answer is polished and checked on all N
+        samples, and solver rounds follow if needed); ``False`` runs every round on the solver.
     """
 
     def __init__(
@@ -177,8 +178,9 @@ class ILCBFProblem:
                              f"{fb.n_samples} and {fb.n_theta}")
         self.psi = psi
         self._input_cols = [psi.columns_of_input(i) for i in range(psi.n_inputs)]
-        # (n_inputs, nθ): 1 where column c drives input i
+        # (n_inputs, nθ): 1 where column c drives input i; max_k |Ψ_kc| per column (one O(N·nθ) pass)
         self._input_mask = (np.asarray(psi.column_input)[None, :] == np.arange(psi.n_inputs)[:, None]).astype(float)
+        self._col_absmax = np.maximum(psi.values.max(axis=0), -psi.values.min(axis=0)) if N else np.zeros(nth)
         self.n_samples, self.n_outputs, self.n_theta = N, fb.n_outputs, nth
         self.n_inputs = psi.n_inputs
         self.weights = weights if weights is not None else ILCBFWeights()
@@ -438,29 +440,33 @@ class ILCBFProblem:
 
         bound_rows = np.flatnonzero(np.isfinite(self.lower) | np.isfinite(self.upper))
         prev = self._warm.get(warm_key)
-        a_unc = self._abs_force_rows(theta_unc) if self.force_limit is not None else None
-        rows = _RowSet()
-        if self.force_limit is not None:
-            if prev is not None and prev[1]:
-                # warm start: last trial's active rows; the check after solving adds any others
-                for row, key in prev[1]:
-                    rows.add(row, key)
-            else:
-                # cold start: the extrema of |f| at the unconstrained optimum that violate or nearly
-                # reach the limit (``margin``)
-                self._add_selected(a_unc, rows, level=1.0 - self.margin)
+        limited = self.force_limit is not None
+        warm_rows = limited and prev is not None and bool(prev[1])
+        # |f| at the unconstrained optimum (one O(N·nθ) pass): for the cold start's rows, and for a
+        # solver without constraints (refused if that optimum violates a limit)
+        a_unc = (self._abs_force_rows(theta_unc) if limited and (not warm_rows or not slv.SUPPORTS_CONSTRAINTS)
+                 else None)
         unc_feasible = not self._bounds_violated(theta_unc) and (
-            self.force_limit is None or self._violation(a_unc) <= self.force_tol)
+            a_unc is not None and self._violation(a_unc) <= self.force_tol if limited else True)
+        rows = _RowSet()
+        if warm_rows:
+            # warm start: last trial's active rows; the check after solving adds any others
+            for row, key in prev[1]:
+                rows.add(row, key)
+        elif limited:
+            # cold start: the extrema of |f| at the unconstrained optimum that violate or nearly
+            # reach the limit (``margin``)
+            self._add_selected(a_unc, rows, level=1.0 - self.margin)
 
         if not slv.SUPPORTS_CONSTRAINTS and self.has_constraints and not unc_feasible:
             msg = (f"solver '{slv.name}' solves only the unconstrained case, but constraints are active at "
                    f"the unconstrained optimum ({self._violation_text(theta_unc)}); use e.g. 'cvxpy-osqp'")
             return self._failed(Status.SOLVER_ERROR, slv.name, msg, t_start)
 
-        n_screen = 0
-        if self.screening and self.force_limit is not None and slv.SUPPORTS_CONSTRAINTS and not unc_feasible:
+        n_screen, screened = 0, None
+        if self.screening and limited and slv.SUPPORTS_CONSTRAINTS and (warm_rows or not unc_feasible):
             # the rows of the solver's QP: constraint generation with gpff_opt's own exact QP (NNLS)
-            n_screen = self._screen(q, scale, bound_rows, rows)
+            n_screen, screened = self._screen(q, scale, bound_rows, rows)
         warm = None
         if prev is not None and prev[0].x is not None:
             # last trial's answer in this trial's scaling (x ∝ 1/κ; row multipliers ∝ 1/κ², bound
@@ -514,6 +520,13 @@ class ILCBFProblem:
             theta = scale * x
             if self.force_limit is None:
                 break
+            if n_rounds == 1 and screened is not None:
+                # the rows are the screening's last ones and its optimum θ_s met all N samples: the
+                # solver's θ differs from θ_s by round-off, and |f_k(θ)| ≤ |f_k(θ_s)| + Σ_c max_k|Ψ_kc|·|θ_c − θ_s,c|
+                # bounds the violation on all samples without another O(N·nθ) pass
+                viol = screened[1] + self._force_change_bound(theta - scale * screened[0])
+                if viol <= self.force_tol:
+                    break
             a_rows = self._abs_force_rows(theta)  # check all N samples: O(N·nθ), one |f| pass
             viol = self._violation(a_rows)
             if viol <= self.force_tol:
@@ -602,8 +615,9 @@ class ILCBFProblem:
                            x_deviation=dev, theta_deviation=th_dev, max_force_violation=float(fviol),
                            within_tolerance=within, certified=certified)
 
-    def _screen(self, q: np.ndarray, scale: np.ndarray, bound_rows: np.ndarray, rows: _RowSet) -> int:
-        """Find the force rows of the solver's QP before the solver runs; returns the rounds taken.
+    def _screen(self, q: np.ndarray, scale: np.ndarray, bound_rows: np.ndarray,
+                rows: _RowSet) -> tuple[int, tuple[np.ndarray, float] | None]:
+        """Find the force rows of the solver's QP before the solver runs.
 
         Constraint generation as in :meth:`solve`, but each round's QP is solved by
         :func:`~gpff_opt.tuning.qp.solve_ldp` (exact: the QP as a least-distance problem, one
@@ -614,24 +628,38 @@ class ILCBFProblem:
         or when NNLS reports failure, leaving the rows found so far. Either way the solver's own
         rounds in :meth:`solve` follow and decide the result (its answer is polished and checked
         on all N samples as without this step), so the result never depends on it.
+
+        Returns
+        -------
+        rounds : int
+        screened : (x_s, violation) or None
+            The last round's optimum (scaled) and its force violation on all N samples when it met
+            them (≤ force_tol), else None.
         """
         off = len(bound_rows)
         for n in range(1, self.max_rounds + 1):
             qp = self._assemble(self._P, q, scale, bound_rows, rows)
             x, y, ok = solve_ldp(qp, self._P_L_inv)
             if not ok:
-                return n
+                return n, None
             a_rows = self._abs_force_rows(scale * x)
-            if self._violation(a_rows) <= self.force_tol:
-                return n
+            viol = self._violation(a_rows)
+            if viol <= self.force_tol:
+                return n, (x, viol)
             new = self._violated_rows(a_rows, rows.seen)
             if not new:
-                return n
+                return n, None
             if off + len(rows) + len(new) > self.row_budget:
                 self._drop_inactive(rows, y, off)
             for row, key in new:
                 rows.add(row, key)
-        return self.max_rounds
+        return self.max_rounds, None
+
+    def _force_change_bound(self, d_theta: np.ndarray) -> float:
+        """max over inputs i of Σ_{c of input i} max_k |Ψ_kc|·|Δθ_c| / f_max,i: no sample's |f_i|
+        changes by more (relative to its limit) when θ changes by ``d_theta``."""
+        per_input = self._input_mask @ (self._col_absmax * np.abs(d_theta))
+        return float(np.max(per_input / self.force_limit))
 
     def _drop_inactive(self, rows: _RowSet, y: np.ndarray, off: int) -> None:
         """Keep the QP within :attr:`row_budget`: when the new rows would not fit, drop the force
@@ -695,8 +723,7 @@ class ILCBFProblem:
             if not np.isfinite(lim):
                 continue
             a = a_rows[i]
-            cand = np.flatnonzero(a > lim * level)
-            cand = _local_maxima(a, cand)
+            cand = _local_maxima_above(a, lim * level)
             if not cand.size:
                 continue
             # a periodic reference repeats every row once per period, with the same |f|: one
