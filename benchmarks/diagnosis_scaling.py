@@ -16,9 +16,10 @@ samples at 5 kHz:
 * and the target case, 40 trials × 2000 samples, over several seeds (median and 95th
   percentile of the wall-clock time).
 
-Reported per run: wall-clock seconds of :func:`gpff_opt.diagnosis.diagnose`, the peak of the
-Python heap during it (``tracemalloc``: numpy arrays included, CasADi's own buffers not), the
-process's peak resident set (``resource``), and the verdict (ripple found, its pitch error).
+Reported per run: wall-clock and CPU seconds of :func:`gpff_opt.diagnosis.diagnose` (timed
+alone), the peak of the Python heap in a second, traced run (``tracemalloc``: numpy arrays
+included, CasADi's own buffers not; the target case skips it), the process's peak resident set
+(``resource``), and the verdict (ripple found, its pitch error).
 Timings on a shared machine are noisy: compare rows of one run.
 """
 
@@ -57,17 +58,23 @@ def case(n_pos: int, n_samples: int, Ts: float, seed: int):
     return nom, recs
 
 
-def run_one(label: str, n_pos: int, n_samples: int, Ts: float, seed: int) -> dict:
+def run_one(label: str, n_pos: int, n_samples: int, Ts: float, seed: int, memory: bool = True) -> dict:
+    """Diagnose one configuration: timed on its own (wall clock and CPU time of this process),
+    then, with ``memory``, once more under ``tracemalloc`` for the heap peak (tracing every
+    allocation slows the diagnosis, so it never runs during the timed pass)."""
     nom, recs = case(n_pos, n_samples, Ts, seed)
-    tracemalloc.start()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     d = diagnose(nom, recs)
-    dt = time.perf_counter() - t0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
+    dt, dc = time.perf_counter() - t0, time.process_time() - c0
+    peak = float("nan")
+    if memory:
+        tracemalloc.start()
+        diagnose(nom, recs)
+        _, peak = tracemalloc.get_traced_memory()
+        tracemalloc.stop()
     rip = next((e for e in d.effects if e["name"] == "force_constant_ripple"), None)
     return {"label": label, "positions": n_pos, "trials": len(recs), "samples_per_trial": n_samples,
-            "rate_khz": 1e-3 / Ts, "seed": seed, "seconds": dt, "peak_heap_mb": peak / 2**20,
+            "rate_khz": 1e-3 / Ts, "seed": seed, "seconds": dt, "cpu_seconds": dc, "peak_heap_mb": peak / 2**20,
             "max_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
             "verdict": d.verdict, "found": sorted(e["name"] for e in d.effects),
             "ripple_found": rip is not None,
@@ -109,14 +116,16 @@ def main(argv=None) -> int:
     n_seeds = (args.seeds or (3 if args.quick else 10)) if "target" in parts else 0
     target = []
     for s in range(n_seeds):
-        r = run_one("target", 10, 2000, sy.TS, seed=100 + s)
+        r = run_one("target", 10, 2000, sy.TS, seed=100 + s, memory=False)
         target.append(r)
         rows.append(r)
-        print(f"target 40 x 2000 seed {r['seed']}: {r['seconds']:.2f} s, heap {r['peak_heap_mb']:.1f} MB, "
+        print(f"target 40 x 2000 seed {r['seed']}: {r['seconds']:.2f} s (CPU {r['cpu_seconds']:.2f} s), "
               f"{r['verdict']} {r['found']}", flush=True)
     ts = np.array([r["seconds"] for r in target]) if target else np.full(1, np.nan)
+    cs = np.array([r["cpu_seconds"] for r in target]) if target else np.full(1, np.nan)
     summary = {"target_40x2000": {"median_s": float(np.median(ts)), "p95_s": float(np.percentile(ts, 95)),
-                                  "max_s": float(np.max(ts)), "n": len(target)},
+                                  "max_s": float(np.max(ts)), "n": len(target),
+                                  "cpu_median_s": float(np.median(cs)), "cpu_p95_s": float(np.percentile(cs, 95))},
                "same_verdict_all_rates": (len({(r["verdict"], tuple(r["found"])) for r in rows if r["label"] == "rate"}) == 1
                                           if any(r["label"] == "rate" for r in rows) else None)}
     print(json.dumps(summary, indent=1))
