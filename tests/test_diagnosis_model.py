@@ -607,3 +607,25 @@ def test_a_lightly_damped_c2d_rigid_body_is_read_with_its_mass_and_damping(m, d,
     got = rigid_body_of(DiscreteTF(np.r_[np.zeros(3 - nd.size), nd], dd, Ts), Ts)
     assert got is not None
     assert abs(got[0] / m - 1) < 1e-6 and abs(got[1] / d - 1) < 1e-6
+
+
+@pytest.mark.parametrize("m,d,Ts", [(5.644165347324515, 11.427101783352647, 8.290900335555713e-05),
+                                    (0.8, 6.0, 5e-5), (3.0, 3.0, 4.9e-4)])
+def test_a_rigid_body_through_scipy_ss2tf_is_recognised(m, d, Ts):
+    """The ZOH state space of 1/(m s² + d s) turned into a transfer function by scipy's ss2tf
+    (as a user writing a model file does) keeps its numerator only to ~1e-7 per coefficient;
+    near Nyquist, where the two coefficients nearly cancel, that is a 1e-3 error of the frequency
+    response — the plant is still the rigid body, read with its mass and damping."""
+    from scipy import signal
+
+    from gpff_opt.plant.axis import rigid_body_of
+    from gpff_opt.plant.lti import DiscreteTF
+
+    A = np.array([[0.0, 1.0], [0.0, -d / m]])
+    B = np.array([[0.0], [1.0 / m]])
+    Ad, Bd, Cd, Dd, _ = signal.cont2discrete((A, B, np.array([[1.0, 0.0]]), np.zeros((1, 1))), Ts, "zoh")
+    num, den = (np.ravel(x) for x in signal.ss2tf(Ad, Bd, Cd, Dd))
+    num[np.abs(num) < 1e-12 * np.max(np.abs(num))] = 0.0
+    got = rigid_body_of(DiscreteTF(num, den, Ts), Ts)
+    assert got is not None
+    assert abs(got[0] / m - 1) < 1e-5 and abs(got[1] / d - 1) < 1e-5

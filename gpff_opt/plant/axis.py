@@ -168,8 +168,15 @@ def rigid_body_of(tf: DiscreteTF, Ts: float, rtol: float = 1e-6) -> tuple[float,
     m = float(np.sum(unit) / np.sum(num))
     d = a * m
     pol = zoh_mass_damper(m, d, Ts)
+    # the numerator coefficient by coefficient (relative to the largest): a c2d/ss2tf numerator
+    # carries its rounding per coefficient (up to ~1e-7 from scipy's ss2tf), which near Nyquist,
+    # where the two coefficients nearly cancel, is amplified 1e4× in the frequency response
+    b = np.asarray(pol["bF"], float).reshape(-1)
+    b = np.pad(b, (num.size - b.size, 0)) if b.size < num.size else b[-num.size:]
+    if np.max(np.abs(b - num / den[0])) > rtol * np.max(np.abs(num / den[0])):
+        return None
     G = DiscreteTF.from_factors([pol["bF"]], pol["den_factors"], Ts)
-    f = np.array([0.01, 0.1, 0.3, 0.45]) / Ts
+    f = np.array([0.001, 0.01, 0.1]) / Ts
     h0, h1 = tf.freqresp(f), G.freqresp(f)
     if np.max(np.abs(h1 - h0) / np.abs(h0)) > rtol:
         return None
