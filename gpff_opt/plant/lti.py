@@ -446,6 +446,11 @@ class DiscreteTF:
             (each in the observer form of :meth:`to_ss`), which keeps the factored accuracy
             (~1e-12); poles at z = 0 of the FIR factors appear as extra states.
 
+        Returns
+        -------
+        control.TransferFunction or control.StateSpace
+            Discrete (``dt = Ts``).
+
         Raises
         ------
         OptionalDependencyError

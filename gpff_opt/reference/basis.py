@@ -266,6 +266,13 @@ class AlignedTerm(BasisTerm):
         compares it with the model an ILCBF problem is built on.
     kind : str
         What was compensated (e.g. ``"zoh"``, ``"delay"``), for messages.
+
+    Parameters
+    ----------
+    base, advance, gain, num, den, den_anticausal, plant_numerator, kind
+        As the attributes above.
+    axis, name, unit : int, str, str
+        Not chosen: always set to those of ``base`` (given only by a dataclass round trip).
     """
 
     base: DerivativeTerm = None  # type: ignore[assignment]
