@@ -1,4 +1,4 @@
-"""The ``gpff`` command: ``gpff list``, ``gpff run [NAME]``, ``gpff diagnose``, ``gpff exercise``.
+"""The ``gpff`` command: ``gpff list``, ``gpff run [NAME]``, ``gpff sweep NAME``, ``gpff diagnose``, ``gpff exercise``.
 
 ``gpff run`` without a name runs the catalogue's default problem and prints where its report is.
 
@@ -92,6 +92,9 @@ def build_parser() -> argparse.ArgumentParser:
     from . import exercise_cli
 
     exercise_cli.add_parser(sub)
+    from .sweep import cli as sweep_cli
+
+    sweep_cli.add_parser(sub)
     try:
         from .diagnosis import cli as diagnosis_cli
     except ImportError:  # pragma: no cover - the diagnosis package is optional at build time
@@ -163,6 +166,10 @@ def _dispatch(args, parser) -> int:
         from . import exercise_cli
 
         return exercise_cli.run(args)
+    if args.command == "sweep":
+        from .sweep import cli as sweep_cli
+
+        return sweep_cli.run(args)
     if args.command == "diagnose":
         from .diagnosis import cli as diagnosis_cli
 

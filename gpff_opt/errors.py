@@ -24,6 +24,8 @@ __all__ = [
     "FileFormatError",
     "ChecksumError",
     "OutputError",
+    "SchedulerError",
+    "ExtraNotInstalledError",
 ]
 
 
@@ -79,3 +81,13 @@ class ChecksumError(FileFormatError):
 class OutputError(GpffError, OSError):
     """A file or folder could not be written (missing or read-only folder, an existing file in
     the way, disk full); the message names the option or argument and the path."""
+
+
+class SchedulerError(GpffError, RuntimeError):
+    """A Dask scheduler (``--scheduler`` / ``scheduler=``) could not be started or reached, or
+    has no workers; the message names the address and what was tried."""
+
+
+class ExtraNotInstalledError(GpffError, RuntimeError):
+    """An optional feature was asked for whose extra is not installed; the message names the
+    extra (e.g. ``pip install "gpff_opt[dask]"``)."""

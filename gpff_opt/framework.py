@@ -110,8 +110,14 @@ def learn_at_positions(
         Passed to :class:`ILCBF` when ``tuner_at`` is a problem.
     progress : bool
         One line per position.
-    map_fn : callable, optional
-        ``map_fn(function, positions)`` to distribute positions (default: the builtin ``map``).
+    map_fn : callable, executor or Dask client, optional
+        How the positions are distributed (default: the builtin ``map``, serial): a callable
+        like ``map``, any executor with ``map``/``submit`` (``concurrent.futures``), or a
+        ``distributed.Client`` (one task per position on its workers); see
+        :func:`gpff_opt.sweep.as_mapper`. A sequential design distributes each batch the same
+        way. The result equals the serial one bit for bit when ``trial_at(position)`` depends on
+        the position alone (its own noise generator per position, not one shared generator
+        that a serial loop consumes in order).
     """
     design = positions if callable(getattr(positions, "sequence", None)) else None
     P = None if design is not None else as_positions(positions, "positions")
@@ -137,10 +143,13 @@ def learn_at_positions(
                 print("  " + line, file=stream, flush=True)
         return hist
 
+    from .sweep.executor import as_mapper
+
+    mapper = as_mapper(map_fn)  # checks map_fn before any trial runs
     if design is not None:
-        P, histories = design.sequence(one, map_fn=map_fn)
+        P, histories = design.sequence(one, map_fn=mapper)
     else:
-        histories = list((map_fn or map)(one, list(P)))
+        histories = mapper(one, list(P))
     names = histories[0].names
     secs = {"trials": float(sum(h.seconds.get("trials", 0.0) for h in histories)),
             "updates": float(sum(h.seconds.get("updates", 0.0) for h in histories))}

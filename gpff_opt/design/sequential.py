@@ -344,14 +344,20 @@ class SequentialDesign:
         Y = np.vstack([h.theta_of_trials(*self.trials) for h in histories])
         return copy.deepcopy(self.model).fit(X, Y)
 
-    def sequence(self, learn_one: Callable[[np.ndarray], Any], map_fn: Callable | None = None
+    def sequence(self, learn_one: Callable[[np.ndarray], Any], map_fn: Any = None
                  ) -> tuple[np.ndarray, list]:
         """Run the design: ``learn_one(position) -> LearningHistory`` at every chosen position.
+
+        ``map_fn`` distributes the start positions and each batch (None: serial; a map-like
+        callable, an executor with ``map``/``submit`` or a Dask client, see
+        :func:`gpff_opt.sweep.as_mapper`).
 
         Called by :func:`gpff_opt.framework.learn_at_positions` when its ``positions`` is a
         design. Returns the positions in the order measured and their histories.
         """
-        mapper = map_fn or map
+        from ..sweep.executor import as_mapper
+
+        mapper = as_mapper(map_fn)  # a map-like callable, an executor with map/submit or a Dask client
         self.choices, self.steps, self.stop_reason = [], [], ""
         P = self.start.copy()
         for k, s in enumerate(P):
