@@ -1,7 +1,11 @@
 """Benchmark: the sim-to-real gap diagnosis on machines whose effects are withheld from it.
 
     python benchmarks/diagnosis.py [--family own|independent|all] [--quick] [--json FILE] [--jobs J]
-                                   [--seed S] [--cases-dir DIR]
+                                   [--seed S] [--cases-dir DIR] [--scheduler local:N|ADDRESS]
+
+``--scheduler`` runs the cases on Dask (the ``[dask]`` extra): ``local:N`` worker processes on
+this machine or the address of a running scheduler; without it (and without ``--jobs``) they run
+serially as before.
 
 Two families of machines, scored by one scorer (:func:`score`) and summarised per family with
 the same keys (:func:`summarise`):
@@ -359,6 +363,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a reduced run (about a minute per family)")
     ap.add_argument("--json", type=Path, default=None, help="write the results to this file")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes (default 1)")
+    ap.add_argument("--scheduler", default=None, metavar="local:N|ADDRESS",
+                    help="run the cases on Dask ([dask] extra): local:N worker processes or a scheduler address")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--limit", type=int, default=None, help="run only the first LIMIT cases of each family")
     ap.add_argument("--cases-dir", type=Path, default=None,
@@ -373,6 +379,11 @@ def main(argv=None) -> int:
     ap.add_argument("--from-jsonl", type=Path, default=None,
                     help="do not run: summarise the results in this --jsonl file (e.g. of a partial run)")
     args = ap.parse_args(argv)
+    if args.scheduler is not None:  # a bad spec or a missing [dask] extra: one line before any case runs
+        from gpff_opt.sweep.executor import import_distributed, parse_scheduler
+
+        parse_scheduler(args.scheduler)
+        import_distributed()
     families = ["own", "independent"] if args.family == "all" else [args.family]
     if args.from_jsonl:
         lines = args.from_jsonl.read_text(encoding="utf-8").splitlines()
@@ -405,19 +416,7 @@ def main(argv=None) -> int:
             wb = {"error": f"{type(exc).__name__}: {exc}", "ok": False}
         print(f"[wire bonder] {wb.get('verdict')}: pitch error {wb.get('pitch_rel_error')}, withheld shrink of axis 0 "
               f"{wb.get('withheld_shrink_axis0')} → {'ok' if wb.get('ok') else 'NOT OK'}", file=sys.stderr)
-    results = []
-    if args.jobs > 1:
-        from multiprocessing import get_context
-
-        with get_context("spawn").Pool(args.jobs) as pool:
-            for r in pool.imap(run_case, cases):
-                results.append(r)
-                _progress(r, len(results), len(cases), args.jsonl)
-    else:
-        for c in cases:
-            r = run_case(c)
-            results.append(r)
-            _progress(r, len(results), len(cases), args.jsonl)
+    results = run_cases(cases, jobs=args.jobs, scheduler=args.scheduler, jsonl=args.jsonl)
     summaries = {}
     for fam_name in families:
         rs = [r for r in results if r.get("family", "own") == fam_name]
@@ -452,6 +451,32 @@ def main(argv=None) -> int:
 
         args.json.write_text(json.dumps(to_jsonable(out), indent=1, allow_nan=False))
     return 0
+
+
+def run_cases(cases: list, jobs: int = 1, scheduler=None, jsonl: Path | None = None) -> list:
+    """Run the cases in order: on Dask with ``scheduler`` (``local:N``, an address or a Client),
+    in ``jobs`` processes, or serially; results in the order of ``cases``."""
+    results = []
+    if scheduler is not None:
+        from gpff_opt.sweep.executor import open_scheduler
+
+        with open_scheduler(scheduler) as client:
+            for fut in client.map(run_case, cases, pure=False):  # in order, like pool.imap
+                results.append(fut.result())
+                _progress(results[-1], len(results), len(cases), jsonl)
+    elif jobs > 1:
+        from multiprocessing import get_context
+
+        with get_context("spawn").Pool(jobs) as pool:
+            for r in pool.imap(run_case, cases):
+                results.append(r)
+                _progress(r, len(results), len(cases), jsonl)
+    else:
+        for c in cases:
+            r = run_case(c)
+            results.append(r)
+            _progress(r, len(results), len(cases), jsonl)
+    return results
 
 
 def _groups(items: list, key) -> list[list]:
