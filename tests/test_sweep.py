@@ -125,6 +125,15 @@ def test_failing_task_is_recorded_and_the_rest_complete(client, tmp_path):
     assert "## Failed runs" in (tmp_path / "report.md").read_text()
 
 
+def test_connect_by_address(client, tmp_path):
+    # the address path of --scheduler, against the fixture's running scheduler
+    address = client.scheduler.address
+    spec = build_spec("example1", ["n_trials=19"], "0:2", quick=True)
+    doc = run_sweep(spec, tmp_path, scheduler=address)
+    assert doc["scheduler"] == address and doc["n_workers"] == 2 and doc["counts"]["error"] == 2
+    assert client.status == "running"   # connecting and disconnecting leaves the cluster running
+
+
 @pytest.mark.parametrize("distributed", [False, True])
 def test_interrupt_leaves_a_partial_readable_table(client, tmp_path, distributed):
     spec = build_spec("example1", ["n_trials=19"], "0:4", quick=True)   # four quick (failing) tasks

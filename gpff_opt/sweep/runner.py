@@ -76,7 +76,7 @@ def run_sweep(spec: SweepSpec, out_dir: Any, *, scheduler: Any = None, timeout: 
     out = Path(out_dir)
     tasks = spec.tasks()
     records: dict = {}
-    state = {"status": "running", "scheduler": "serial (this process)" if scheduler is None else str(scheduler),
+    state: dict[str, Any] = {"status": "running", "scheduler": "serial (this process)" if scheduler is None else str(scheduler),
              "info": cluster_info(None), "t0": time.perf_counter()}
 
     def store(rec: dict) -> None:
@@ -85,7 +85,7 @@ def run_sweep(spec: SweepSpec, out_dir: Any, *, scheduler: Any = None, timeout: 
         for name, data in files.items():
             p = run_dir / name
             p.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(p, lambda fh, d=data: fh.write(d), what="--out")
+            _write_bytes(p, data)
         rec["files"] = sorted(files)
         records[rec["task"]] = rec
         _write_tables(out, spec, tasks, records, state)
@@ -145,6 +145,10 @@ def run_sweep(spec: SweepSpec, out_dir: Any, *, scheduler: Any = None, timeout: 
     if interrupted:
         raise KeyboardInterrupt
     return doc
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    atomic_write(path, lambda fh: fh.write(data), what="--out")
 
 
 def _all_records(tasks: list, records: dict, status_missing: str) -> list:

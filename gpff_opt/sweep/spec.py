@@ -45,7 +45,7 @@ class SweepSpec:
         combos = list(itertools.product(*(self.params[k] for k in keys))) if keys else [()]
         n = len(combos) * len(self.seeds)
         width = max(4, len(str(n - 1)))
-        out = []
+        out: list[dict] = []
         for combo in combos:
             for seed in self.seeds:
                 out.append({"task": f"{len(out):0{width}d}", "problem": self.problem,
@@ -64,7 +64,9 @@ class SweepSpec:
 
 def split_values(text: str) -> list[str]:
     """Split ``V1,V2,...`` at the commas outside brackets and quotes (values stripped)."""
-    out, depth, quote, cur = [], 0, "", []
+    out: list[str] = []
+    cur: list[str] = []
+    depth, quote = 0, ""
     for ch in text:
         if quote:
             quote = "" if ch == quote else quote
