@@ -1,6 +1,6 @@
 """Benchmark: where to train — fixed grids against sequential designs (issue 13).
 
-    python benchmarks/training_design.py [--quick] [--json FILE] [--markdown]
+    python benchmarks/training_design.py [--quick] [--json FILE] [--markdown] [--scheduler local:N|ADDRESS]
 
 Cases
 -----
@@ -37,29 +37,41 @@ from problems import wire_bonder  # noqa: E402
 PITCHES_MM = (16, 20, 24, 30, 36)
 
 
-def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0, on_case=None) -> list[dict]:
+def wire_bonder_case(quick: bool, pitch, design: str, seed: int = 0) -> dict:
+    """One wire-bonder case: the full study at one magnet pitch with one design."""
+    # the design study needs the SE GPs only: the locally periodic fit (Section IV-C) is skipped
+    cfg = problems.parse_params(wire_bonder.Config, [f"magnet_pitch={pitch * 1e-3}", "locally_periodic=false"])
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        rep = wire_bonder.run(tmp, seed=seed, quick=quick, progress=False, cfg=cfg, design=design,
+                              budget=None if design == "grid" else 27)
+    dt = time.perf_counter() - t0
+    c = rep["checks"]
+    return {"problem": "wire-bonder", "variant": f"magnet pitch {pitch} mm", "design": design,
+            "n_positions": len(rep["training_positions"]), "max_gp_over_local": c["max_gp_over_local"],
+            "median_gp_over_local": c["median_gp_over_local"], "seconds": dt,
+            "n_test_inside_hull": sum(t["interpolation"] for t in rep["test_positions"]),
+            "pitch_start_mm": rep["pitch_start"] * 1e3}
+
+
+def wire_bonder_cases(quick: bool, designs, pitches, seed: int = 0, on_case=None, scheduler=None) -> list[dict]:
+    """Every (pitch, design) case, in order; on Dask (``local:N`` or an address) with ``scheduler``."""
+    from gpff_opt.sweep.executor import open_scheduler
+
+    jobs = [(quick, pitch, design, seed) for pitch in pitches for design in designs]
     out = []
-    for pitch in pitches:
-        # the design study needs the SE GPs only: the locally periodic fit (Section IV-C) is skipped
-        cfg = problems.parse_params(wire_bonder.Config, [f"magnet_pitch={pitch * 1e-3}", "locally_periodic=false"])
-        for design in designs:
-            t0 = time.perf_counter()
-            with tempfile.TemporaryDirectory() as tmp:
-                rep = wire_bonder.run(tmp, seed=seed, quick=quick, progress=False, cfg=cfg, design=design,
-                                      budget=None if design == "grid" else 27)
-            dt = time.perf_counter() - t0
-            c = rep["checks"]
-            case = {"problem": "wire-bonder", "variant": f"magnet pitch {pitch} mm", "design": design,
-                    "n_positions": len(rep["training_positions"]), "max_gp_over_local": c["max_gp_over_local"],
-                    "median_gp_over_local": c["median_gp_over_local"], "seconds": dt,
-                    "n_test_inside_hull": sum(t["interpolation"] for t in rep["test_positions"]),
-                    "pitch_start_mm": rep["pitch_start"] * 1e3}
+    with open_scheduler(scheduler) as client:
+        if client is None:
+            results = (wire_bonder_case(*j) for j in jobs)
+        else:
+            results = (f.result() for f in [client.submit(wire_bonder_case, *j, pure=False) for j in jobs])
+        for case in results:
             out.append(case)
             if on_case is not None:
                 on_case(case)
-            print(f"wire-bonder pitch {pitch} mm, {design:11s}: {case['n_positions']} positions, GP/local max "
-                  f"{case['max_gp_over_local']:.3f} median {case['median_gp_over_local']:.3f} ({dt:.1f} s)",
-                  flush=True)
+            print(f"wire-bonder {case['variant']}, {case['design']:11s}: {case['n_positions']} positions, GP/local "
+                  f"max {case['max_gp_over_local']:.3f} median {case['median_gp_over_local']:.3f} "
+                  f"({case['seconds']:.1f} s)", flush=True)
     return out
 
 
@@ -105,6 +117,9 @@ def main(argv=None) -> int:
                     help="wire-bonder designs, comma-separated (default grid,mi; also feedforward, variance)")
     ap.add_argument("--out", type=Path, default=None, help="keep the flexible stage's report and figures here")
     ap.add_argument("--pitches", default=",".join(str(p) for p in PITCHES_MM), help="magnet pitches in mm")
+    ap.add_argument("--scheduler", default=None, metavar="local:N|ADDRESS",
+                    help="run the wire-bonder cases on Dask ([dask] extra): local:N worker processes or a "
+                         "scheduler address (default: serially)")
     args = ap.parse_args(argv)
     cases: list[dict] = []
 
@@ -120,9 +135,9 @@ def main(argv=None) -> int:
         pitches = tuple(float(p) for p in args.pitches.split(","))
         pitches = tuple(int(p) if p.is_integer() else p for p in pitches)
         if args.quick:
-            cases += wire_bonder_cases(True, designs, (16, 24), on_case=save)
+            cases += wire_bonder_cases(True, designs, (16, 24), on_case=save, scheduler=args.scheduler)
         else:
-            cases += wire_bonder_cases(False, designs, pitches, on_case=save)
+            cases += wire_bonder_cases(False, designs, pitches, on_case=save, scheduler=args.scheduler)
     if args.only in (None, "flexible-stage"):
         cases += flexible_stage_cases(args.quick, out_dir=args.out)
     if args.json:
