@@ -94,7 +94,7 @@ def build_parser() -> argparse.ArgumentParser:
     exercise_cli.add_parser(sub)
     from .sweep import cli as sweep_cli
 
-    sweep_cli.add_parser(sub)
+    sweep_cli.add_parser(sub, problems)
     try:
         from .diagnosis import cli as diagnosis_cli
     except ImportError:  # pragma: no cover - the diagnosis package is optional at build time
@@ -167,9 +167,12 @@ def _dispatch(args, parser) -> int:
 
         return exercise_cli.run(args)
     if args.command == "sweep":
+        import problems
+
         from .sweep import cli as sweep_cli
 
-        return sweep_cli.run(args)
+        _check_names(args)
+        return sweep_cli.run(args, problems)
     if args.command == "diagnose":
         from .diagnosis import cli as diagnosis_cli
 

@@ -23,7 +23,13 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT / "benchmarks") not in sys.path:
     sys.path.insert(0, str(ROOT / "benchmarks"))
 
+import problems  # noqa: E402
 from gpff_opt.sweep import build_spec, open_scheduler, run_sweep  # noqa: E402
+
+
+def spec_of(*args, **kwargs):
+    return build_spec(*args, catalogue=problems, **kwargs)
+
 
 VOLATILE = ("seconds", "worker")  # wall time and placement differ between equal runs
 
@@ -37,7 +43,7 @@ def client():
 @pytest.fixture(scope="module")
 def sweep_pair(tmp_path_factory, client):
     """The same 2 × 2 × 2 sweep of example1, serially and on local:2."""
-    spec = build_spec("example1", ["noise_std=0.002,0.004", "training_positions=(0.05,0.35,0.65,0.95),(0.1,0.5,0.9)"],
+    spec = spec_of("example1", ["noise_std=0.002,0.004", "training_positions=(0.05,0.35,0.65,0.95),(0.1,0.5,0.9)"],
                       "0:2", quick=True)
     a, b = tmp_path_factory.mktemp("serial"), tmp_path_factory.mktemp("local2")
     return spec, a, run_sweep(spec, a), b, run_sweep(spec, b, scheduler=client)
@@ -111,7 +117,7 @@ def test_summary_quantiles_and_shares(sweep_pair):
 
 def test_failing_task_is_recorded_and_the_rest_complete(client, tmp_path):
     # n_trials=19 parses (an int) but example1 refuses it inside its run: the task raises on the worker
-    spec = build_spec("example1", ["n_trials=19,20"], "0:2", quick=True)
+    spec = spec_of("example1", ["n_trials=19,20"], "0:2", quick=True)
     doc = run_sweep(spec, tmp_path, scheduler=client)
     status = {(r["params"]["n_trials"], r["seed"]): r["status"] for r in doc["records"]}
     assert status == {("19", 0): "error", ("19", 1): "error", ("20", 0): "ok", ("20", 1): "ok"}
@@ -128,7 +134,7 @@ def test_failing_task_is_recorded_and_the_rest_complete(client, tmp_path):
 def test_connect_by_address(client, tmp_path):
     # the address path of --scheduler, against the fixture's running scheduler
     address = client.scheduler.address
-    spec = build_spec("example1", ["n_trials=19"], "0:2", quick=True)
+    spec = spec_of("example1", ["n_trials=19"], "0:2", quick=True)
     doc = run_sweep(spec, tmp_path, scheduler=address)
     assert doc["scheduler"] == address and doc["n_workers"] == 2 and doc["counts"]["error"] == 2
     assert client.status == "running"   # connecting and disconnecting leaves the cluster running
@@ -136,7 +142,7 @@ def test_connect_by_address(client, tmp_path):
 
 @pytest.mark.parametrize("distributed", [False, True])
 def test_interrupt_leaves_a_partial_readable_table(client, tmp_path, distributed):
-    spec = build_spec("example1", ["n_trials=19"], "0:4", quick=True)   # four quick (failing) tasks
+    spec = spec_of("example1", ["n_trials=19"], "0:4", quick=True)   # four quick (failing) tasks
 
     def stop(rec, k, n):
         raise KeyboardInterrupt   # Ctrl-C after the first finished task

@@ -14,6 +14,12 @@ from gpff_opt.errors import ExtraNotInstalledError, InputError, InputTypeError, 
 from gpff_opt.sweep import as_mapper, build_spec, open_scheduler, parse_scheduler, parse_seeds
 from gpff_opt.sweep.spec import split_values
 
+import problems
+
+
+def spec_of(*args, **kwargs):
+    return build_spec(*args, catalogue=problems, **kwargs)
+
 
 def _cli(capsys, *argv):
     code = main(list(argv))
@@ -23,7 +29,7 @@ def _cli(capsys, *argv):
 
 def test_unknown_parameter_key_lists_the_valid_keys(capsys, tmp_path):
     with pytest.raises(InputError, match=r"--param noise: unknown key of Config; valid keys: .*noise_std \(float\)"):
-        build_spec("example1", ["noise=0.1,0.2"], "0:2")
+        spec_of("example1", ["noise=0.1,0.2"], "0:2")
     code, err = _cli(capsys, "sweep", "example1", "--param", "noise=0.1", "--seeds", "0:2", "--out", str(tmp_path / "o"))
     assert code == 2 and len(err) == 1 and err[0].startswith("gpff: error: --param noise: unknown key")
     assert not (tmp_path / "o").exists()
@@ -36,7 +42,7 @@ def test_unknown_parameter_key_lists_the_valid_keys(capsys, tmp_path):
 ])
 def test_value_of_the_wrong_type_is_named(param, expected):
     with pytest.raises(InputTypeError, match=expected):
-        build_spec("example1", [param], "0:1")
+        spec_of("example1", [param], "0:1")
 
 
 @pytest.mark.parametrize("param, expected", [
@@ -46,12 +52,12 @@ def test_value_of_the_wrong_type_is_named(param, expected):
 ])
 def test_malformed_param_lists(param, expected):
     with pytest.raises(InputError, match=expected):
-        build_spec("example1", [param], "0:1")
+        spec_of("example1", [param], "0:1")
 
 
 def test_key_given_twice():
     with pytest.raises(InputError, match="given twice"):
-        build_spec("example1", ["noise_std=0.1", "noise_std=0.2"], "0:1")
+        spec_of("example1", ["noise_std=0.1", "noise_std=0.2"], "0:1")
 
 
 def test_values_split_outside_brackets_only():
@@ -75,7 +81,7 @@ def test_malformed_seeds(text):
 
 def test_seed_ranges_are_half_open():
     assert parse_seeds("3:6") == (3, 4, 5) and parse_seeds("4") == (4,)
-    spec = build_spec("example1", ["noise_std=0.1,0.2"], "0:3")
+    spec = spec_of("example1", ["noise_std=0.1,0.2"], "0:3")
     tasks = spec.tasks()
     assert [(t["params"]["noise_std"], t["seed"]) for t in tasks] == [
         ("0.1", 0), ("0.1", 1), ("0.1", 2), ("0.2", 0), ("0.2", 1), ("0.2", 2)]
@@ -83,7 +89,7 @@ def test_seed_ranges_are_half_open():
 
 def test_design_on_a_problem_without_one():
     with pytest.raises(InputError, match="--design: problem module problems.example1 has fixed training positions"):
-        build_spec("example1", [], "0:1", design="mi")
+        spec_of("example1", [], "0:1", design="mi")
 
 
 @pytest.mark.parametrize("text, expected", [("local:0", "local:N with N ≥ 1"), ("local", "local:N with N ≥ 1"),
@@ -148,6 +154,11 @@ def test_without_dask_the_error_names_the_extra(monkeypatch, capsys):
                              'pip install "gpff_opt[dask]"')
     # without --scheduler nothing needs dask
     assert as_mapper(None)(abs, [-1, 2]) == [1, 2]
+
+
+def test_build_spec_needs_a_catalogue():
+    with pytest.raises(InputTypeError, match="catalogue: expected the problem catalogue module"):
+        build_spec("example1", [], "0:1", catalogue=object())
 
 
 def test_as_mapper_refuses_other_objects():

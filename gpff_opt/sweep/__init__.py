@@ -1,7 +1,9 @@
 """Parameter sweeps of catalogue problems, serial or on a Dask cluster (``gpff sweep``).
 
+>>> import problems                                                              # doctest: +SKIP
 >>> from gpff_opt.sweep import build_spec, run_sweep                               # doctest: +SKIP
->>> spec = build_spec("wire-bonder", ["magnet_pitch=0.020,0.024"], "0:10", quick=True)
+>>> spec = build_spec("wire-bonder", ["magnet_pitch=0.020,0.024"], "0:10", catalogue=problems,
+...                   quick=True)                                                  # doctest: +SKIP
 >>> doc = run_sweep(spec, "sweep_out", scheduler="local:2")                       # doctest: +SKIP
 
 Each task (one problem run: parameter values and a seed) depends on its description alone, so

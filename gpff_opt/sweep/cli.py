@@ -17,15 +17,14 @@ from .executor import SCHEDULER_HELP
 __all__ = ["add_parser", "run"]
 
 
-def add_parser(sub) -> None:
-    """Add the ``sweep`` sub-command to the ``gpff`` sub-parsers ``sub``."""
-    import problems
-
+def add_parser(sub, catalogue) -> None:
+    """Add the ``sweep`` sub-command to the ``gpff`` sub-parsers ``sub`` (``catalogue``: the problem
+    catalogue module, see :func:`gpff_opt.sweep.build_spec`)."""
     p = sub.add_parser("sweep", help="run a problem over parameter values × seeds (serially or on Dask) and "
                                      "tabulate the headline figures",
                        description="Run a catalogue problem for every combination of --param values and every "
                                    "seed; write sweep.csv, sweep.json, report.md and box/strip figures to --out.")
-    p.add_argument("problem", help=f"catalogue name (see `gpff list`; e.g. {problems.DEFAULT_PROBLEM})")
+    p.add_argument("problem", help=f"catalogue name (see `gpff list`; e.g. {catalogue.DEFAULT_PROBLEM})")
     p.add_argument("--param", action="append", default=[], metavar="KEY=V1,V2,...",
                    help="a field of the problem's configuration and its values (repeatable; commas inside "
                         "brackets belong to a value: move=(0.004,0.003),(0.002,0.003)); an unknown key lists them")
@@ -45,9 +44,9 @@ def add_parser(sub) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress output")
 
 
-def run(args) -> int:
-    """Run ``gpff sweep``; returns the exit status (0 when the sweep finished, failed runs included)."""
-    from ..cli import _check_names
+def run(args, catalogue) -> int:
+    """Run ``gpff sweep``; returns the exit status (0 when the sweep finished, failed runs included).
+    ``--solver``/``--fitter`` are checked by the caller (``gpff_opt.cli``)."""
     from ..errors import InputError
     from ..report import default_output_dir
     from .executor import import_distributed, parse_scheduler
@@ -59,9 +58,8 @@ def run(args) -> int:
     if args.scheduler is not None:
         parse_scheduler(args.scheduler)
         import_distributed()
-    spec = build_spec(args.problem, args.param, args.seeds, quick=args.quick, design=args.design,
-                      budget=args.budget, solver=args.solver, fitter=args.fitter)
-    _check_names(args)
+    spec = build_spec(args.problem, args.param, args.seeds, catalogue=catalogue, quick=args.quick,
+                      design=args.design, budget=args.budget, solver=args.solver, fitter=args.fitter)
     out = args.out if args.out is not None else default_output_dir(f"sweep-{args.problem}")
     n = len(spec.tasks())
     if not args.quiet:

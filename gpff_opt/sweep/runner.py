@@ -3,8 +3,9 @@
 Files in ``out_dir``:
 
 * ``sweep.csv`` — one row per task: task id, parameters, seed, status, headline metrics and
-  checks, seconds, worker, error; rewritten (atomically) after every finished task, so it is
-  readable at any moment, also after Ctrl-C or a killed client;
+  checks, seconds, worker, error; rewritten (atomically) after finished tasks (at most once a
+  second) and at the end, so it is readable at any moment, complete after Ctrl-C, and after a
+  killed client missing at most the last second's tasks;
 * ``sweep.json`` — the same records plus the learned θ and tracebacks, the sweep's description,
   scheduler, worker count, wall time and the per-combination summary (format ``gpff-sweep`` 1);
 * ``report.md`` and ``sweep_<metric>.png`` — the summary (:mod:`gpff_opt.sweep.summary`);
@@ -34,6 +35,9 @@ from .task import run_task
 logger = logging.getLogger(__name__)
 
 __all__ = ["SWEEP_FORMAT", "run_sweep", "read_sweep_csv"]
+
+# sweep.csv / sweep.json are rewritten after a finished task at most this often (s); always at the end
+_REWRITE_SECONDS = 1.0
 
 #: Name and version of ``sweep.json``.
 SWEEP_FORMAT = {"name": "gpff-sweep", "version": 1}
@@ -77,7 +81,7 @@ def run_sweep(spec: SweepSpec, out_dir: Any, *, scheduler: Any = None, timeout: 
     tasks = spec.tasks()
     records: dict = {}
     state: dict[str, Any] = {"status": "running", "scheduler": "serial (this process)" if scheduler is None else str(scheduler),
-             "info": cluster_info(None), "t0": time.perf_counter()}
+             "info": cluster_info(None), "t0": time.perf_counter(), "written": -float("inf")}
 
     def store(rec: dict) -> None:
         files = rec.pop("files", {}) or {}
@@ -88,7 +92,10 @@ def run_sweep(spec: SweepSpec, out_dir: Any, *, scheduler: Any = None, timeout: 
             _write_bytes(p, data)
         rec["files"] = sorted(files)
         records[rec["task"]] = rec
-        _write_tables(out, spec, tasks, records, state)
+        now = time.perf_counter()
+        if now - state["written"] >= _REWRITE_SECONDS:  # at most once a second: large sweeps stay O(n) in I/O
+            _write_tables(out, spec, tasks, records, state)
+            state["written"] = now
         k = len(records)
         logger.info("[%d/%d] task %s %s seed %d: %s (%.1f s, %s)", k, len(tasks), rec["task"],
                     _summary.cell_label(rec["params"]), rec["seed"],

@@ -1,8 +1,10 @@
 """What a sweep runs: parameter values × seeds of one catalogue problem, as a list of tasks.
 
 ``--param KEY=V1,V2,...`` lists values of one field of the problem's ``Config``; each value is
-checked by the catalogue's own parser (:func:`problems.configure`, the one ``gpff run --param``
-uses) before any task starts. Commas inside brackets belong to a value, so tuple fields sweep
+checked by the catalogue's own parser (its ``configure``, the one ``gpff run --param`` uses)
+before any task starts. The catalogue is passed in (``catalogue=``: a module with ``load(name)``,
+``configure(module, params)`` and ``run_options(module, design, budget, params)``, as the
+``problems`` package of this repository); the library names no catalogue itself. Commas inside brackets belong to a value, so tuple fields sweep
 as ``--param move=(0.004,0.003),(0.002,0.003)``. ``--seeds A:B`` are the seeds A … B−1.
 """
 
@@ -25,6 +27,8 @@ class SweepSpec:
     ----------
     problem : str
         Catalogue name.
+    catalogue : str
+        Importable name of the catalogue module (workers import it to load the problem).
     params : dict of str to tuple of str
         Swept key → its values as command-line text (each checked against the field's type).
     seeds : tuple of int
@@ -34,6 +38,7 @@ class SweepSpec:
     """
 
     problem: str
+    catalogue: str
     params: dict
     seeds: tuple
     options: dict = field(default_factory=dict)
@@ -48,7 +53,7 @@ class SweepSpec:
         out: list[dict] = []
         for combo in combos:
             for seed in self.seeds:
-                out.append({"task": f"{len(out):0{width}d}", "problem": self.problem,
+                out.append({"task": f"{len(out):0{width}d}", "problem": self.problem, "catalogue": self.catalogue,
                             "params": dict(zip(keys, combo)), "seed": int(seed), **self.options})
         return out
 
@@ -58,7 +63,7 @@ class SweepSpec:
         return [dict(zip(keys, c)) for c in itertools.product(*(self.params[k] for k in keys))] if keys else [{}]
 
     def to_dict(self) -> dict:
-        return {"problem": self.problem, "params": {k: list(v) for k, v in self.params.items()},
+        return {"problem": self.problem, "catalogue": self.catalogue, "params": {k: list(v) for k, v in self.params.items()},
                 "seeds": list(self.seeds), "options": dict(self.options)}
 
 
@@ -85,9 +90,9 @@ def split_values(text: str) -> list[str]:
     return out
 
 
-def parse_sweep_params(module: Any, items: Sequence[str], option: str = "--param") -> dict:
-    """``["KEY=V1,V2", ...]`` → ``{KEY: (V1, V2), ...}``, every value checked by
-    :func:`problems.configure` against the field's type.
+def parse_sweep_params(module: Any, items: Sequence[str], catalogue: Any, option: str = "--param") -> dict:
+    """``["KEY=V1,V2", ...]`` → ``{KEY: (V1, V2), ...}``, every value checked by the catalogue's
+    ``configure(module, ["KEY=V"])`` against the field's type.
 
     Raises
     ------
@@ -97,8 +102,6 @@ def parse_sweep_params(module: Any, items: Sequence[str], option: str = "--param
     InputTypeError
         A value that does not parse as the field's type (the message names key and value).
     """
-    import problems
-
     out: dict = {}
     for item in items:
         if not isinstance(item, str):
@@ -112,7 +115,7 @@ def parse_sweep_params(module: Any, items: Sequence[str], option: str = "--param
         if any(v == "" for v in values):
             raise InputError(f"{option} {key}={text}: empty value; expected KEY=V1,V2,... (comma-separated)")
         for v in values:
-            problems.configure(module, [f"{key}={v}"])  # the catalogue's parser: unknown key / wrong type
+            catalogue.configure(module, [f"{key}={v}"])  # the catalogue's parser: unknown key / wrong type
         if len(set(values)) != len(values):
             raise InputError(f"{option} {key}={text}: a value is listed twice")
         out[key] = tuple(values)
@@ -138,7 +141,7 @@ def parse_seeds(text: Any, option: str = "--seeds") -> tuple:
     return tuple(range(a, b))
 
 
-def build_spec(problem: str, params: Sequence[str] = (), seeds: Any = "0:1", *, quick: bool = False,
+def build_spec(problem: str, params: Sequence[str] = (), seeds: Any = "0:1", *, catalogue: Any, quick: bool = False,
                design: str | None = None, budget: int | None = None, solver: str | None = None,
                fitter: str | None = None) -> SweepSpec:
     """Check a sweep's input and build its :class:`SweepSpec` (no task runs).
@@ -147,18 +150,21 @@ def build_spec(problem: str, params: Sequence[str] = (), seeds: Any = "0:1", *, 
     ----------
     problem : str
         Catalogue name (``gpff list``).
+    catalogue : module
+        The problem catalogue: ``load``, ``configure``, ``run_options`` (e.g. ``import problems``).
     params : sequence of str
         ``KEY=V1,V2,...`` per swept key (:func:`parse_sweep_params`).
     seeds : str or sequence of int
         ``"A:B"`` (:func:`parse_seeds`) or the seeds themselves.
     quick, design, budget, solver, fitter :
         As for ``gpff run``; ``design``/``budget`` are checked against the problem
-        (:func:`problems.run_options`).
+        (the catalogue's ``run_options``).
     """
-    import problems
-
-    module = problems.load(problem)
-    swept = parse_sweep_params(module, params)
+    if not all(callable(getattr(catalogue, f, None)) for f in ("load", "configure", "run_options")):
+        raise InputTypeError("catalogue: expected the problem catalogue module (load, configure, run_options), "
+                             f"got {type(catalogue).__name__}")
+    module = catalogue.load(problem)
+    swept = parse_sweep_params(module, params, catalogue)
     if isinstance(seeds, str):
         seed_list = parse_seeds(seeds)
     else:
@@ -168,6 +174,6 @@ def build_spec(problem: str, params: Sequence[str] = (), seeds: Any = "0:1", *, 
         if any(isinstance(s, bool) or not hasattr(s, "__index__") or int(s) < 0 for s in seed_list):
             raise InputTypeError(f"seeds: expected non-negative integers, got {list(seed_list)!r}")
         seed_list = tuple(int(s) for s in seed_list)
-    problems.run_options(module, design=design, budget=budget)  # --design/--budget supported by this problem?
+    catalogue.run_options(module, design=design, budget=budget)  # --design/--budget supported by this problem?
     options = {"quick": bool(quick), "design": design, "budget": budget, "solver": solver, "fitter": fitter}
-    return SweepSpec(problem=problem, params=swept, seeds=seed_list, options=options)
+    return SweepSpec(problem=problem, catalogue=catalogue.__name__, params=swept, seeds=seed_list, options=options)

@@ -9,6 +9,7 @@ status ``"error"`` and the error; it does not raise.
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import socket
@@ -36,7 +37,7 @@ def run_task(task: dict) -> dict:
     Parameters
     ----------
     task : dict
-        ``{"task": id, "problem": name, "params": {key: text}, "seed": int, "quick", "design",
+        ``{"task": id, "problem": name, "catalogue": module name, "params": {key: text}, "seed": int, "quick", "design",
         "budget", "solver", "fitter"}`` (:meth:`gpff_opt.sweep.SweepSpec.tasks`).
 
     Returns
@@ -47,8 +48,6 @@ def run_task(task: dict) -> dict:
         the problem ran), ``worker`` (host:pid), ``seconds`` (wall time, s) and ``files`` (name →
         bytes of everything the run wrote).
     """
-    import problems
-
     from ..gp.threads import blas_threads
     from .headline import headline
 
@@ -57,8 +56,9 @@ def run_task(task: dict) -> dict:
                  "metrics": {}, "checks": {}, "theta": None, "error": None, "traceback": None, "blas_threads": None}
     files: dict = {}
     try:
-        module = problems.load(task["problem"])
-        opts = problems.run_options(module, design=task.get("design"), budget=task.get("budget"),
+        catalogue = importlib.import_module(task["catalogue"])  # the catalogue the caller named
+        module = catalogue.load(task["problem"])
+        opts = catalogue.run_options(module, design=task.get("design"), budget=task.get("budget"),
                                     params=[f"{k}={v}" for k, v in task["params"].items()])
         with tempfile.TemporaryDirectory(prefix="gpff-sweep-") as tmp, blas_threads(1):
             rec["blas_threads"] = blas_thread_count()
