@@ -26,6 +26,8 @@ __all__ = [
     "OutputError",
     "OptionalDependencyError",
     "DiscretisationMismatchWarning",
+    "SchedulerError",
+    "ExtraNotInstalledError",
 ]
 
 
@@ -91,3 +93,12 @@ class DiscretisationMismatchWarning(UserWarning):
     """The nominal model's discretisation (ZOH, Tustin, extra delays) does not match the
     finite-difference basis, so ILCBF would learn biased parameters (see
     :mod:`gpff_opt.reference.alignment`, which names the fix)."""
+
+
+class SchedulerError(GpffError, RuntimeError):
+    """A Dask scheduler (``--scheduler`` / ``scheduler=``) could not be started or reached, or
+    has no workers; the message names the address and what was tried."""
+
+
+#: the same error under the name the sweep uses: one class for "an optional package is missing"
+ExtraNotInstalledError = OptionalDependencyError
