@@ -88,7 +88,7 @@ def test_seed_ranges_are_half_open():
 
 
 def test_design_on_a_problem_without_one():
-    with pytest.raises(InputError, match="--design: problem module problems.example1 has fixed training positions"):
+    with pytest.raises(InputError, match="--design: problem module (gpff_opt.)?problems.example1 has fixed training positions"):
         spec_of("example1", [], "0:1", design="mi")
 
 
