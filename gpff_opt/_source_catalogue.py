@@ -46,7 +46,7 @@ class _AliasLoader(importlib.abc.Loader):
 
     def create_module(self, spec):
         module = importlib.import_module(CANONICAL + spec.name[len(ALIAS):])
-        self._specs[spec.name] = module.__spec__  # the import system overwrites __spec__; restored below
+        self._specs[spec.name] = module.__spec__  # type: ignore[assignment]  # an imported module has one; restored below
         return module
 
     def exec_module(self, module) -> None:
@@ -55,7 +55,10 @@ class _AliasLoader(importlib.abc.Loader):
     def get_code(self, fullname):
         """The canonical module's code (``python -m problems.exercises.build`` runs it as ``__main__``)."""
         canonical = CANONICAL + fullname[len(ALIAS):]
-        return importlib.util.find_spec(canonical).loader.get_code(canonical)
+        spec = importlib.util.find_spec(canonical)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "get_code"):
+            raise ImportError(f"no code for {canonical!r}")
+        return spec.loader.get_code(canonical)
 
 
 class SourceCatalogueFinder(importlib.abc.MetaPathFinder):

@@ -182,7 +182,7 @@ def learn_at_positions(
     if design is not None:
         P, histories = design.sequence(one, map_fn=mapper)
     else:
-        items = list(P) if map_fn is not None else progress_iter(list(P), desc="ILCBF", unit="position")
+        items: Any = list(P) if map_fn is not None else progress_iter(list(P), desc="ILCBF", unit="position")
         histories = mapper(one, items)
     names = histories[0].names
     secs = {"trials": float(sum(h.seconds.get("trials", 0.0) for h in histories)),

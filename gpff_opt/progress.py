@@ -59,7 +59,7 @@ def progress_bars(enabled: bool = True, file: IO[str] | None = None) -> Iterator
         Whether bars are on: ``enabled`` and tqdm installed.
     """
     on = bool(enabled) and tqdm_available()
-    token = _STREAM.set((file if file is not None else _StderrProxy()) if on else None)
+    token = _STREAM.set((file if file is not None else _StderrProxy()) if on else None)  # type: ignore[arg-type]  # a proxy of sys.stderr
     try:
         yield on
     finally:

@@ -335,11 +335,11 @@ def _polish_core(
             continue
         ap = qp.A @ p
         ax = qp.A @ xk
-        in_work = np.zeros(m, bool)
-        in_work[[i for i, _ in work]] = True
+        work_rows = np.zeros(m, bool)
+        work_rows[[i for i, _ in work]] = True
         with np.errstate(divide="ignore", invalid="ignore"):
-            tu = np.where((ap > 0) & ~in_work, (qp.u - ax) / ap, np.inf)
-            tl = np.where((ap < 0) & ~in_work, (qp.l - ax) / ap, np.inf)
+            tu = np.where((ap > 0) & ~work_rows, (qp.u - ax) / ap, np.inf)
+            tl = np.where((ap < 0) & ~work_rows, (qp.l - ax) / ap, np.inf)
         tu = np.maximum(tu, 0.0)
         tl = np.maximum(tl, 0.0)
         iu, il = int(np.argmin(tu)) if m else 0, int(np.argmin(tl)) if m else 0
