@@ -41,23 +41,6 @@ PENDING: dict[str, str] = {
     "load_model": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
     "save_model": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
     "write_diagnosis": "gpff_opt/diagnosis/report.py: diagnosis (the lead, #10)",
-    "ILCBFProblem.closed_form": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBFProblem.cost": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBFProblem.default_solver": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBFProblem.force": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBFProblem.from_closed_loop": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBFProblem.gradient_term": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBFProblem.max_force_violation": "gpff_opt/tuning/ilcbf.py: tuning (solvers branch, #15)",
-    "ILCBF.update": "gpff_opt/tuning/learning.py: tuning (solvers branch, #15)",
-    "LearningHistory.theta_of_trials": "gpff_opt/tuning/learning.py: tuning (solvers branch, #15)",
-    "learn": "gpff_opt/tuning/learning.py: tuning (solvers branch, #15)",
-    "available_solvers": "gpff_opt/tuning/registry.py: tuning (solvers branch, #15)",
-    "get_solver": "gpff_opt/tuning/registry.py: tuning (solvers branch, #15)",
-    "register_solver": "gpff_opt/tuning/registry.py: tuning (solvers branch, #15)",
-    "TuningResult.summary": "gpff_opt/tuning/result.py: tuning (solvers branch, #15)",
-    "TuningResult.to_dict": "gpff_opt/tuning/result.py: tuning (solvers branch, #15)",
-    "ILCBFWeights.resolve": "gpff_opt/tuning/weights.py: tuning (solvers branch, #15)",
-    "ILCBFWeights.to_dict": "gpff_opt/tuning/weights.py: tuning (solvers branch, #15)",
 }
 
 

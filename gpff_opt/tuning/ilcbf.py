@@ -285,9 +285,22 @@ class ILCBFProblem:
             axes: input i acts on output i through SG0_i), or a callable ``sg0(x, input) -> (N,
             n_outputs)`` for a coupled model.
         basis : Basis or BasisMatrix
+            Feedforward basis Ψ; a :class:`~gpff_opt.reference.basis.Basis` is evaluated on
+            ``reference`` (and first checked against the model's discretisation), a
+            :class:`~gpff_opt.reference.basis.BasisMatrix` is used as it is.
         reference : Trajectory or array_like, shape (N, n_axes)
+            Reference positions of this position's trial (m); ignored when ``basis`` is already
+            a BasisMatrix.
+        Ts : float, optional
+            Sample time (s) used to evaluate ``basis`` on a plain array ``reference``; a
+            Trajectory supplies its own.
         **kwargs
             Passed to :class:`ILCBFProblem` (weights, force_limit, theta_bounds, …).
+
+        Returns
+        -------
+        ILCBFProblem
+            The problem with Φ = S G0 Ψ filtered by output block.
         """
         if not isinstance(basis, BasisMatrix):
             # a nominal model whose discretisation the basis does not match (ZOH, delays) biases θ
@@ -355,7 +368,14 @@ class ILCBFProblem:
 
     # ------------------------------------------------------------------ criterion
     def default_solver(self) -> str:
-        """The closed form (12) for an unconstrained problem, else :data:`DEFAULT_SOLVER` (cvxpy+OSQP)."""
+        """The closed form (12) for an unconstrained problem, else :data:`DEFAULT_SOLVER` (cvxpy+OSQP).
+
+        Returns
+        -------
+        str
+            ``"closed-form"`` without force limits and finite bounds, else the registry name
+            :data:`~gpff_opt.tuning.registry.DEFAULT_SOLVER`.
+        """
         return DEFAULT_SOLVER if self.has_constraints else "closed-form"
 
     @property
@@ -363,7 +383,18 @@ class ILCBFProblem:
         return self.force_limit is not None or bool(np.any(np.isfinite(self.lower) | np.isfinite(self.upper)))
 
     def gradient_term(self, e: np.ndarray) -> np.ndarray:
-        """b = ΦᵀW_e e_j (shape (n_theta,)): the one O(N·nθ) pass of an update."""
+        """b = ΦᵀW_e e_j (shape (n_theta,)): the one O(N·nθ) pass of an update.
+
+        Parameters
+        ----------
+        e : ndarray, shape (N, n_outputs)
+            Error of trial j (m), already validated (no shape check here).
+
+        Returns
+        -------
+        ndarray, shape (n_theta,)
+            b = ΦᵀW_e e_j.
+        """
         b = np.zeros(self.n_theta)
         scalar = self._we_scalar if self._we_uniform else 1.0
         for o, (c, vt) in enumerate(zip(self._blk_cols, self._blk_t)):
@@ -378,7 +409,27 @@ class ILCBFProblem:
         return float(np.einsum("i,i,i->", ef, self._w_e, ef))
 
     def cost(self, theta: Any, e_j: Any, theta_j: Any) -> float:
-        """Criterion (9) at θ predicted from trial j through the error model (10)."""
+        """Criterion (9) at θ predicted from trial j through the error model (10).
+
+        Parameters
+        ----------
+        theta : array_like, shape (n_theta,)
+            Parameters at which the criterion is evaluated (physical units).
+        e_j : array_like, shape (N, n_outputs)
+            Measured error of trial j (m).
+        theta_j : array_like, shape (n_theta,)
+            Parameters used in trial j.
+
+        Returns
+        -------
+        float
+            V(θ) = e_jᵀW_e e_j − 2 dᵀb + dᵀH_e d + θᵀH_f θ + dᵀH_Δ d with d = θ − θ_j.
+
+        Raises
+        ------
+        ShapeError, InputError
+            If ``e_j``, ``theta`` or ``theta_j`` has the wrong shape or non-finite values.
+        """
         e = as_signal(e_j, "e_j", n_samples=self.n_samples, n_channels=self.n_outputs)
         th = as_vector(theta, "theta", length=self.n_theta)
         thj = as_vector(theta_j, "theta_j", length=self.n_theta)
@@ -389,7 +440,27 @@ class ILCBFProblem:
         return float(ee - 2 * d @ b + d @ self.H_e @ d + th @ self.H_f @ th + d @ self.H_df @ d)
 
     def closed_form(self, e_j: Any, theta_j: Any) -> np.ndarray:
-        """Eq. (12): θ_{j+1} = L e_j + Q θ_j, unconstrained, by a Cholesky solve (reference path)."""
+        """Eq. (12): θ_{j+1} = L e_j + Q θ_j, unconstrained, by a Cholesky solve (reference path).
+
+        Force limits and parameter bounds are ignored.
+
+        Parameters
+        ----------
+        e_j : array_like, shape (N, n_outputs)
+            Measured error of trial j (m).
+        theta_j : array_like, shape (n_theta,)
+            Parameters used in trial j.
+
+        Returns
+        -------
+        ndarray, shape (n_theta,)
+            The unconstrained minimiser θ_{j+1} of criterion (9).
+
+        Raises
+        ------
+        ShapeError, InputError
+            If ``e_j`` or ``theta_j`` has the wrong shape or non-finite values.
+        """
         e = as_signal(e_j, "e_j", n_samples=self.n_samples, n_channels=self.n_outputs)
         thj = as_vector(theta_j, "theta_j", length=self.n_theta)
         rhs = self.gradient_term(e) + (self.H_e + self.H_df) @ thj
@@ -674,11 +745,34 @@ class ILCBFProblem:
 
     # ------------------------------------------------------------------ helpers
     def force(self, theta: Any) -> np.ndarray:
-        """f = Ψθ on all N samples, shape (N, n_inputs) (N)."""
+        """f = Ψθ on all N samples, shape (N, n_inputs) (N).
+
+        Parameters
+        ----------
+        theta : array_like, shape (n_theta,)
+            Feedforward parameters in physical units.
+
+        Returns
+        -------
+        ndarray, shape (N, n_inputs)
+            Feedforward force (N).
+        """
         return self.psi.force(theta)
 
     def max_force_violation(self, theta: np.ndarray) -> float:
-        """max over inputs and samples of (|f| − f_max)/f_max; 0 without a force limit."""
+        """max over inputs and samples of (|f| − f_max)/f_max; 0 without a force limit.
+
+        Parameters
+        ----------
+        theta : ndarray, shape (n_theta,)
+            Feedforward parameters in physical units.
+
+        Returns
+        -------
+        float
+            Largest relative excess of |Ψθ| over the force limit (negative when every sample is
+            inside the limit); 0.0 when the problem has no force limit.
+        """
         if self.force_limit is None:
             return 0.0
         return self._violation(self._abs_force_rows(np.asarray(theta, dtype=float)))

@@ -85,7 +85,27 @@ class ILCBF:
             self.solver.prepare(n, problem.row_budget)
 
     def update(self, record: TrialRecord) -> TuningResult:
-        """Learn from trial j (its error and θ_j) and return θ_{j+1} (also stored in ``theta``)."""
+        """Learn from trial j (its error and θ_j) and return θ_{j+1} (also stored in ``theta``).
+
+        Parameters
+        ----------
+        record : TrialRecord
+            Trial j: its error ``record.e`` (m, shape (N, n_outputs)) and the parameters
+            ``record.theta`` it used (``None``: the learner's current ``theta``).
+
+        Returns
+        -------
+        TuningResult
+            The update; ``result.theta`` is θ_{j+1}, now also in ``self.theta``.
+
+        Raises
+        ------
+        InfeasibleError
+            If the constraints admit no θ.
+        SolverError
+            If the solver failed, returned a non-finite θ, or (without ``accept_inaccurate``)
+            an ``optimal_inaccurate`` one.
+        """
         theta_j = record.theta if record.theta is not None else self.theta
         res = self.problem.solve(record.e, theta_j, solver=self.solver, warm_key=id(self))
         check_result(res, self.accept_inaccurate)
@@ -151,6 +171,19 @@ class LearningHistory:
     def theta_of_trials(self, first: int, last: int) -> np.ndarray:
         """θ used in trials ``first … last`` (1-based, inclusive, as the paper counts: 13–20).
 
+        Parameters
+        ----------
+        first : int
+            First trial, 1-based.
+        last : int
+            Last trial, inclusive; at most ``n_trials + 1`` (the row after the last trial is
+            the θ the run ended with).
+
+        Raises
+        ------
+        ValueError
+            Unless ``1 <= first <= last <= n_trials + 1``.
+
         Returns
         -------
         ndarray, shape (last − first + 1, n_theta)
@@ -203,11 +236,26 @@ def learn(trial: Any, tuner: Tuner, n_trials: int, keep_records: bool = False,
     tuner : Tuner
         E.g. :class:`ILCBF`.
     n_trials : int
+        Number of trials (≥ 1).
     keep_records : bool
         Keep every TrialRecord in the history.
     progress : bool or callable
         True logs one line per trial (logger ``gpff_opt.tuning.learning``, level INFO; or prints it to ``stream`` if given); a callable is called as
         ``progress(j, record, result)``.
+    stream : file-like, optional
+        With ``progress=True``: print the per-trial lines to this stream (e.g. ``sys.stdout``)
+        instead of logging them.
+
+    Returns
+    -------
+    LearningHistory
+        θ_0 … θ_n, the error 2-norm per trial and output (m), the tuning results, the records
+        (if kept) and the wall time (s) spent in trials and in updates.
+
+    Raises
+    ------
+    InputTypeError
+        If ``tuner`` is not a Tuner with ``theta``, ``basis_matrix`` and ``update``.
     """
     n_trials = check_int(n_trials, "n_trials", minimum=1)
     trial = as_trial(trial)

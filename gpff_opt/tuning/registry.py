@@ -41,7 +41,24 @@ _REGISTRY: "OrderedDict[str, Callable[..., QPSolver]]" = OrderedDict(
 
 
 def register_solver(name: str, factory: Callable[..., QPSolver], overwrite: bool = False) -> None:
-    """Add a solver under ``name``. ``factory(**options)`` must return a :class:`QPSolver`."""
+    """Add a solver under ``name``. ``factory(**options)`` must return a :class:`QPSolver`.
+
+    Parameters
+    ----------
+    name : str
+        Non-empty registry name, as later passed to :func:`get_solver`.
+    factory : callable
+        ``factory(**options) -> QPSolver``, typically a :class:`QPSolver` subclass.
+    overwrite : bool
+        Replace a solver already registered under ``name`` (default False: refuse).
+
+    Raises
+    ------
+    InputTypeError
+        If ``name`` is not a non-empty string or ``factory`` is not callable.
+    InputError
+        If ``name`` is already registered and ``overwrite`` is False.
+    """
     if not isinstance(name, str) or not name:
         raise InputTypeError(f"name: expected a non-empty string, got {name!r}")
     if name in _REGISTRY and not overwrite:
@@ -57,7 +74,13 @@ def registered_solvers() -> list[str]:
 
 
 def available_solvers() -> list[str]:
-    """Registered solvers whose required modules are installed, in preference order."""
+    """Registered solvers whose required modules are installed, in preference order.
+
+    Returns
+    -------
+    list of str
+        Names accepted by :func:`get_solver` without :class:`SolverUnavailableError`.
+    """
     out = []
     for name, factory in _REGISTRY.items():
         installed = getattr(factory, "is_installed", None)
@@ -76,6 +99,21 @@ def get_solver(solver: Any = None, **options) -> QPSolver:
         a solver class, or a user function ``fn(qp) -> x`` (wrapped in :class:`CallableSolver`).
     **options
         Passed to the solver's constructor (e.g. OSQP tolerances).
+
+    Returns
+    -------
+    QPSolver
+        A new instance (or ``solver`` itself when it already is a QPSolver instance; ``options``
+        are then ignored).
+
+    Raises
+    ------
+    InputError
+        If ``solver`` is an unregistered name.
+    SolverUnavailableError
+        If the named solver's required modules are not installed.
+    InputTypeError
+        If ``solver`` is neither a name, a QPSolver (class) nor a callable.
     """
     if solver is None:
         solver = DEFAULT_SOLVER

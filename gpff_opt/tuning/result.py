@@ -195,7 +195,14 @@ class TuningResult:
         return self.status in SUCCESS_STATUSES
 
     def summary(self) -> str:
-        """One line for logs."""
+        """One line for logs.
+
+        Returns
+        -------
+        str
+            Solver, status, cost, iterations, solve time (ms), number of active constraints,
+            constraint-generation rounds and, when known, the raw answer's deviation.
+        """
         return (f"{self.solver}: {self.status.value}, cost {self.cost:.6g}, {self.iterations} it, "
                 f"{self.solve_time * 1e3:.2f} ms solve, {len(self.active_constraints)} active, "
                 f"{self.constraint_rounds} round(s)"
@@ -203,7 +210,15 @@ class TuningResult:
                    else f", raw error {self.raw.x_deviation:.1e}"))
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dictionary."""
+        """A JSON-ready dictionary.
+
+        Returns
+        -------
+        dict
+            Every attribute under its name: ``theta`` as a list (or None), ``status`` as its
+            string value, times in seconds, ``active_constraints`` as dicts and ``raw`` as
+            :meth:`RawAccuracy.to_dict` (or None).
+        """
         return {
             "theta": None if self.theta is None else self.theta.tolist(), "cost": self.cost, "status": self.status.value,
             "solver": self.solver, "iterations": self.iterations, "solve_time": self.solve_time,

@@ -65,7 +65,35 @@ class ILCBFWeights:
     Wdf: Any = 0.0
 
     def resolve(self, N: int, n_outputs: int, n_inputs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return the three weights as arrays of shape (1 or N, n_channels), validated."""
+        """Return the three weights as arrays of shape (1 or N, n_channels), validated.
+
+        Parameters
+        ----------
+        N : int
+            Number of samples of the trial.
+        n_outputs : int
+            Number of error channels (shape of ``We``).
+        n_inputs : int
+            Number of force inputs (shape of ``Wf`` and ``Wdf``).
+
+        Returns
+        -------
+        We : ndarray, shape (1, n_outputs) or (N, n_outputs)
+            Error weight (1/m²), every entry > 0.
+        Wf : ndarray, shape (1, n_inputs) or (N, n_inputs)
+            Feedforward-size weight (1/N²), every entry ≥ 0.
+        Wdf : ndarray, shape (1, n_inputs) or (N, n_inputs)
+            Trial-to-trial change weight (1/N²), every entry ≥ 0.
+
+        Raises
+        ------
+        ShapeError
+            If a weight has another shape (a full N×N matrix is refused).
+        InputError
+            If ``We`` has an entry ≤ 0 or ``Wf``/``Wdf`` one < 0.
+        NonFiniteError
+            If a weight holds NaN or inf.
+        """
         return (
             _resolve(self.We, "We", N, n_outputs, strictly_positive=True),
             _resolve(self.Wf, "Wf", N, n_inputs, strictly_positive=False),
@@ -73,6 +101,14 @@ class ILCBFWeights:
         )
 
     def to_dict(self) -> dict:
+        """A JSON-ready dictionary.
+
+        Returns
+        -------
+        dict
+            ``{"We": ..., "Wf": ..., "Wdf": ...}``, each a float (scalar weight) or a nested
+            list (per axis or per sample and axis), as accepted by :class:`ILCBFWeights`.
+        """
         def enc(w):
             a = np.asarray(w, dtype=float)
             return float(a) if a.ndim == 0 else a.tolist()
