@@ -25,22 +25,6 @@ DOCS = ROOT / ".docs"
 # Docstrings in modules this branch may not edit (issue #12 is shared between branches); their
 # owners fill them after merging, and the strict xfail then reports the entry to delete here.
 PENDING: dict[str, str] = {
-    "Diagnosis.__init__": "gpff_opt/diagnosis/engine.py: diagnosis (the lead, #10)",
-    "Diagnosis.to_dict": "gpff_opt/diagnosis/engine.py: diagnosis (the lead, #10)",
-    "MachineModel.closed_loop": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.fast_loop": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.from_dict": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.from_simulator": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.load": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.nominal_theta": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.save": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.to_dict": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.trial": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.with_axes": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "MachineModel.with_axis": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "load_model": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "save_model": "gpff_opt/diagnosis/model.py: diagnosis (the lead, #10)",
-    "write_diagnosis": "gpff_opt/diagnosis/report.py: diagnosis (the lead, #10)",
 }
 
 

@@ -61,7 +61,65 @@ def _blas_one_thread():
 
 @dataclass
 class Diagnosis:
-    """Everything a diagnosis found (see :meth:`to_dict` for the report keys)."""
+    """Everything a diagnosis found (see :meth:`to_dict` for the report keys).
+
+    Built by :func:`diagnose`; the report keys are documented in :mod:`gpff_opt.diagnosis.report`.
+
+    Attributes
+    ----------
+    verdict : str
+        ``"no_effect_found"``, ``"explained"`` or ``"unexplained"``.
+    verdict_text : str
+        One sentence for the engineer.
+    effects : list of dict
+        Named effects found: ``{"name", "axis", "parameters", "ci", "units",
+        "explained_fraction", ...}`` with physical parameters and 95 % half-widths.
+    aliased : list of dict
+        Effects the data cannot tell apart, with the experiment that would.
+    recalibration : list of dict
+        Per axis: nominal and fitted mass (kg) and damping (N·s/m) with CI.
+    unexplained_fraction : float or None
+        Withheld gap left at the top of the ladder over the nominal withheld gap.
+    unexplained : list of dict
+        Per axis with a remainder above the noise floor: its share and where it lies.
+    ladder : Ladder
+        Withheld gap per rung (:mod:`gpff_opt.diagnosis.ladder`).
+    gap_map_nominal, gap_map_final : dict
+        Where the gap of the nominal / final model lies: by axis, position, phase, speed and
+        frequency.
+    noise : list of AxisNoise
+        Noise floor per axis (σ in m, degrees of freedom, source).
+    steps : list of SelectionStep
+        Every forward-selection step with the candidates' scores.
+    model : MachineModel
+        The nominal model with the accepted effects (and recalibration) added.
+    nominal : MachineModel
+        The nominal model the diagnosis started from.
+    state : ModelState
+        The fitted components the final model was built from.
+    data : TrialData
+        The measured trials, as analysed.
+    alpha : float
+        Family-wise significance level of the tests.
+    seconds : float
+        Wall-clock time of the diagnosis (s).
+    theta : dict or None
+        Learned θ(ρ) against the model's θ, when the trials carry θ.
+    experiments : list of dict
+        Experiments that would sharpen the diagnosis.
+    nominal_test, final_test : list of GapTest
+        Per axis, the test of the nominal / final model's residual against the noise floor.
+    rejected : list of dict
+        Effects the selection accepted but the withheld ladder (or the stability check) did
+        not confirm; not attributed.
+    long_pitch : list of dict
+        Periodic effects whose pitch these start positions cannot resolve ("pitch ≥ X").
+    repeatability : list of dict
+        Per axis, the test of the repeated trials for a machine that changed during the
+        experiment.
+    cpu_seconds : float or None
+        CPU time of the diagnosis' own process (s).
+    """
 
     verdict: str
     verdict_text: str
@@ -95,7 +153,15 @@ class Diagnosis:
     cpu_seconds: float | None = None
 
     def to_dict(self) -> dict:
-        """The ``report.json`` content (documented in :mod:`gpff_opt.diagnosis.report`)."""
+        """The ``report.json`` content (documented in :mod:`gpff_opt.diagnosis.report`).
+
+        Returns
+        -------
+        dict
+            JSON-ready report (format ``"gpff-diagnosis-1"``) without the ``figures``,
+            ``model_file`` and ``paths`` keys that :func:`~gpff_opt.diagnosis.report.write_diagnosis`
+            adds.
+        """
         from .report import diagnosis_to_dict
 
         return diagnosis_to_dict(self)

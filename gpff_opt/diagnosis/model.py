@@ -146,7 +146,13 @@ class MachineModel:
 
     def closed_loop(self) -> ClosedLoop:
         """The linear loop of the axes without their effects (exact factored arithmetic; G = G0
-        of :meth:`AxisPlant.linear_model`, through gain and delay)."""
+        of :meth:`AxisPlant.linear_model`, through gain and delay).
+
+        Returns
+        -------
+        ClosedLoop
+            One decoupled loop per axis (S, SG0 per axis), built once and cached.
+        """
         cl = self._cache.get("cl")
         if cl is None:
             cl = ClosedLoop([ax.linear_model(self.Ts) for ax in self.axes], list(self.controllers))
@@ -161,6 +167,17 @@ class MachineModel:
         params : sequence of (mass, damping, gain), optional
             Recalibrated rigid-body values per axis (the plant kinds and delays are kept);
             default the model's own (cached).
+
+        Returns
+        -------
+        FastLoop
+            The linear loop without effects; the model's own one is built once and cached, one
+            with ``params`` is built anew.
+
+        Raises
+        ------
+        UnstableClosedLoopError
+            If the loop of an axis is unstable.
         """
         if params is None:
             fl = self._cache.get("fast")
@@ -172,19 +189,61 @@ class MachineModel:
 
     def with_axis(self, axis: int, **changes: Any) -> "MachineModel":
         """A copy with fields of one AxisPlant replaced (``mass``, ``damping``, ``gain``,
-        ``effects``, ``delay``, …); the other fields (plant kind, delay) are kept."""
+        ``effects``, ``delay``, …); the other fields (plant kind, delay) are kept.
+
+        Parameters
+        ----------
+        axis : int
+            Index of the axis to change (0-based).
+        **changes
+            AxisPlant fields and their new values (``mass`` in kg, ``damping`` in N·s/m,
+            ``gain`` in N per unit input, ``delay`` in samples, ``effects`` a sequence).
+
+        Returns
+        -------
+        MachineModel
+            A new, validated model (same controllers, Ts, name and meta).
+
+        Raises
+        ------
+        UnstableClosedLoopError
+            If the changed axis's loop is unstable.
+        """
         axes = list(self.axes)
         axes[axis] = replace(axes[axis], **changes)
         return MachineModel(tuple(axes), self.controllers, self.Ts, self.name, self.meta)
 
     def with_axes(self, axes: Sequence[AxisPlant]) -> "MachineModel":
-        """A copy with other axes (same controllers, Ts, name, meta)."""
+        """A copy with other axes (same controllers, Ts, name, meta).
+
+        Parameters
+        ----------
+        axes : sequence of AxisPlant
+            The new axes, one per controller.
+
+        Returns
+        -------
+        MachineModel
+            A new, validated model.
+        """
         return MachineModel(tuple(axes), self.controllers, self.Ts, self.name, self.meta)
 
     def nominal_theta(self, names: Sequence[str]) -> np.ndarray:
         """The model's feedforward parameters for basis-term names ``velocity[i]`` (d/k),
         ``acceleration[i]`` (m/k), ``jerk[i]``/``snap[i]`` (0); NaN for anything else
-        (and for a "tf" plant without a nominal mass)."""
+        (and for a "tf" plant without a nominal mass).
+
+        Parameters
+        ----------
+        names : sequence of str
+            Basis-term names, e.g. ``basis.names``; ``i`` is the 0-based axis index.
+
+        Returns
+        -------
+        ndarray, shape (len(names),)
+            Nominal θ: damping/gain for velocity terms, (mass + flexible-mode mass)/gain for
+            acceleration terms, 0 for jerk and snap, NaN where the model has no value.
+        """
         out = np.full(len(names), np.nan)
         for j, nm in enumerate(names):
             for kind in ("velocity", "acceleration", "jerk", "snap"):
@@ -325,18 +384,67 @@ class MachineModel:
 
     def trial(self, r: Any, position: Any, noise_std: Any = 0.0, seed: Any = None) -> TrialSimulator:
         """A :class:`~gpff_opt.plant.trial.Trial` of this model (with its effects), e.g. to
-        re-run ILCBF (:func:`gpff_opt.tuning.learn`) on the model a diagnosis found."""
+        re-run ILCBF (:func:`gpff_opt.tuning.learn`) on the model a diagnosis found.
+
+        Parameters
+        ----------
+        r : array_like, shape (N, n_axes) or (N,)
+            Reference displacement from the start position (m).
+        position : array_like, shape (n_axes,)
+            Start position ρ (m).
+        noise_std : float or array_like, shape (n_axes,)
+            Std of white measurement noise on each measured output (m); default 0.
+        seed : int, numpy Generator or None
+            Seed of the noise generator.
+
+        Returns
+        -------
+        TrialSimulator
+            Trials ``sim(f, theta=None)`` of this model's axes (with effects) and controllers.
+        """
         return TrialSimulator(list(self.axes), list(self.controllers), r, self.Ts, position=position,
                               noise_std=noise_std, seed=seed)
 
     # -- files -------------------------------------------------------------------------------
     def to_dict(self, checksum: bool = True) -> dict:
-        """The version-2 model document (:mod:`gpff_opt.diagnosis.modelfile`)."""
+        """The version-2 model document (:mod:`gpff_opt.diagnosis.modelfile`).
+
+        Parameters
+        ----------
+        checksum : bool
+            Include the document's SHA-256 (``sha256`` field; default True).
+
+        Returns
+        -------
+        dict
+            JSON-ready model document (``gpff-model`` version 2).
+        """
         return mf.model_to_dict(self.axes, self.controllers, self.Ts, self.name, self.meta, with_checksum=checksum)
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "model") -> "MachineModel":
-        """A model from a version-2 (or version-1) document, every field validated."""
+        """A model from a version-2 (or version-1) document, every field validated.
+
+        Parameters
+        ----------
+        d : dict
+            The model document, e.g. from :meth:`to_dict` or a parsed model file.
+        where : str
+            Name of the document in error messages (default ``"model"``).
+
+        Returns
+        -------
+        MachineModel
+
+        Raises
+        ------
+        ModelFileError
+            Naming the first field that is missing, of the wrong type or out of range.
+        ModelChecksumError
+            If ``sha256`` is present and does not match.
+        UnstableClosedLoopError
+            If the loop of an axis is unstable.
+        """
         parts = mf.model_parts_from_dict(d, where)
         return cls._from_parts(parts, where)
 
@@ -350,17 +458,65 @@ class MachineModel:
             raise UnstableClosedLoopError(f"{where}: {exc}") from exc
 
     def save(self, path: str | os.PathLike, checksum: bool = True) -> str:
-        """Write the model as JSON (``gpff-model`` version 2, with its SHA-256); returns the path."""
+        """Write the model as JSON (``gpff-model`` version 2, with its SHA-256); returns the path.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            File to write (``.json``); missing parent directories are created.
+        checksum : bool
+            Include the document's SHA-256 (default True).
+
+        Returns
+        -------
+        str
+            The path written.
+
+        Raises
+        ------
+        InputError
+            If ``path`` is a directory.
+        """
         return mf.write_model_file(self.to_dict(checksum), path)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "MachineModel":
-        """Read a model file (version 2 or 1), validated field by field and checksum-verified."""
+        """Read a model file (version 2 or 1), validated field by field and checksum-verified.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            A model file written by :meth:`save` (or by hand, see :mod:`gpff_opt.diagnosis.modelfile`).
+
+        Returns
+        -------
+        MachineModel
+
+        Raises
+        ------
+        FileNotFoundError
+            If there is no such file.
+        ModelFileError
+            If it is not UTF-8 JSON of the schema (naming the field); :class:`ModelChecksumError`
+            if its checksum does not match.
+        """
         return cls._from_parts(mf.read_model_file(path), str(path))
 
     @classmethod
     def from_simulator(cls, sim: TrialSimulator, name: str = "") -> "MachineModel":
-        """The model of a :class:`TrialSimulator` (its axes, controllers and Ts)."""
+        """The model of a :class:`TrialSimulator` (its axes, controllers and Ts).
+
+        Parameters
+        ----------
+        sim : TrialSimulator
+            The simulator; its reference, start position and noise are not part of the model.
+        name : str
+            Name of the model (default empty).
+
+        Returns
+        -------
+        MachineModel
+        """
         return cls(tuple(sim.plant_axes), tuple(sim.controllers), sim.Ts, name)
 
     def __repr__(self) -> str:
@@ -377,7 +533,27 @@ def _is_num_den(obj: Any) -> bool:
 
 
 def save_model(model: MachineModel, path: str | os.PathLike, checksum: bool = True) -> str:
-    """Write ``model`` to a JSON model file (:meth:`MachineModel.save`)."""
+    """Write ``model`` to a JSON model file (:meth:`MachineModel.save`).
+
+    Parameters
+    ----------
+    model : MachineModel
+        The model to write.
+    path : str or os.PathLike
+        File to write (``.json``); missing parent directories are created.
+    checksum : bool
+        Include the document's SHA-256 (default True).
+
+    Returns
+    -------
+    str
+        The path written.
+
+    Raises
+    ------
+    InputTypeError
+        If ``model`` is not a MachineModel.
+    """
     if not isinstance(model, MachineModel):
         raise InputTypeError(f"model: expected a MachineModel, got {type(model).__name__}")
     return model.save(path, checksum)
@@ -440,7 +616,25 @@ def model_from_problem(name: str) -> MachineModel:
 
 def load_model(spec: Any) -> MachineModel:
     """A model from a :class:`MachineModel`, a model file (``.json``, see
-    :mod:`gpff_opt.diagnosis.modelfile`), a registered name or a :class:`TrialSimulator`."""
+    :mod:`gpff_opt.diagnosis.modelfile`), a registered name or a :class:`TrialSimulator`.
+
+    Parameters
+    ----------
+    spec : MachineModel, str, os.PathLike or TrialSimulator
+        A model (returned as is), a path (read by :meth:`MachineModel.load` when it ends in
+        ``.json`` or exists), a name of :func:`registered_models`, or a simulator.
+
+    Returns
+    -------
+    MachineModel
+
+    Raises
+    ------
+    InputError
+        If a string is neither an existing model file nor a registered name.
+    InputTypeError
+        If ``spec`` is of another type.
+    """
     if isinstance(spec, MachineModel):
         return spec
     if isinstance(spec, TrialSimulator):

@@ -285,6 +285,18 @@ def _figures(d: Any, out: Path) -> list[str]:
 def write_diagnosis(d: Any, out_dir: str | os.PathLike, figures: bool = True, save_model: bool = True) -> dict:
     """Write ``report.json``, ``report.md``, figures and ``model.json`` into ``out_dir``.
 
+    Parameters
+    ----------
+    d : Diagnosis
+        The result of :func:`~gpff_opt.diagnosis.engine.diagnose`.
+    out_dir : str or os.PathLike
+        Output directory; created if missing.
+    figures : bool
+        Also write the figures (default True).
+    save_model : bool
+        Also write the found model as ``model.json`` (default True); a model without a file
+        form is reported under ``model_file_error`` instead of raising.
+
     Returns
     -------
     dict
