@@ -130,7 +130,7 @@ class _OneGP:
         """log δ_y (Krause et al. Alg. 1) for the unselected pool indices, in the order of ``self.U``."""
         if self.U.size == 0:
             return np.zeros(0)
-        var_rest = 1.0 / np.diag(self.P)  # σ²_{y | U \ y}
+        var_rest = 1.0 / np.diag(self.P)  # type: ignore[arg-type]  # σ²_{y | U \ y}; P is built when need_precision
         if self.U.size == 1:
             var_rest = self.d[self.U]  # nothing else unselected: σ²_{y|∅}
         return np.log(self.var_A[self.U]) - np.log(var_rest)

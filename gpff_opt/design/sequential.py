@@ -276,7 +276,7 @@ class SequentialDesign:
         Sig = [observation_covariance(k, self.pool, nz, self.n_rep) for k, nz in zip(kernels, noises)]
         w = None
         if self.criterion == "feedforward":
-            w = self._psi_norm2[self.parameters] * scales**2
+            w = self._psi_norm2[self.parameters] * scales**2  # type: ignore[index]  # __init__ requires basis_matrix for this criterion
         return GreedyState(Sig, [nz / self.n_rep for nz in noises], selected, self.criterion, w)
 
     def feedforward_std(self, model) -> np.ndarray:
@@ -381,7 +381,7 @@ class SequentialDesign:
             if fitted:
                 model = self._fit(P, histories)
             rec = DesignStep(step=step, n_positions=int(P.shape[0]), fitted=fitted,
-                             hyperparameters=model.hyperparameters() if fitted else [])
+                             hyperparameters=model.hyperparameters() if fitted else [])  # type: ignore[union-attr]  # fitted: model was just set
             if fitted and self.basis_matrix is not None:
                 sd = self.feedforward_std(model)
                 i = int(np.argmax(sd))

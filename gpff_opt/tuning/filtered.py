@@ -116,7 +116,7 @@ def filter_basis_blocks(closed_loop: Any, psi: BasisMatrix) -> FilteredBasis:
         return FilteredBasis(N, nth, tuple(cols), tuple(vals))
     if callable(closed_loop):
         per_col = []
-        for c in range(nth):
+        for c in range(nth):  # type: ignore[assignment]  # c: a column index here, an index array above
             out = as_signal(closed_loop(psi.values[:, c], int(psi.column_input[c])), "sg0(x, input)", n_samples=N)
             per_col.append(out)
         n_out = per_col[0].shape[1] if per_col else 0

@@ -146,7 +146,7 @@ class ILCBFProblem:
     def __init__(
         self,
         basis_matrix: BasisMatrix,
-        filtered_basis: np.ndarray,
+        filtered_basis: FilteredBasis | np.ndarray,
         weights: ILCBFWeights | None = None,
         force_limit: Any = None,
         theta_bounds: tuple[Any, Any] | None = None,
@@ -203,7 +203,7 @@ class ILCBFProblem:
             for c, vt in zip(fb.columns, fb.values_t):
                 self.H_e[np.ix_(c, c)] += self._we_scalar * (vt @ vt.T)
         else:
-            self._we_scalar = None
+            self._we_scalar = None  # type: ignore[assignment]  # read only when _we_uniform
             w_e = np.broadcast_to(We, (N, self.n_outputs))
             self._w_e = np.ascontiguousarray(w_e.reshape(-1))
             blk = []
@@ -406,7 +406,7 @@ class ILCBFProblem:
         ef = e.reshape(-1)
         if self._we_uniform:  # einsum: one pass, faster here than BLAS ddot
             return self._we_scalar * float(np.einsum("i,i->", ef, ef))
-        return float(np.einsum("i,i,i->", ef, self._w_e, ef))
+        return float(np.einsum("i,i,i->", ef, self._w_e, ef))  # type: ignore[arg-type]  # _w_e is set when W_e varies
 
     def cost(self, theta: Any, e_j: Any, theta_j: Any) -> float:
         """Criterion (9) at θ predicted from trial j through the error model (10).
@@ -526,12 +526,12 @@ class ILCBFProblem:
         rows = _RowSet()
         if warm_rows:
             # warm start: last trial's active rows; the check after solving adds any others
-            for row, key in prev[1]:
+            for row, key in prev[1]:  # type: ignore[index]  # warm_rows implies prev is not None
                 rows.add(row, key)
         elif limited:
             # cold start: the extrema of |f| at the unconstrained optimum that violate or nearly
             # reach the limit (``margin``)
-            self._add_selected(a_unc, rows, level=1.0 - self.margin)
+            self._add_selected(a_unc, rows, level=1.0 - self.margin)  # type: ignore[arg-type]  # limited and cold: a_unc was computed
 
         if not slv.SUPPORTS_CONSTRAINTS and self.has_constraints and not unc_feasible:
             msg = (f"solver '{slv.name}' solves only the unconstrained case, but constraints are active at "
@@ -578,7 +578,7 @@ class ILCBFProblem:
                     msg = self._infeasibility_text()
                 return self._failed(status, slv.name, msg, t_start, iterations=total_it,
                                     solve_time=solve_time, rounds=n_rounds)
-            y0 = out.y if out.y is not None and out.y.shape == (qp.m,) and np.all(np.isfinite(out.y)) else None
+            y0 = out.y if out.y is not None and out.y.shape == (qp.m,) and np.all(np.isfinite(out.y)) else None  # type: ignore[assignment]  # None: no usable multipliers
             x, y, polished, _ = polish_active_set(qp, out.x, np.zeros(qp.m) if y0 is None else y0)
             if not polished:
                 if out.status in (Status.MAX_ITER, Status.TIME_LIMIT) and not is_feasible(qp):
@@ -659,9 +659,9 @@ class ILCBFProblem:
     def _raw_accuracy(self, slv: QPSolver, out: SolverOutput, qp: QuadraticProgram, x: np.ndarray,
                       polished: bool, scale: np.ndarray) -> RawAccuracy:
         """Accuracy of the solver's own answer ``out`` against the certified optimum ``x`` (scaled)."""
-        x_raw = out.x
+        x_raw: np.ndarray = out.x  # type: ignore[assignment]  # called only for an answer (out.x is not None)
         has_y = out.y is not None and out.y.shape == (qp.m,) and bool(np.all(np.isfinite(out.y)))
-        y_raw = out.y if has_y else np.zeros(qp.m)
+        y_raw: np.ndarray = out.y if has_y else np.zeros(qp.m)  # type: ignore[assignment]  # has_y: out.y is not None
         r = kkt_residuals(qp, x_raw, y_raw)
         # certified: the polish verified the KKT conditions, or the solver's own (x, y) satisfy them
         # to the polish's tolerance (then x* = x_raw)
@@ -817,7 +817,7 @@ class ILCBFProblem:
         seen = set(seen)
         out: list[tuple[tuple[int, int], tuple]] = []
         for i in range(self.n_inputs):
-            lim = self.force_limit[i]
+            lim = self.force_limit[i]  # type: ignore[index]  # called only with a force limit
             if not np.isfinite(lim):
                 continue
             a = a_rows[i]
@@ -866,7 +866,7 @@ class ILCBFProblem:
         if len(rows):
             R = np.asarray(rows.rows, dtype=np.intp)  # (input, sample) per force row
             # row (i, k): Ψ_k on input i's columns, scaled: Ψ_k,c·scale_c/f_max,i (0 off input i)
-            M = self._input_mask * (scale[None, :] / self.force_limit[:, None])
+            M = self._input_mask * (scale[None, :] / self.force_limit[:, None])  # type: ignore[index]  # force rows exist only with a force limit
             A[off:] = self.psi.values[R[:, 1]] * M[R[:, 0]]
             lo[off:] = -1.0
             hi[off:] = 1.0
@@ -882,7 +882,7 @@ class ILCBFProblem:
                 out.append(ActiveConstraint("bound", "upper" if y[r] > 0 else "lower", parameter=int(c),
                                             multiplier=float(y[r])))
         off = len(bound_rows)
-        for r in np.flatnonzero(np.abs(y[off:]) > thr):
+        for r in np.flatnonzero(np.abs(y[off:]) > thr):  # type: ignore[assignment]  # r: a numpy index here, an int above
             i, k = rows.rows[r]
             out.append(ActiveConstraint("force", "upper" if y[off + r] > 0 else "lower", input=int(i),
                                         sample=int(k), multiplier=float(y[off + r])))

@@ -126,7 +126,7 @@ def get_solver(solver: Any = None, **options) -> QPSolver:
         installed = getattr(factory, "is_installed", None)
         if installed is not None and not installed():
             raise SolverUnavailableError(
-                f"solver '{solver}' needs the modules {factory.REQUIRED_MODULES}, which are not installed"
+                f"solver '{solver}' needs the modules {factory.REQUIRED_MODULES}, which are not installed"  # type: ignore[attr-defined]  # a factory with is_installed is a QPSolver class
             )
         return factory(**options)
     if isinstance(solver, type) and issubclass(solver, QPSolver):

@@ -46,9 +46,9 @@ class CallableSolver(QPSolver):
         if not callable(fn):
             raise InputTypeError(f"solver: expected a callable qp -> x, got {type(fn).__name__}")
         self.fn = fn
-        self.name = name or getattr(fn, "__name__", "user-callable")
+        self.name = name or getattr(fn, "__name__", "user-callable")  # type: ignore[misc, assignment]  # per-instance name shadows the class default; always a str
         self.options = {}
-        self.SUPPORTS_CONSTRAINTS = bool(supports_constraints)
+        self.SUPPORTS_CONSTRAINTS = bool(supports_constraints)  # type: ignore[misc]  # per-instance capability shadows the class default
 
     def _vector(self, v: Any, what: str, length: int) -> np.ndarray:
         expected = f"an array of {length} floats ({what})"

@@ -11,6 +11,7 @@ whatever its number of constraint-generation rows, only sets parameter values an
 from __future__ import annotations
 
 import time
+from typing import ClassVar
 
 import numpy as np
 import scipy.linalg as sla
@@ -47,7 +48,7 @@ OSQP_SETTINGS = ("adaptive_rho", "adaptive_rho_fraction", "adaptive_rho_interval
 class _CvxpyQPSolver(QPSolver):
     BACKEND = ""
     BIG = _BIG  # finite stand-in for a missing side (a parameter cannot be inf)
-    REQUIRED_MODULES = ("cvxpy",)
+    REQUIRED_MODULES: ClassVar[tuple[str, ...]] = ("cvxpy",)
     WARM_START = True
 
     def __init__(self, **options) -> None:

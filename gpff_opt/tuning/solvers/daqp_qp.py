@@ -10,6 +10,7 @@ number of rows (a new constraint-generation round) re-runs ``setup`` rather than
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -44,7 +45,7 @@ class DAQPSolver(QPSolver):
 
     def __init__(self, **options) -> None:
         self._set_options(options)
-        self._model = None
+        self._model: Any = None  # daqp.DAQP, built by prepare()
         self._key: tuple[int, int] | None = None
 
     def prepare(self, n: int, capacity: int) -> None:

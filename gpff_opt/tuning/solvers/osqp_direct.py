@@ -8,6 +8,7 @@ is kept fixed (all entries, rows padded to a capacity) so each trial only calls
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -42,7 +43,7 @@ class OSQPDirectSolver(QPSolver):
 
     def __init__(self, **options) -> None:
         self._set_options(options)
-        self._model = None
+        self._model: Any = None  # osqp.OSQP, built on first solve
         self._key: tuple[int, int] | None = None
 
     def prepare(self, n: int, capacity: int) -> None:

@@ -9,6 +9,7 @@ False; the set-up (allocation, factorisation structure) is what is reused. Paddi
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -40,7 +41,7 @@ class PIQPSolver(QPSolver):
 
     def __init__(self, **options) -> None:
         self._set_options(options)
-        self._solver = None
+        self._solver: Any = None  # piqp.DenseSolver, built on first solve
         self._key: tuple[int, int] | None = None
 
     def _status_map(self):

@@ -9,6 +9,7 @@ Padding rows are −1 ≤ 0ᵀx ≤ 1 (inert). Bounds beyond ±1e20 are passed a
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -43,7 +44,7 @@ class ProxQPSolver(QPSolver):
 
     def __init__(self, **options) -> None:
         self._set_options(options)
-        self._qp = None
+        self._qp: Any = None  # proxsuite.proxqp.dense.QP, built on first solve
         self._key: tuple[int, int] | None = None
         self._ready = False
 

@@ -9,6 +9,7 @@ multipliers are mapped back to OSQP's convention y = λ_upper − λ_lower.
 from __future__ import annotations
 
 import time
+from typing import ClassVar
 
 import numpy as np
 
@@ -26,7 +27,7 @@ class QuadprogSolver(QPSolver):
     name = "quadprog"
     REQUIRED_MODULES = ("quadprog",)
     TOLERANCE = 1e-9
-    DEFAULT_OPTIONS: dict = {}
+    DEFAULT_OPTIONS: ClassVar[dict] = {}
 
     def prepare(self, n: int, capacity: int) -> None:
         """Import the extension module now, so that the first update does not pay for it."""
@@ -38,6 +39,8 @@ class QuadprogSolver(QPSolver):
         n, m = qp.n, qp.m
         up = np.flatnonzero(np.isfinite(qp.u))
         lo = np.flatnonzero(np.isfinite(qp.l))
+        C: np.ndarray | None
+        b: np.ndarray | None
         if up.size + lo.size:
             C = np.ascontiguousarray(np.vstack([-qp.A[up], qp.A[lo]]).T)
             b = np.concatenate([-qp.u[up], qp.l[lo]])
