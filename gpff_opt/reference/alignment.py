@@ -479,7 +479,8 @@ def aligned_basis(basis: Any, plant: Any, theta0: Any = "auto") -> Basis:
         raise InputError("basis: an aligned basis is built for the finite-difference operator δ = (1 − q⁻¹)/Ts; "
                          f"got derivatives={basis.derivatives!r}")
     plants = _plants(plant, basis.n_inputs, strict=True)
-    assert plants is not None
+    if plants is None:          # strict: _plants raises for anything it cannot read
+        raise InputTypeError(f"plant: expected a plant or a model, got {type(plant).__name__}")
     user = None
     if not (isinstance(theta0, str) and theta0 == "auto") and theta0 is not None:
         user = _theta0_per_axis(theta0, basis)
