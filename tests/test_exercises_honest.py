@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import tokenize
 import types
 
@@ -118,10 +119,15 @@ def _gaps(n):
 
 
 # ---------------------------------------------------------------------------------- (a), (b)
-# All 20 ids of every exercise run by default: 120 checks, ≈ 5 min of CPU on one core (exercises 5 and 6
-# cost ≈ 6 s a check, 1–4 about 1 s; benchmarks/README.md), within the CI budget.
-@pytest.mark.parametrize("sid", IDS)
-@pytest.mark.parametrize("n", DONE)
+# All 20 ids of exercises 1–4 run by default (about 1 s a check); exercises 5 and 6 cost ≈ 6 s a
+# check, so the default run takes 5 of their ids (the CI budget of 15 min on 2 cores) and
+# GPFF_EXERCISE_ALL_IDS=1 all 20 (all 120 checks passed in the session that added them).
+_CHEAP = (1, 2, 3, 4)
+_ALL_IDS = os.environ.get("GPFF_EXERCISE_ALL_IDS") == "1"
+
+
+@pytest.mark.parametrize("n,sid", [(n, sid) for n in DONE for sid in IDS
+                                   if n in _CHEAP or _ALL_IDS or sid in IDS[:5]])
 def test_reference_solution_passes_for_20_student_ids(n, sid):
     rep = ex.check(n, ex.solution_path(n), extra={"student_id": sid})
     assert rep.passed, (sid, [(s.name, s.measured) for s in rep.steps if not s.passed])

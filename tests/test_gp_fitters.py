@@ -286,11 +286,16 @@ def test_registry():
         def solve(self, problem, x0):
             return StartOutcome(x0, x0.copy(), np.nan, "optimal", "kept")
 
+    from gpff_opt.gp.fitters import _REGISTRY
+
     register_fitter("keep-start", KeepStart)
-    X, y = data_1d(8, 8)
-    gp = GaussianProcess(fitter="keep-start", n_restarts=0, normalize_y=False).fit(X, y)
-    np.testing.assert_array_equal(gp.theta_, gp._problem.x0)
-    assert gp.fit_result_.lml == pytest.approx(gp.log_marginal_likelihood(gp._problem.x0))
+    try:
+        X, y = data_1d(8, 8)
+        gp = GaussianProcess(fitter="keep-start", n_restarts=0, normalize_y=False).fit(X, y)
+        np.testing.assert_array_equal(gp.theta_, gp._problem.x0)
+        assert gp.fit_result_.lml == pytest.approx(gp.log_marginal_likelihood(gp._problem.x0))
+    finally:        # the registry is process-wide: leave it as it was for the other test files
+        _REGISTRY.pop("keep-start", None)
 
 
 def test_starts_are_seeded_inside_the_bounds_and_begin_with_the_initial_value():
