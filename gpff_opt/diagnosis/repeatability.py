@@ -135,22 +135,22 @@ def repeatability_test(data: TrialData, nominal, noise: Sequence[AxisNoise],
             E = np.stack([eps[rows[t]] for t in idx], axis=1)              # (N, k)
             Xc = np.mean([X[rows[t]] for t in idx], axis=0)                # (N, 2)
             k = idx.size
-            D = (E - E.mean(axis=1, keepdims=True)) * math.sqrt(k / (k - 1.0))
+            scale = math.sqrt(k / (k - 1.0))
+            D = (E - E.mean(axis=1, keepdims=True)) * scale
             C = covariance(Xc, np.zeros(Xc.shape[0], int), nz.acov)
             try:
                 Ci = np.linalg.pinv(C)
             except np.linalg.LinAlgError:
                 continue
-            for j in range(k - 1):              # k − 1 independent deviations per condition
-                b, _ = _lstsq(Xc, D[:, j])
-                wald += float(b @ Ci @ b)
-                dof += Xc.shape[1]
-                fit = Xc @ b
-                e_sys += float(fit @ fit)
-                e_dev += float(D[:, j] @ D[:, j])
-            for j in range(k):
-                b, _ = _lstsq(Xc, (E[:, j] - E.mean(axis=1)))
-                change = max(change, abs(float(b[0])) / m_nom)
+            B, _ = _lstsq(Xc, D)                # (2, k): every repeat's deviation at once
+            # the change: every repeat; the test: k − 1 independent deviations per condition
+            change = max(change, float(np.max(np.abs(B[0]))) / scale / m_nom)
+            Bt, Dt = B[:, :k - 1], D[:, :k - 1]
+            wald += float(np.einsum("ij,ik,kj->", Bt, Ci, Bt))
+            dof += Xc.shape[1] * (k - 1)
+            fit = Xc @ Bt
+            e_sys += float(np.sum(fit * fit))
+            e_dev += float(np.sum(Dt * Dt))
         if dof == 0:
             continue
         p = float(stats.chi2.sf(wald, dof))
