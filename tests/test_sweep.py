@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -34,10 +35,31 @@ def spec_of(*args, **kwargs):
 VOLATILE = ("seconds", "worker")  # wall time and placement differ between equal runs
 
 
+#: os.environ of this process just before the cluster fixture started its workers
+ENV_BEFORE_CLUSTER: dict = {}
+
+
 @pytest.fixture(scope="module")
 def client():
+    ENV_BEFORE_CLUSTER.update(os.environ)
     with open_scheduler("local:2") as c:
         yield c
+
+
+def _worker_environ(name):
+    return os.environ.get(name)
+
+
+def test_local_cluster_keeps_the_callers_environment_and_starts_workers_without_malloc_trim(client):
+    # Dask's nanny writes its pre-spawn variables into the starting process' environment; the
+    # reference is the environment as it was before the fixture started the cluster
+    volatile = {"PYTEST_CURRENT_TEST"}            # pytest's own (setup → call)
+    assert ({k: v for k, v in os.environ.items() if k not in volatile}
+            == {k: v for k, v in ENV_BEFORE_CLUSTER.items() if k not in volatile})
+    trim = client.run(_worker_environ, "MALLOC_TRIM_THRESHOLD_")
+    blas = client.run(_worker_environ, "OPENBLAS_NUM_THREADS")
+    assert len(trim) == 2 and set(trim.values()) == {None}
+    assert set(blas.values()) == {"1"}            # Dask's one-BLAS-thread default is kept
 
 
 @pytest.fixture(scope="module")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import os
 import re
 from typing import Any, Callable, Iterator, Sequence
 
@@ -126,6 +127,38 @@ def import_distributed(option: str = "--scheduler"):
     return distributed
 
 
+#: Dask configuration (scoped, :func:`dask.config.set`) under which ``local:N`` starts its
+#: workers.  Dask's nanny spawns workers with ``MALLOC_TRIM_THRESHOLD_=65536`` (its
+#: ``distributed.nanny.pre-spawn-environ`` default, meant to let the worker's memory monitor see
+#: freed memory): glibc then hands every freed block above 64 kB back to the kernel and maps it
+#: again on the next allocation.  The diagnosis and the ILCBF/GP loops allocate and free arrays of
+#: that size all the time: six quick diagnosis cases took 9.6–9.8 s of CPU time with it against
+#: 4.9–5.1 s without (system time 4.3 s against 0.2 s; ``benchmarks/README.md``, issue #16).
+#: ``None`` removes the variable (Dask's documented way to unset a pre-spawn variable); the BLAS
+#: thread variables (1) are kept.
+LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
+
+@contextlib.contextmanager
+def _environ_restored() -> Iterator[None]:
+    """Restore ``os.environ`` on leaving the block.
+
+    Dask's nanny writes its pre-spawn variables (``OMP_NUM_THREADS=1`` and the like) into the
+    environment of the process that starts the workers — the caller's — before spawning each
+    worker.  A library must not leave that behind, so ``local:N`` starts its cluster inside this
+    block and the caller's environment is as it was once the workers are up (and again at the end).
+    """
+    before = dict(os.environ)
+    try:
+        yield
+    finally:
+        for key in [k for k in os.environ if k not in before]:
+            del os.environ[key]
+        for key, val in before.items():
+            if os.environ.get(key) != val:
+                os.environ[key] = val
+
+
 @contextlib.contextmanager
 def open_scheduler(scheduler: Any, *, timeout: float = 5.0, option: str = "--scheduler") -> Iterator[Any]:
     """A connected Dask ``Client`` for the ``with`` block (None when ``scheduler`` is None).
@@ -161,7 +194,12 @@ def open_scheduler(scheduler: Any, *, timeout: float = 5.0, option: str = "--sch
     Dask's nanny starts worker processes with ``OMP_NUM_THREADS``, ``MKL_NUM_THREADS`` and
     ``OPENBLAS_NUM_THREADS`` set to 1 (its ``distributed.nanny.pre-spawn-environ`` default);
     the tasks of :mod:`gpff_opt.sweep` also run inside :func:`gpff_opt.gp.blas_threads` ``(1)``,
-    which holds on workers started any other way.
+    which holds on workers started any other way.  ``local:N`` starts its workers without Dask's
+    ``MALLOC_TRIM_THRESHOLD_`` (:data:`LOCAL_WORKER_CONFIG`: it doubled the CPU time of a
+    diagnosis) and leaves the caller's ``os.environ`` as it found it.  Workers started by hand
+    for a remote scheduler take the same setting from their Dask configuration
+    (``distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_: null`` in a YAML file of
+    ``~/.config/dask/``) or by running ``dask worker --no-nanny``.
     """
     if scheduler is None:
         yield None
@@ -172,10 +210,14 @@ def open_scheduler(scheduler: Any, *, timeout: float = 5.0, option: str = "--sch
     kind, value = parse_scheduler(scheduler, option)
     distributed = import_distributed(option)
     if kind == "local":
+        import dask
+
         with contextlib.ExitStack() as stack:
-            cluster = stack.enter_context(distributed.LocalCluster(
-                n_workers=value, threads_per_worker=1, processes=True, dashboard_address=None,
-                silence_logs=logging.ERROR))
+            stack.enter_context(_environ_restored())
+            with dask.config.set(LOCAL_WORKER_CONFIG), _environ_restored():
+                cluster = stack.enter_context(distributed.LocalCluster(
+                    n_workers=value, threads_per_worker=1, processes=True, dashboard_address=None,
+                    silence_logs=logging.ERROR))
             client = stack.enter_context(distributed.Client(cluster))
             logger.info("dask: LocalCluster of %d worker processes at %s", value, cluster.scheduler_address)
             yield client
