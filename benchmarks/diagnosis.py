@@ -430,15 +430,18 @@ def main(argv=None) -> int:
     if args.reverse:
         cases = cases[::-1]
     t0 = time.perf_counter()
-    wb = None
-    if "own" in families:
-        try:
-            wb = wire_bonder_case()
-        except Exception as exc:  # reported, not hidden
-            wb = {"error": f"{type(exc).__name__}: {exc}", "ok": False}
-        print(f"[wire bonder] {wb.get('verdict')}: pitch error {wb.get('pitch_rel_error')}, withheld shrink of axis 0 "
-              f"{wb.get('withheld_shrink_axis0')} → {'ok' if wb.get('ok') else 'NOT OK'}", file=sys.stderr)
-    results = run_cases(cases, jobs=args.jobs, scheduler=args.scheduler, jsonl=args.jsonl)
+    from gpff_opt.sweep.executor import open_scheduler
+
+    with open_scheduler(args.scheduler) as client:     # None: serial (or --jobs processes)
+        wb_future = client.submit(_wire_bonder_safe, pure=False, priority=100) \
+            if client is not None and "own" in families else None
+        wb = _wire_bonder_safe() if "own" in families and wb_future is None else None
+        if wb is not None:
+            _print_wire_bonder(wb)
+        results = run_cases(cases, jobs=args.jobs, scheduler=client, jsonl=args.jsonl)
+        if wb_future is not None:
+            wb = wb_future.result()
+            _print_wire_bonder(wb)
     summaries = {}
     for fam_name in families:
         rs = [r for r in results if r.get("family", "own") == fam_name]
@@ -475,15 +478,35 @@ def main(argv=None) -> int:
     return 0
 
 
+#: Expected cost rank of a case by kind (the heaviest first on a cluster: longest-processing-time
+#: order shortens the tail of the last, longest cases; results keep the plan's order).
+_COST_RANK = {"out_of_library": 3, "pair": 2, "single": 1, "null": 0}
+
+
+def _wire_bonder_safe() -> dict:
+    try:
+        return wire_bonder_case()
+    except Exception as exc:  # reported, not hidden
+        return {"error": f"{type(exc).__name__}: {exc}", "ok": False}
+
+
+def _print_wire_bonder(wb: dict) -> None:
+    print(f"[wire bonder] {wb.get('verdict')}: pitch error {wb.get('pitch_rel_error')}, withheld shrink of axis 0 "
+          f"{wb.get('withheld_shrink_axis0')} → {'ok' if wb.get('ok') else 'NOT OK'}", file=sys.stderr)
+
+
 def run_cases(cases: list, jobs: int = 1, scheduler=None, jsonl: Path | None = None) -> list:
-    """Run the cases in order: on Dask with ``scheduler`` (``local:N``, an address or a Client),
-    in ``jobs`` processes, or serially; results in the order of ``cases``."""
+    """Run the cases: on Dask with ``scheduler`` (``local:N``, an address or a Client; the
+    heaviest kinds are started first), in ``jobs`` processes, or serially; results in the order
+    of ``cases``."""
     results = []
     if scheduler is not None:
         from gpff_opt.sweep.executor import open_scheduler
 
         with open_scheduler(scheduler) as client:
-            for fut in client.map(run_case, cases, pure=False):  # in order, like pool.imap
+            futures = [client.submit(run_case, c, pure=False, priority=_COST_RANK.get(c.get("kind"), 0))
+                       for c in cases]
+            for fut in futures:                           # in the plan's order, like pool.imap
                 results.append(fut.result())
                 _progress(results[-1], len(results), len(cases), jsonl)
     elif jobs > 1:
