@@ -503,12 +503,17 @@ def run_cases(cases: list, jobs: int = 1, scheduler=None, jsonl: Path | None = N
     if scheduler is not None:
         from gpff_opt.sweep.executor import open_scheduler
 
+        from distributed import as_completed
+
         with open_scheduler(scheduler) as client:
             futures = [client.submit(run_case, c, pure=False, priority=_COST_RANK.get(c.get("kind"), 0))
                        for c in cases]
-            for fut in futures:                           # in the plan's order, like pool.imap
-                results.append(fut.result())
-                _progress(results[-1], len(results), len(cases), jsonl)
+            index = {f.key: i for i, f in enumerate(futures)}
+            done: dict = {}
+            for fut in as_completed(futures):            # progress (and --jsonl) as cases finish
+                done[index[fut.key]] = fut.result()
+                _progress(done[index[fut.key]], len(done), len(cases), jsonl)
+            results = [done[i] for i in range(len(cases))]  # the plan's order
     elif jobs > 1:
         from multiprocessing import get_context
 
