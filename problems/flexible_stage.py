@@ -60,7 +60,7 @@ from gpff_opt.design import SequentialDesign, inside_hull, random_subset, regula
 from gpff_opt.errors import InputError
 from gpff_opt.feedforward import PositionDependentFeedforward
 from gpff_opt.framework import learn_at_positions
-from gpff_opt.gp import ConstantKernel, SquaredExponential
+from gpff_opt.gp import ConstantKernel, MultilinearMean, SquaredExponential
 from gpff_opt.plant.closed_loop import ClosedLoop, LinearTrial
 from gpff_opt.plant.controllers import pid_lowpass
 from gpff_opt.plant.lti import DiscreteTF, mass
@@ -192,18 +192,29 @@ class LocalLimit:
 
 
 def gp_template(cfg: Config, fitter=None, seed: int = 0) -> PositionDependentFeedforward:
+    """The GP of each parameter over ρ: a multilinear trend (1, ρ1, ρ2, ρ1ρ2) plus a squared
+    exponential with one length scale for the deviation from it.
+
+    The trend: over a rectangular range the tensor product of linear functions of ρ1 and ρ2
+    (the bilinear interpolant of the range's four corners) is the lowest-order trend that can
+    tilt and twist; a plate's rigid tilts and its first torsion shape (≈ ρ1ρ2) lie in it, its
+    first bending bump does not and is left to the SE. With a constant mean instead, the
+    saddle of the torsion had to come from the SE alone and was pulled back to the constant
+    wherever the design left a gap (MI 8 positions 1.38× local at the edge ρ = (0, 150) mm, a
+    3 × 3 grid 1.36× between its positions; with a linear trend without ρ1ρ2 the corners are
+    1.7–1.8×; benchmarks/README.md).
+    """
     h = 0.5 * cfg.size
     # ℓ ≥ 0.3·L/2: the first modes of a plate of size L do not vary on shorter scales, and a fit on
     # a few positions otherwise runs to the lower bound (a 3 × 3 grid: ℓ = 15 mm, θ_snap 67 % off).
     # One length scale for both axes (the range is square): with ARD, the first refit of the
     # sequential designs (5 positions: centre and corners) put both length scales on the lower
-    # bound 45 mm, and MI then chose interior positions (MI 8 positions: 1.93× local on the test
-    # grid with ARD, 1.38× with one length scale; see benchmarks/README.md)
+    # bound 45 mm, and MI then chose interior positions (see benchmarks/README.md)
     ls = cfg.prior_length_scale * h
     k = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(ls, (0.3 * h, 20 * h))
-    return PositionDependentFeedforward(basis(), kernel=k, mean="constant", fitter=fitter or "casadi-ipopt",
-                                        n_restarts=4, seed=seed, noise_variance=1e-2,
-                                        noise_variance_bounds=(1e-8, 1e1))
+    return PositionDependentFeedforward(basis(), kernel=k, mean=MultilinearMean([0.0, 0.0], [h, h]),
+                                        fitter=fitter or "casadi-ipopt", n_restarts=4, seed=seed,
+                                        noise_variance=1e-2, noise_variance_bounds=(1e-8, 1e1))
 
 
 def _score(model, local: LocalLimit, training: np.ndarray) -> dict:

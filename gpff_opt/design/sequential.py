@@ -5,7 +5,9 @@ The paper trains at a fixed grid (Fig. 6); the journal version (Poot et al., IEE
 does this over a finite set of candidate positions (1-D or 2-D, any n_pos):
 
 1. learn θ by ILCBF at the start positions;
-2. fit one GP per parameter (hyperparameters refitted every round);
+2. fit one GP per parameter (hyperparameters refitted every round); a kernel hyperparameter
+   that the refit puts on a bound of its search box is not determined by the data, and the
+   criteria use the template's initial (prior) value for it instead (``at_bound``);
 3. choose a batch of ``batch`` candidates greedily by a criterion of
    :mod:`gpff_opt.design.criteria` (mutual information, posterior variance, or the variance of
    the feedforward Ψ(r)θ(ρ) for the user's reference), with the hyperparameters fixed within
@@ -104,6 +106,10 @@ class DesignStep:
         max over candidates of 2·σ of ‖Ψ(r)θ(ρ)‖₂ (N); None without a basis matrix or fit.
     worst_position : list of float or None
         Where that maximum is.
+    prior_hyperparameters : list of str
+        Fitted kernel hyperparameters on a bound of their search box, for which the criteria of
+        this round used the template's initial value (``at_bound="prior"``), e.g.
+        ``"snap[0]: length_scale (fitted 0.045 on its bound; prior 0.15)"``.
     """
 
     step: int
@@ -112,6 +118,7 @@ class DesignStep:
     hyperparameters: list = field(default_factory=list)
     feedforward_2sigma: float | None = None
     worst_position: list | None = None
+    prior_hyperparameters: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -150,6 +157,16 @@ class SequentialDesign:
         needs data); default 2·n_pos + 1.
     progress : bool
         One line per choice on stderr (also logged at INFO).
+    at_bound : {"prior", "fitted"}
+        What the criteria use for a kernel hyperparameter that a refit put on a bound of its
+        search box. Such a value is not determined by the data (the likelihood still rises
+        beyond the bound — with a few positions a length scale typically runs to its lower
+        bound because nothing in the data fixes it), and a criterion computed with it places
+        positions by the bound, not by the machine. ``"prior"`` (default): the template's
+        initial value for that hyperparameter, the fitted values for the rest (the fitted
+        model still predicts with its own); ``"fitted"``: the fitted values as they are. The
+        noise variance is always the fitted one (its lower bound is a numerical floor: data
+        there are nearly noise-free, which the criteria can use).
 
     Attributes
     ----------
@@ -163,7 +180,7 @@ class SequentialDesign:
     def __init__(self, candidates: Any, model: Any, start: Any = None, criterion: str = "mi",
                  budget: int | None = None, batch: int = 1, tol: float | None = None, basis_matrix: Any = None,
                  trials: tuple[int, int] = (13, 20), parameters: Sequence | None = None,
-                 min_fit_positions: int | None = None, progress: bool = False) -> None:
+                 min_fit_positions: int | None = None, progress: bool = False, at_bound: str = "prior") -> None:
         from ..feedforward import PositionDependentFeedforward
 
         if candidates is not None and np.size(candidates) == 0:
@@ -218,6 +235,10 @@ class SequentialDesign:
         self.min_fit_positions = (2 * self.n_pos + 1 if min_fit_positions is None
                                   else check_int(min_fit_positions, "min_fit_positions", minimum=2))
         self.progress = bool(progress)
+        if at_bound not in ("prior", "fitted"):
+            raise InputError(f"at_bound: expected 'prior' or 'fitted', got {at_bound!r}")
+        self.at_bound = at_bound
+        self._prior_notes: list[str] = []
         # the pool: candidates, then start positions that are not candidates
         idx, extra = [], []
         for s in S:
@@ -254,9 +275,33 @@ class SequentialDesign:
         return out
 
     # ------------------------------------------------------------------ the GPs' covariances
+    def _criterion_kernel(self, model, p: int) -> tuple[Any, list[str]]:
+        """The fitted kernel of parameter ``p`` with every hyperparameter on a bound of its search
+        box replaced by the template's initial value (``at_bound="prior"``), and a note per
+        replacement."""
+        gp = model.gps[p]
+        k = gp.kernel_
+        fr = getattr(gp, "fit_result_", None)
+        at = set(fr.at_bound) if (fr is not None and self.at_bound == "prior") else set()
+        names = list(k.hyperparameter_names)
+        hit = [j for j, nm in enumerate(names) if nm in at]
+        if not hit:
+            return k, []
+        prior = self.model._kernel_for(p, self.pool)
+        th, th0 = np.array(k.theta, float), np.array(prior.theta, float)
+        if th0.shape != th.shape:  # pragma: no cover - the template and the fit share one kernel structure
+            return k, []
+        notes = []
+        for j in hit:
+            notes.append(f"{self.model.names[p]}: {names[j]} (fitted {np.exp(th[j]):.3g} on its bound; "
+                         f"prior {np.exp(th0[j]):.3g})")
+            th[j] = th0[j]
+        return k.clone_with_theta(th), notes
+
     def _gp_terms(self, model) -> tuple[list, list, np.ndarray]:
         """Kernel, σ_n² and data scale s of each counted GP (fitted, or the template's prior)."""
         kernels, noises, scales = [], [], []
+        self._prior_notes = []
         for p in self.parameters:
             if model is None:
                 # before a fit: the template's initial hyperparameters, normalised units (s = 1)
@@ -265,7 +310,9 @@ class SequentialDesign:
                 scales.append(1.0)
             else:
                 gp = model.gps[p]
-                kernels.append(gp.kernel_)
+                k, notes = self._criterion_kernel(model, p)
+                kernels.append(k)
+                self._prior_notes += notes
                 noises.append(float(gp.noise_variance_))
                 scales.append(float(gp.y_scale_))
         return kernels, noises, np.asarray(scales)
@@ -338,7 +385,8 @@ class SequentialDesign:
             unit = {"mi": "nat", "variance": "(normalised)", "feedforward": "N²"}[self.criterion]
             reason = (f"{self.criterion}: {v:.4g} {unit}, best of {rem.size} remaining candidates"
                       + (f" (next {runner:.4g})" if runner is not None else "")
-                      + ("" if model is not None else "; prior hyperparameters (too few positions to fit)"))
+                      + ("" if model is not None else "; prior hyperparameters (too few positions to fit)")
+                      + ("; prior value for " + "; ".join(self._prior_notes) if self._prior_notes else ""))
             out.append(Choice(order=0, step=step, rank=r + 1, index=best, position=self.candidates[best].tolist(),
                               criterion=self.criterion, value=v, runner_up=runner, n_remaining=int(rem.size),
                               reason=reason))
@@ -382,6 +430,8 @@ class SequentialDesign:
                 model = self._fit(P, histories)
             rec = DesignStep(step=step, n_positions=int(P.shape[0]), fitted=fitted,
                              hyperparameters=model.hyperparameters() if fitted else [])  # type: ignore[union-attr]  # fitted: model was just set
+            if fitted:
+                rec.prior_hyperparameters = [n for p in self.parameters for n in self._criterion_kernel(model, p)[1]]
             if fitted and self.basis_matrix is not None:
                 sd = self.feedforward_std(model)
                 i = int(np.argmax(sd))
@@ -412,6 +462,7 @@ class SequentialDesign:
     def to_dict(self) -> dict:
         """The record of a run: choices, rounds and the stop reason (JSON-compatible)."""
         return {"criterion": self.criterion, "budget": self.budget, "batch": self.batch, "tol": self.tol,
+                "at_bound": self.at_bound,
                 "n_candidates": int(self.candidates.shape[0]), "stop_reason": self.stop_reason,
                 "choices": [c.to_dict() for c in self.choices], "steps": [s.to_dict() for s in self.steps]}
 

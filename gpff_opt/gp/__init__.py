@@ -23,7 +23,7 @@ from .kernels import (
     kernel_from_dict,
 )
 from .likelihood import LMLProblem, ReducedData, reduce_observations
-from .mean import ConstantMean, FixedMean, MeanFunction, ZeroMean
+from .mean import ConstantMean, FixedMean, MeanFunction, MultilinearMean, ZeroMean
 from .regressor import GaussianProcess
 from .sklearn_interop import NotFittedError, from_sklearn, to_sklearn
 from .threads import DEFAULT_N_THREADS, blas_threads
@@ -43,6 +43,7 @@ __all__ = [
     "MeanFunction",
     "ZeroMean",
     "ConstantMean",
+    "MultilinearMean",
     "FixedMean",
     "GaussianProcess",
     "NotFittedError",

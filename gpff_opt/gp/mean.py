@@ -18,6 +18,10 @@ eq. (8) returns to the prior mean and the posterior variance to the prior varian
 * :class:`FixedMean` — the estimate returns to a fixed function, typically the nominal
   model's value of the parameter (e.g. the nominal moving mass); the GP then only learns the
   position-dependent deviation from the nominal model.
+* :class:`MultilinearMean` — a fitted trend, the tensor product of linear functions of each
+  position coordinate (1-D: a line; 2-D: 1, ρ1, ρ2, ρ1ρ2, the bilinear interpolant of the four
+  corners of a rectangle): outside the data the estimate follows the trend, and inside the
+  kernel only has to learn the deviation from it (universal kriging).
 
 Interaction with ``normalize_y`` (see :class:`~gpff_opt.gp.GaussianProcess`): the data are
 *divided* by a scale ``s`` (the RMS of the data about the initial mean function) but never
@@ -26,6 +30,7 @@ shifted, so each mean function keeps its meaning — a zero mean really is 0 in 
 
 from __future__ import annotations
 
+import itertools
 from typing import Any, Callable
 
 import numpy as np
@@ -33,7 +38,7 @@ import numpy as np
 from ..errors import InputError, InputTypeError, ShapeError
 from .._validation import as_float_array
 
-__all__ = ["MeanFunction", "ZeroMean", "ConstantMean", "FixedMean", "mean_from_dict"]
+__all__ = ["MeanFunction", "ZeroMean", "ConstantMean", "FixedMean", "MultilinearMean", "mean_from_dict"]
 
 
 class MeanFunction:
@@ -322,6 +327,99 @@ class FixedMean(MeanFunction):
         return f"FixedMean({self.name or (self.value if self.function is None else 'callable')})"
 
 
+class MultilinearMean(MeanFunction):
+    """``m(ρ) = Σ_S β_S Π_{d∈S} u_d`` with ``u = (ρ − center)/scale``, every subset S of the axes.
+
+    The tensor product of linear functions of each coordinate: in 1-D ``β_0 + β_1 u``; in 2-D
+    ``β_0 + β_1 u_1 + β_2 u_2 + β_12 u_1 u_2`` (the bilinear interpolant of the four corners of
+    a rectangle; 2^n_pos terms). β is fitted with the kernel hyperparameters by maximising the
+    marginal likelihood (the likelihood is quadratic in β, so the fitted β is the generalised
+    least-squares estimate at the fitted kernel). The GP then models the deviation from the trend;
+    outside the training positions the estimate follows the trend instead of returning to a
+    constant.
+
+    Parameters
+    ----------
+    center : array_like, shape (n_pos,)
+        Position (m) where ``u = 0``, typically the centre of the operating range.
+    scale : array_like, shape (n_pos,)
+        Half-widths of the range (m), so ``u ∈ [−1, 1]`` over it; > 0.
+    beta : array_like, shape (2**n_pos,), optional
+        Initial (or, after a fit, fitted) coefficients in the physical units of the data, ordered
+        as :attr:`param_names`. Default: the data average for β_0, zero slopes.
+    """
+
+    def __init__(self, center: Any, scale: Any, beta: Any = None):
+        c = as_float_array(center, "center").reshape(-1)
+        sc = as_float_array(scale, "scale").reshape(-1)
+        if c.size == 0 or not np.all(np.isfinite(c)):
+            raise InputError(f"center: expected finite position coordinates, got {c.tolist()}")
+        if sc.shape != c.shape:
+            raise ShapeError(f"scale: expected {c.size} half-widths (one per coordinate of center), got {sc.size}")
+        if not np.all(np.isfinite(sc)) or np.any(sc <= 0):
+            raise InputError(f"scale: expected finite half-widths > 0 (m), got {sc.tolist()}")
+        self.center, self.scale = c, sc
+        n = c.size
+        # subsets of the axes in order of size, then lexicographically: (), (0,), (1,), (0, 1), ...
+        self._subsets = [S for k in range(n + 1) for S in itertools.combinations(range(n), k)]
+        self.param_names = tuple("mean_constant" if not S else "mean_" + "_".join(f"u{d + 1}" for d in S)
+                                 for S in self._subsets)
+        if beta is not None:
+            b = as_float_array(beta, "beta").reshape(-1)
+            if b.size != len(self._subsets):
+                raise ShapeError(f"beta: expected {len(self._subsets)} coefficients {self.param_names}, got {b.size}")
+            if not np.all(np.isfinite(b)):
+                raise InputError("beta: expected finite coefficients")
+            beta = b
+        self.beta = beta
+
+    def _u(self, X: np.ndarray) -> np.ndarray:
+        if X.shape[1] != self.center.size:
+            raise ShapeError(f"MultilinearMean: positions with {X.shape[1]} coordinates, but center has "
+                             f"{self.center.size}")
+        return (X - self.center) / self.scale
+
+    def basis(self, X):
+        U = self._u(X)
+        return np.column_stack([np.prod(U[:, list(S)], axis=1) if S else np.ones(X.shape[0])
+                                for S in self._subsets])
+
+    def initial_params(self, y_mean, counts, fixed):
+        if self.beta is not None:
+            return self.beta.copy()
+        b = np.zeros(self.n_params)
+        b[0] = float(np.sum(counts * (y_mean - fixed)) / np.sum(counts))
+        return b
+
+    def param_bounds(self, y_mean, fixed):
+        # a search box only (the likelihood is quadratic in β): the constant within the data range
+        # widened by its spread, each trend coefficient within ±10 spreads (|u| ≤ 1 over the range)
+        r = y_mean - fixed
+        lo, hi = float(np.min(r)), float(np.max(r))
+        span = max(hi - lo, float(np.sqrt(np.mean(r**2))), 1e-300)
+        B = np.tile([-10.0 * span, 10.0 * span], (self.n_params, 1))
+        B[0] = [lo - span, hi + span]
+        if self.beta is not None:  # an initial β outside the box widens it
+            B[:, 0] = np.minimum(B[:, 0], self.beta - span)
+            B[:, 1] = np.maximum(B[:, 1], self.beta + span)
+        return B
+
+    def current_params(self):
+        if self.beta is None:
+            raise InputError("MultilinearMean: no coefficients yet (fit the GP or pass beta=...)")
+        return self.beta.copy()
+
+    def with_params(self, beta):
+        return MultilinearMean(self.center, self.scale, np.asarray(beta, float).reshape(-1))
+
+    def to_dict(self):
+        return {"type": "MultilinearMean", "center": self.center.tolist(), "scale": self.scale.tolist(),
+                "beta": None if self.beta is None else self.beta.tolist()}
+
+    def __repr__(self):
+        return f"MultilinearMean(center={self.center.tolist()}, scale={self.scale.tolist()})"
+
+
 def mean_from_dict(d: dict, mean: MeanFunction | None = None) -> MeanFunction:
     """Rebuild a mean function from :meth:`MeanFunction.to_dict` output.
 
@@ -341,4 +439,6 @@ def mean_from_dict(d: dict, mean: MeanFunction | None = None) -> MeanFunction:
                 )
             return mean
         return FixedMean(d["value"], name=d.get("name"))
+    if t == "MultilinearMean":
+        return MultilinearMean(d["center"], d["scale"], d.get("beta"))
     raise InputError(f"mean_from_dict: unknown mean type {t!r}")
