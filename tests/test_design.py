@@ -286,6 +286,58 @@ def test_design_through_learn_at_positions_and_stopping_rule():
     assert [c.order for c in d2.choices] == list(range(1, 7))
 
 
+@pytest.mark.parametrize("criterion", ["mi", "variance"])
+def test_a_hyperparameter_on_its_bound_is_replaced_by_the_prior_in_the_criterion(criterion):
+    """A refit on a few positions with jagged θ puts the length scale on its lower bound; the
+    criterion then uses the template's initial length scale with the fitted signal and noise
+    variances (brute-force numpy MI / variance with that kernel written out), and with
+    at_bound="fitted" the fitted one."""
+    C = _grid(7)
+    meas = C[[24, 0, 6, 42, 48, 10]]
+    X = np.repeat(meas, 3, axis=0)
+    jag = np.array([0.0, 2.0, -1.5, 1.8, -2.2, 0.9])  # no smooth surface through these
+    Y = np.column_stack([np.repeat(jag, 3), np.repeat(jag[::-1], 3)])
+    Y = Y + 1e-3 * np.random.default_rng(0).standard_normal(Y.shape)
+
+    def template():
+        k = ConstantKernel(1.0, (1e-2, 1e2)) * SquaredExponential(2.5, (1.5, 10.0))
+        # noise floor 1e-3: keeps the brute-force log-determinants of the 49-point pool well conditioned
+        return PositionDependentFeedforward(_basis2(), kernel=k, mean="constant", n_restarts=2,
+                                            noise_variance=1e-2, noise_variance_bounds=(1e-3, 1.0))
+
+    model = template().fit(X, Y)
+    gp = model.gps[0]
+    assert "length_scale" in gp.fit_result_.at_bound  # the set-up: ℓ on its lower bound 1.5
+    amp = gp.kernel_.hyperparameters()["constant_value"]
+    nz = gp.noise_variance_
+    A = [24, 0, 6, 42, 48, 10]
+
+    def brute(ls):
+        d2 = ((C[:, None, :] - C[None]) ** 2).sum(-1)
+        S = amp * np.exp(-0.5 * d2 / ls**2) + nz / 3 * np.eye(len(C))
+        rem = [i for i in range(len(C)) if i not in A]
+        if criterion == "mi":
+            return rem, np.array([_mi_brute(S, A + [y]) - _mi_brute(S, A) for y in rem])
+        SAA = S[np.ix_(A, A)]
+        return rem, np.array([S[y, y] - nz / 3 - S[y, A] @ np.linalg.solve(SAA, S[A, y]) for y in rem])
+
+    for mode, ls in (("prior", 2.5), ("fitted", 1.5)):
+        d = SequentialDesign(C, template(), start=C[[24]], criterion=criterion, budget=20, trials=(1, 3),
+                             parameters=[0], at_bound=mode)
+        rem, ref = brute(ls)
+        st = d.state(model, A)
+        r2, val = st.scores()
+        assert r2.tolist() == rem
+        # rtol 1e-6: the brute-force log-determinants of the 43 unselected positions with ℓ ≥ 1.5 on
+        # a span of 2 (condition number ~1e6) carry ~1e-8 round-off; ℓ = 2.5 vs 1.5 differ by ~10 %
+        np.testing.assert_allclose(val, ref, rtol=1e-6, atol=1e-12)
+        other = brute(4.0 - ls)[1]  # the other mode's length scale: clearly not what was used
+        assert np.max(np.abs(val - other) / np.abs(other)) > 1e-2
+        ch = d.propose(model, meas, 1)
+        assert ch[0].index == rem[int(np.argmax(ref))]
+        assert ("prior value for velocity[0]: length_scale" in ch[0].reason) == (mode == "prior")
+
+
 # ---------------------------------------------------------------------------- bad input
 def test_bad_input_named_errors():
     C = _grid(4)
@@ -316,6 +368,8 @@ def test_bad_input_named_errors():
         SequentialDesign(C, m, budget=3).propose(None, [[0.0, 0.0, 1.0]])
     with pytest.raises(InputError, match="n"):
         random_subset(C, 2, start=C[:3])
+    with pytest.raises(InputError, match="at_bound"):
+        SequentialDesign(C, m, budget=3, at_bound="ignore")
 
 
 # ---------------------------------------------------------------------------- convex hull
