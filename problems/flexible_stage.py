@@ -27,12 +27,15 @@ reference is a 10 mm back-and-forth move (a ≤ 20 m/s², s ≤ 2·10⁶ m/s⁴)
 The study
 ---------
 ILCBF (8 trials, the GP on trials 4–8) at the training positions; one GP per parameter over ρ
-(squared exponential with one length scale: the range is square and a fit of two ARD length
-scales on the five positions of the first refit ran both to their lower bound); designs of the
-same size compared: MI, maximum variance and feedforward variance
+(:func:`gp_template`: a multilinear trend 1, ρ1, ρ2, ρ1ρ2 — the plate's tilts and first torsion
+shape — plus a squared exponential with one length scale for the rest, the bending bump; one
+length scale because the range is square and a fit of two ARD length scales on the five
+positions of the first refit ran both to their lower bound); designs of the same size compared: MI, maximum variance and feedforward variance
 (:class:`gpff_opt.design.SequentialDesign`, one start at the centre, candidates the 21 × 21
-grid), random designs (median over seeds); and at 9 positions a regular 3 × 3 grid beside MI
-with the same number of positions.
+grid; a kernel hyperparameter that a refit puts on its bound — the length scale, from the first
+refit on — is replaced by the template's prior value in the criterion, see
+:class:`~gpff_opt.design.SequentialDesign` ``at_bound``), random designs (median over seeds); and
+at 9 positions a regular 3 × 3 grid beside MI with the same number of positions.
 
 Scoring is on the 21 × 21 test grid, against local ILCBF at every test position. Every design is
 judged on the **same** 441 test positions (``all_max_gp_over_local``: extrapolation outside a
