@@ -27,12 +27,15 @@ reference is a 10 mm back-and-forth move (a ≤ 20 m/s², s ≤ 2·10⁶ m/s⁴)
 The study
 ---------
 ILCBF (8 trials, the GP on trials 4–8) at the training positions; one GP per parameter over ρ
-(squared exponential with one length scale: the range is square and a fit of two ARD length
-scales on the five positions of the first refit ran both to their lower bound); designs of the
-same size compared: MI, maximum variance and feedforward variance
+(:func:`gp_template`: a multilinear trend 1, ρ1, ρ2, ρ1ρ2 — the plate's tilts and first torsion
+shape — plus a squared exponential with one length scale for the rest, the bending bump; one
+length scale because the range is square and a fit of two ARD length scales on the five
+positions of the first refit ran both to their lower bound); designs of the same size compared: MI, maximum variance and feedforward variance
 (:class:`gpff_opt.design.SequentialDesign`, one start at the centre, candidates the 21 × 21
-grid), random designs (median over seeds); and at 9 positions a regular 3 × 3 grid beside MI
-with the same number of positions.
+grid; a kernel hyperparameter that a refit puts on its bound — the length scale, from the first
+refit on — is replaced by the template's prior value in the criterion, see
+:class:`~gpff_opt.design.SequentialDesign` ``at_bound``), random designs (median over seeds); and
+at 9 positions a regular 3 × 3 grid beside MI with the same number of positions.
 
 Scoring is on the 21 × 21 test grid, against local ILCBF at every test position. Every design is
 judged on the **same** 441 test positions (``all_max_gp_over_local``: extrapolation outside a
@@ -60,7 +63,7 @@ from gpff_opt.design import SequentialDesign, inside_hull, random_subset, regula
 from gpff_opt.errors import InputError
 from gpff_opt.feedforward import PositionDependentFeedforward
 from gpff_opt.framework import learn_at_positions
-from gpff_opt.gp import ConstantKernel, SquaredExponential
+from gpff_opt.gp import ConstantKernel, MultilinearMean, SquaredExponential
 from gpff_opt.plant.closed_loop import ClosedLoop, LinearTrial
 from gpff_opt.plant.controllers import pid_lowpass
 from gpff_opt.plant.lti import DiscreteTF, mass
@@ -192,18 +195,29 @@ class LocalLimit:
 
 
 def gp_template(cfg: Config, fitter=None, seed: int = 0) -> PositionDependentFeedforward:
+    """The GP of each parameter over ρ: a multilinear trend (1, ρ1, ρ2, ρ1ρ2) plus a squared
+    exponential with one length scale for the deviation from it.
+
+    The trend: over a rectangular range the tensor product of linear functions of ρ1 and ρ2
+    (the bilinear interpolant of the range's four corners) is the lowest-order trend that can
+    tilt and twist; a plate's rigid tilts and its first torsion shape (≈ ρ1ρ2) lie in it, its
+    first bending bump does not and is left to the SE. With a constant mean instead, the
+    saddle of the torsion had to come from the SE alone and was pulled back to the constant
+    wherever the design left a gap (MI 8 positions 1.38× local at the edge ρ = (0, 150) mm, a
+    3 × 3 grid 1.36× between its positions; with a linear trend without ρ1ρ2 the corners are
+    1.7–1.8×; benchmarks/README.md).
+    """
     h = 0.5 * cfg.size
     # ℓ ≥ 0.3·L/2: the first modes of a plate of size L do not vary on shorter scales, and a fit on
     # a few positions otherwise runs to the lower bound (a 3 × 3 grid: ℓ = 15 mm, θ_snap 67 % off).
     # One length scale for both axes (the range is square): with ARD, the first refit of the
     # sequential designs (5 positions: centre and corners) put both length scales on the lower
-    # bound 45 mm, and MI then chose interior positions (MI 8 positions: 1.93× local on the test
-    # grid with ARD, 1.38× with one length scale; see benchmarks/README.md)
+    # bound 45 mm, and MI then chose interior positions (see benchmarks/README.md)
     ls = cfg.prior_length_scale * h
     k = ConstantKernel(1.0, (1e-3, 1e3)) * SquaredExponential(ls, (0.3 * h, 20 * h))
-    return PositionDependentFeedforward(basis(), kernel=k, mean="constant", fitter=fitter or "casadi-ipopt",
-                                        n_restarts=4, seed=seed, noise_variance=1e-2,
-                                        noise_variance_bounds=(1e-8, 1e1))
+    return PositionDependentFeedforward(basis(), kernel=k, mean=MultilinearMean([0.0, 0.0], [h, h]),
+                                        fitter=fitter or "casadi-ipopt", n_restarts=4, seed=seed,
+                                        noise_variance=1e-2, noise_variance_bounds=(1e-8, 1e1))
 
 
 def _score(model, local: LocalLimit, training: np.ndarray) -> dict:
