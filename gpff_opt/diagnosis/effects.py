@@ -729,10 +729,13 @@ class TimeDelayCandidate(Candidate):
         def nxt(prev, new):
             return [new.u[i]] + list(prev.state)[:-1]
 
-        # at rest the buffer should hold the equilibrium input u0; the rest solver's Newton step
-        # does not yet see a state that depends on u0 (it diverges with a static force), so the
-        # buffer starts empty (exact whenever the machine rests with u0 = 0)
-        spec.effects.append(FunctionEffect(terms, nm, nxt))
+        def rest(axis, x0, y0, u0):
+            # at rest every buffered input is the rest input u0 (as :class:`InputDelay`): with an
+            # empty buffer the amplifier would hold no force at rest, so a static force (cogging,
+            # cable, an offset) had no equilibrium in a loop without integral action
+            return [u0[axis]] * nm
+
+        spec.effects.append(FunctionEffect(terms, nm, nxt, rest))
 
     def valid(self, p):
         return bool(np.isfinite(p[0]) and math.exp(p[0]) < 200)
