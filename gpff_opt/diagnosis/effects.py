@@ -95,7 +95,8 @@ class LibraryContext:
     peak_gain: np.ndarray | None = None
     #: (n_axes,) samples an input-delay *effect* lags behind the plant's own delay convention:
     #: 0 for the legacy δ plant (y(k) responds to u(k)), 1 for ZOH and transfer-function plants
-    #: (y(k + 1) first sees u(k), and an effect's force acts one sample after it is formed)
+    #: (y(k + 1) first sees u(k), and an effect's force acts one sample after it is formed),
+    #: plus the axis' own computational delay (the effect replaces the delayed input)
     delay_offset: np.ndarray | None = None
 
     #: (n_axes,) whether the controller has a pole at z = 1 (its denominator vanishes at DC)
@@ -1083,7 +1084,11 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
                            for f in den)
     offset = None
     if model is not None:
-        offset = np.array([0.0 if getattr(ax, "discretisation", "delta") == "delta" else 1.0 for ax in model.axes])
+        # the input-delay effect replaces the amplifier input of the axis (its own delay
+        # included): τ is the *extra* delay when the effect is simulated with τ + the axis' own
+        # delay (+ 1 on ZOH/tf plants, see :attr:`LibraryContext.delay_offset`)
+        offset = np.array([(0.0 if getattr(ax, "discretisation", "delta") == "delta" else 1.0)
+                           + float(getattr(ax, "delay", 0.0) or 0.0) for ax in model.axes])
     ctx = LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
                          start_span, peak_gain, offset)
     ctx.controller_integrates = integ

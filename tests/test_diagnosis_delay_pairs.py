@@ -1,0 +1,113 @@
+"""A computational time delay next to a second effect, on a loop without integral action.
+
+Two causes made such pairs end "unexplained" with nothing named (issue #10):
+
+* the compiled time-delay candidate started its input buffer empty, so at rest the amplifier
+  held no force: next to a static force (cogging, a cable) a PD loop had no equilibrium, the
+  simulated trials started with a large transient and the delay's nonlinear fit "did not
+  improve on the current model";
+* the candidate replaced the axis' own computational delay instead of adding to it, so on a
+  model file with a delay the fitted τ was the total delay, not the extra one.
+
+References: the axis' own (exact, buffer-in-the-plant-step) delay of the simulator for integer
+delays, the TrialSimulator with the plant effect classes, and machines of the independent
+family (``benchmarks/independent_family.py``: continuous-time plant, delay applied exactly in
+continuous time, its own PD design; no library code).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import independent_family as fam  # noqa: E402
+
+from gpff_opt.diagnosis import diagnose  # noqa: E402
+from gpff_opt.diagnosis import effects as ef  # noqa: E402
+from gpff_opt.diagnosis import synthetic as sy  # noqa: E402
+from gpff_opt.diagnosis.data import TrialData  # noqa: E402
+from gpff_opt.diagnosis.model import load_model  # noqa: E402
+from gpff_opt.diagnosis.residual import run_model  # noqa: E402
+from gpff_opt.diagnosis.selection import Component, ModelState  # noqa: E402
+
+TS = 1e-4
+
+
+def _pd_model(tmp_path: Path, delay: float):
+    """A ZOH mass–damper (2 kg, 5 N·s/m) with the family's PD design (no integral action) and a
+    computational delay of ``delay`` samples, written as a model file."""
+    ctrl = fam.design_controller("pd", 2.0, 5.0, 80.0, TS)
+    assert not ctrl["integral"]
+    doc = {"format": "gpff-model", "version": 2, "name": f"pd-delay-{delay}", "Ts": TS,
+           "axes": [{"plant": {"type": "mass-damper", "mass": 2.0, "damping": 5.0, "gain": 1.0,
+                               "discretisation": "zoh"},
+                     "delay_samples": float(delay),
+                     "controller": {"num": [float(v) for v in ctrl["num"]], "den": [float(v) for v in ctrl["den"]]},
+                     "effects": []}]}
+    path = tmp_path / f"model-{delay}.json"
+    path.write_text(json.dumps(doc))
+    return load_model(path)
+
+
+def _trials(model):
+    P = np.array([[0.02], [0.05], [0.09]])
+    conds = sy.design(model, P, speeds=(0.2,), a_max=8.0, distance=0.012, n_samples=2600)
+    return TrialData(sy.measure(model, conds, noise_std=0.0, repeats=1), model)
+
+
+def _static_forces(ctx):
+    """Cogging and a cable force: the machine rests with a static error and u0 ≠ 0."""
+    return [Component(ef.CoggingCandidate(0, ctx), np.array([0.6, -0.4, math.log(0.017)])),
+            Component(ef.CableSlabCandidate(0, ctx), np.array([60.0, 200.0, 0.3]))]
+
+
+@pytest.mark.parametrize("own, extra", [(0.0, 1.0), (1.0, 1.0), (1.0, 2.0)])
+def test_delay_candidate_adds_to_the_axis_delay_next_to_static_forces(tmp_path, own, extra):
+    """Model with delay ``own`` + the candidate τ = ``extra`` ≡ the model with delay own + extra
+    (integer delays: both exact), both with static forces, started at their rest."""
+    base = _pd_model(tmp_path, own)
+    ref_model = _pd_model(tmp_path, own + extra)
+    data = _trials(base)
+    ctx = ef.library_context(data)
+    comps = _static_forces(ctx)
+    st = ModelState(base, comps + [Component(ef.TimeDelayCandidate(0, ctx), np.array([math.log(extra)]))])
+    got = st.simulate(data)
+    ref = ModelState(ref_model, _static_forces(ef.library_context(_trials(ref_model)))).simulate(data)
+    for a, b in zip(got.e, ref.e):
+        assert np.max(np.abs(b)) > 1e-6                      # the trials move and rest off zero
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+    for a, b in zip(got.u, ref.u):
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+    # the same model built from the plant effect classes (TrialSimulator with InputDelay)
+    slow = run_model(st.build(), data)
+    for a, b in zip(got.e, slow.e):
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+
+
+@pytest.mark.parametrize("spec_effects, seed", [(["cogging", "time_delay"], 9102)])
+def test_delay_pair_on_a_pd_stage_with_its_own_delay_is_diagnosed(tmp_path, spec_effects, seed):
+    """Independent machine: PD loop (no integral action), a model file with a 1.18-sample delay,
+    the machine 1.2 samples later still, and a cogging force — both named, parameters close."""
+    c = fam.make_case({"family": "independent", "kind": "pair", "effects": spec_effects, "n_axes": 1,
+                       "seed": seed, "quick": True, "signatures": False})
+    mach = c["machine"]
+    assert not mach.controller["integral"] and mach.delay_nom > 0.5
+    paths = fam.write_case(c, tmp_path)
+    d = diagnose(paths["model"], paths["trials"])
+    assert d.verdict == "explained"
+    found = {e["name"]: e for e in d.effects}
+    assert set(found) == set(spec_effects)
+    true_cog = mach.effects["cogging"]
+    assert found["cogging"]["parameters"]["pitch"] == pytest.approx(true_cog["pitch"], rel=1e-2)
+    assert found["cogging"]["parameters"]["amplitude"] == pytest.approx(true_cog["amplitude"], rel=5e-2)
+    # the extra delay over the model file's own (the machine's delay − the believed one)
+    extra = mach.delay - mach.delay_nom
+    assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=5e-2)
