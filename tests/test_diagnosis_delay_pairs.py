@@ -111,3 +111,30 @@ def test_delay_pair_on_a_pd_stage_with_its_own_delay_is_diagnosed(tmp_path, spec
     # the extra delay over the model file's own (the machine's delay − the believed one)
     extra = mach.delay - mach.delay_nom
     assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=5e-2)
+
+
+def test_small_delay_beside_a_large_ripple_is_not_a_trace(tmp_path):
+    """Independent machine (PI-lead, 14 kHz, an offset force held by the integrator): a 2.7 %
+    force-constant ripple and a 0.49-sample extra delay whose trace is 0.09 % of the gap the
+    selection starts from.  The delay explains nearly all of that remainder, so it is named
+    (before: the selection stopped at the "trace", and the speed-group test then rejected the
+    ripple, biased by the missing delay: "unexplained", nothing named).  The only other term
+    allowed is the ripple acting on the held offset force: a cogging term with the ripple's pitch
+    whose amplitude over the ripple's is the offset force."""
+    c = fam.make_case({"family": "independent", "kind": "pair", "effects": ["force_constant_ripple", "time_delay"],
+                       "n_axes": 1, "seed": 600231, "quick": False, "signatures": False})
+    mach = c["machine"]
+    paths = fam.write_case(c, tmp_path)
+    d = diagnose(paths["model"], paths["trials"])
+    assert d.verdict == "explained"
+    found = {e["name"]: e for e in d.effects}
+    assert {"force_constant_ripple", "time_delay"} <= set(found) <= {"force_constant_ripple", "time_delay", "cogging"}
+    rip, true_rip = found["force_constant_ripple"]["parameters"], mach.effects["force_constant_ripple"]
+    assert rip["pitch"] == pytest.approx(true_rip["pitch"], rel=1e-2)
+    assert rip["amplitude"] == pytest.approx(true_rip["amplitude"], rel=5e-2)
+    extra = mach.delay - mach.delay_nom
+    assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=5e-2)
+    if "cogging" in found:
+        cog = found["cogging"]["parameters"]
+        assert cog["pitch"] == pytest.approx(rip["pitch"], rel=1e-2)
+        assert cog["amplitude"] / rip["amplitude"] == pytest.approx(abs(mach.offset_force), rel=0.1)
