@@ -37,8 +37,8 @@ from .ladder import Ladder, withheld_ladder, withheld_residuals
 from .model import MachineModel, load_model
 from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
-from .selection import (Component, ModelState, SelectionStep, component_covariances, forward_select,
-                        gauss_newton, stability_test)
+from .selection import (TRACE_SHARE, Component, ModelState, SelectionStep, component_covariances,
+                        forward_select, gauss_newton, stability_test)
 
 logger = logging.getLogger(__name__)
 
@@ -330,26 +330,45 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
 
     loo_share: dict = {}
     loo_energy: dict = {}
+    if do_ladder:
+        # practical size: the nominal withheld gap and the noise energy n·σ² of every axis
+        g_nom0 = withheld_gap([])
+        noise_energy = [gap_energy(data, cache[()], nz)["noise_energy"] for nz in noise]
     while do_ladder:
         effects_now = [c for c in st.comps if c.status != "recalibration"]
         if not effects_now:
             break
         g_full = withheld_gap(st.comps)
-        worst, worst_share = None, None
+        worst, worst_share, worst_trace = None, None, False
         for e in effects_now:
             g_wo = withheld_gap([c for c in st.comps if c is not e])[e.axis]
             share = (g_wo - g_full[e.axis]) / g_wo if g_wo > 0 else 0.0
             loo_share[e.cand.key] = share
             loo_energy[e.cand.key] = g_wo - g_full[e.axis]
-            if share < min_withheld_share and (worst is None or share < worst_share):
-                worst, worst_share = e, share
+            # a trace: what it explains on withheld positions is below TRACE_SHARE of the nominal
+            # gap of its axis *and* below the noise energy (RMS under one repeat-noise σ) — the
+            # forward selection's own stopping rule, applied to each effect of the final model so
+            # that it does not depend on the order of the steps.  At a few hundred σ a term that
+            # takes up the model's own small approximations (a sharp friction's discretisation)
+            # is significant and improves the withheld gap in relative terms; it is not an effect
+            trace = loo_energy[e.cand.key] < min(TRACE_SHARE * g_nom0[e.axis], noise_energy[e.axis])
+            if (share < min_withheld_share or trace) and (worst is None or share < worst_share):
+                worst, worst_share, worst_trace = e, share, trace
         if worst is None:
             break
+        if worst_trace and worst_share >= min_withheld_share:
+            frac = loo_energy[worst.cand.key] / g_nom0[worst.axis] if g_nom0[worst.axis] > 0 else 0.0
+            rms = np.sqrt(max(loo_energy[worst.cand.key], 0.0) / noise_energy[worst.axis]) \
+                if noise_energy[worst.axis] > 0 else 0.0
+            why = (f"explains a trace only: {100 * frac:.2g} % of the withheld nominal gap of its axis "
+                   f"(below {100 * TRACE_SHARE:.2g} %), {rms:.2g} × the repeat-noise σ in RMS (below 1)")
+        else:
+            why = "does not shrink the gap on withheld positions"
         say(f"axis {worst.axis}: {worst.cand.key} rejected: leaving it out of the model changes the gap on "
-            f"withheld positions by {100 * worst_share:.1f} % only")
+            f"withheld positions by {100 * worst_share:.1f} % only" if why.startswith("does") else
+            f"axis {worst.axis}: {worst.cand.key} rejected: it {why}")
         rejected.append({"name": worst.cand.name, "key": worst.cand.key, "axis": worst.axis,
-                         "withheld_share": worst_share, **_physical(worst),
-                         "reason": "does not shrink the gap on withheld positions"})
+                         "withheld_share": worst_share, **_physical(worst), "reason": why})
         st = ModelState(nominal, [c for c in st.comps if c is not worst])
         st, run, _ = gauss_newton(st, data, noise)
         component_covariances(st, data, noise, run)

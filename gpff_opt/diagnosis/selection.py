@@ -54,7 +54,11 @@ from .residual import (AxisNoise, ModelRun, axis_signals, force_filter, gap_test
                        sos_dc_gain)
 
 __all__ = ["Component", "ModelState", "Filters", "gauss_newton", "component_covariances", "ScreenResult", "screen",
-           "hac_gram", "forward_select", "SelectionStep"]
+           "hac_gram", "forward_select", "SelectionStep", "TRACE_SHARE"]
+
+#: A remainder (or an effect's part of the withheld gap) below this share of the gap the
+#: selection started from, and below the noise energy, is a trace: not attributed to an effect.
+TRACE_SHARE = 0.005
 
 
 # ------------------------------------------------------------------------------ model state
@@ -871,7 +875,7 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
 def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Sequence[AxisNoise],
                    library: Sequence[Candidate], axis: int, alpha: float = 0.01, max_effects: int = 4,
                    min_share: float = 0.02, progress=None, rejected: list | None = None,
-                   lookahead: bool = True, start_iter: int = 3, trace_share: float = 0.005
+                   lookahead: bool = True, start_iter: int = 3, trace_share: float | None = None
                    ) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
     """Forward selection of effect groups on one axis (module docstring).
 
@@ -885,6 +889,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
     Returns the new state and run, the steps taken and the list of candidates found to lie in
     the span of the model (aliased with it, e.g. amplifier gain with the recalibration).
     """
+    trace_share = TRACE_SHARE if trace_share is None else float(trace_share)
     steps: list[SelectionStep] = []
     span_aliases: list[dict] = []
     rejected = [] if rejected is None else rejected

@@ -1,0 +1,59 @@
+"""Ripple + Coulomb friction pairs on independent machines: exactly the two effects, nothing more.
+
+At a few hundred σ of visibility the two effects leave a remainder of ~1e-5 of the gap (the
+model's own approximations, e.g. a sharp friction's discretisation).  A third term that takes up
+part of it is significant at that N and shrinks the *remaining* withheld gap by a large share, but
+what it explains is a trace (below 0.5 % of the nominal gap and below one noise σ in RMS): it must
+not be named.  A small true effect of a pair (ripple at 19 σ beside Coulomb friction at 48 σ)
+stays.  Machines from the independent family (its own integrator, controllers and effect laws, no
+library code); the references are the machine's own parameters (and its offset force, which the
+integral action holds: the ripple acts on it, reported as the ripple's ``holding_force``).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import independent_family as fam  # noqa: E402
+
+from gpff_opt.diagnosis import diagnose  # noqa: E402
+
+
+def _case(seed: int, tmp_path):
+    spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
+    c = fam.make_case({**spec, "signatures": False})
+    paths = fam.write_case(c, tmp_path)
+    return c["machine"], diagnose(paths["model"], paths["trials"])
+
+
+def _check_params(mach, d):
+    by = {e["name"]: e for e in d.effects}
+    cf, rip = mach.effects["coulomb_friction"], mach.effects["force_constant_ripple"]
+    assert by["coulomb_friction"]["parameters"]["level"] == pytest.approx(cf["level"], rel=0.01)
+    assert by["force_constant_ripple"]["parameters"]["pitch"] == pytest.approx(rip["pitch"], rel=0.01)
+    assert by["force_constant_ripple"]["parameters"]["amplitude"] == pytest.approx(rip["amplitude"], rel=0.02)
+
+
+def test_no_third_effect_for_the_remainder_of_a_strong_pair(tmp_path):
+    # 600203: ripple 2.2 % and Coulomb 3.2 N at 330 / 400 σ, PI-lead, 0.55-sample delay, a 2.65 N
+    # offset force held by the integrator; a cable slab took up 5e-6 of the gap (0.5 σ RMS)
+    mach, d = _case(600203, tmp_path)
+    assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
+    _check_params(mach, d)
+    (rip,) = [e for e in d.effects if e["name"] == "force_constant_ripple"]
+    assert rip["parameters"]["holding_force"] == pytest.approx(-mach.offset_force, rel=0.1)
+    assert any(r["name"] == "cable_slab" and "trace" in r["reason"] for r in d.rejected) or \
+        "cable_slab" not in [r["name"] for r in d.rejected]
+
+
+def test_small_true_effect_of_a_pair_stays(tmp_path):
+    # 600221: Coulomb friction at 48 σ and a ripple at 19 σ
+    mach, d = _case(600221, tmp_path)
+    assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
+    _check_params(mach, d)
