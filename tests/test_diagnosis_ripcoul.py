@@ -57,3 +57,15 @@ def test_small_true_effect_of_a_pair_stays(tmp_path):
     mach, d = _case(600221, tmp_path)
     assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
     _check_params(mach, d)
+
+
+def test_ripple_on_the_held_offset_is_merged_where_the_machine_moved(tmp_path):
+    # 600225: Coulomb 0.33 N + ripple 2.6 % (pitch 50.2 mm), PI-lead, a −0.102 N offset force held
+    # by the integrator.  The ripple on that held force was fitted as a cogging term at 47.2 mm
+    # (phase 0.9 rad away at x = 0, 0.1 rad at the middle of the positions) and named as a third
+    # effect; the same machine without the offset force gives the pair alone
+    mach, d = _case(600225, tmp_path)
+    assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
+    _check_params(mach, d)
+    (rip,) = [e for e in d.effects if e["name"] == "force_constant_ripple"]
+    assert rip["parameters"]["holding_force"] == pytest.approx(-mach.offset_force, rel=0.1)

@@ -330,6 +330,8 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
 
     loo_share: dict = {}
     loo_energy: dict = {}
+    ctx = library_context(data, noise=noise)
+    x_range = list(zip(map(float, ctx.x_lo), map(float, ctx.x_hi)))     # positions visited (m)
     if do_ladder:
         # practical size: the nominal withheld gap and the noise energy n·σ² of every axis
         g_nom0 = withheld_gap([])
@@ -351,7 +353,11 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             # that it does not depend on the order of the steps.  At a few hundred σ a term that
             # takes up the model's own small approximations (a sharp friction's discretisation)
             # is significant and improves the withheld gap in relative terms; it is not an effect
-            trace = loo_energy[e.cand.key] < min(TRACE_SHARE * g_nom0[e.axis], noise_energy[e.axis])
+            # (a cogging that is a ripple's term on a held static force is part of that ripple)
+            trace = loo_energy[e.cand.key] < min(TRACE_SHARE * g_nom0[e.axis], noise_energy[e.axis]) \
+                and not (e.cand.name == "cogging" and any(
+                    _holds_ripple({**_physical(k), "axis": k.axis}, {**_physical(e), "axis": e.axis}, x_range)[0]
+                    for k in effects_now if k.cand.name == "force_constant_ripple" and k.axis == e.axis))
             if (share < min_withheld_share or trace) and (worst is None or share < worst_share):
                 worst, worst_share, worst_trace = e, share, trace
         if worst is None:
@@ -503,7 +509,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     # -- a ripple modulates the force the amplifier holds at rest: with a static force the loop
     #    holds (invisible with integral action) that part is a position-periodic static force of
     #    the ripple's pitch and phase (or opposite phase), which the cogging candidate takes up
-    effects_out = _merge_ripple_holding_force(effects_out)
+    effects_out = _merge_ripple_holding_force(effects_out, x_range)
 
     # -- remainder
     unexplained = []
@@ -650,7 +656,35 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     return out
 
 
-def _merge_ripple_holding_force(effects: list) -> list:
+def _holds_ripple(r: dict, c: dict, x_range: Sequence[tuple[float, float]] | None = None) -> tuple[bool, float]:
+    """Whether cogging ``c`` is ripple ``r`` acting on a static holding force (the tests of
+    :func:`_merge_ripple_holding_force`; both dicts with ``parameters``, ``ci``, ``axis``), and
+    that force F_hold (N)."""
+    pr, pc = r["parameters"]["pitch"], c["parameters"]["pitch"]
+    tol_p = max(3.0 * max(r["ci"].get("pitch") or 0.0, c["ci"].get("pitch") or 0.0), 0.015 * pr)
+    d_phi = (c["parameters"]["phase"] - r["parameters"]["phase"]) % (2 * np.pi)
+    sign = 1.0 if min(d_phi, 2 * np.pi - d_phi) < 0.5 * np.pi else -1.0
+    off = min(d_phi, 2 * np.pi - d_phi) if sign > 0 else abs(d_phi - np.pi)
+    tol_f = max(3.0 * float(np.hypot(r["ci"].get("phase") or 0.0, c["ci"].get("phase") or 0.0)), 0.15)
+    same = abs(pr - pc) <= tol_p and off <= tol_f
+    f_hold = -sign * c["parameters"]["amplitude"] / max(r["parameters"]["amplitude"], 1e-300)
+    if not same and x_range is not None and r["axis"] < len(x_range):
+        # the same test on the positions the machine visited: pitch and phase at x = 0
+        # extrapolate far outside the data, where a small pitch difference has turned into a
+        # large phase difference.  Over the visited positions the cogging force is the ripple's
+        # held-force term when ≥ 90 % of its energy there is a multiple of the ripple's profile
+        # sin(2πx/p_r + φ_r) (that multiple is −A_r·F_hold)
+        xs = np.linspace(*x_range[r["axis"]], 2001)
+        fc = c["parameters"]["amplitude"] * np.sin(2 * np.pi * xs / pc + c["parameters"]["phase"])
+        fr = np.sin(2 * np.pi * xs / pr + r["parameters"]["phase"])
+        cr, cc, rr = float(fc @ fr), float(fc @ fc), float(fr @ fr)
+        if cc > 0 and rr > 0 and cr * cr >= 0.9 * cc * rr:
+            same = True
+            f_hold = -(cr / rr) / max(r["parameters"]["amplitude"], 1e-300)
+    return same, float(f_hold)
+
+
+def _merge_ripple_holding_force(effects: list, x_range: Sequence[tuple[float, float]] | None = None) -> list:
     """A cogging force with the pitch and the phase (or opposite phase) of an accepted
     force-constant ripple on the same axis is the ripple acting on a static holding force
     F_hold = ±A_cogging/A_ripple: reported as that, on the ripple, not as a second effect
@@ -661,19 +695,17 @@ def _merge_ripple_holding_force(effects: list) -> list:
     The floors: fitted freely, the small cogging term's pitch and phase absorb a little of what
     else is left and land 0.2–1 % / 0.03–0.12 rad away from the ripple's, outside their own CIs
     (independent machines with integral action and a 1–3 % offset force: the cogging's amplitude
-    over the ripple's gave the offset force to 3 %)."""
+    over the ripple's gave the offset force to 3 %).  ``x_range`` ((n_axes,) pairs (x_lo, x_hi),
+    m): the positions visited; with it, a pair outside these tolerances is also merged when the
+    two forces agree where the machine moved (independent machine 600225: 47.2 mm against a
+    50.3 mm ripple, 0.1 rad apart at the middle of the positions, the amplitude ratio gave the
+    0.102 N offset force to 1.4 %)."""
     out = list(effects)
     for r in [e for e in effects if e["name"] == "force_constant_ripple"]:
         for c in [e for e in out if e["name"] == "cogging" and e["axis"] == r["axis"]]:
-            pr, pc = r["parameters"]["pitch"], c["parameters"]["pitch"]
-            tol_p = max(3.0 * max(r["ci"].get("pitch") or 0.0, c["ci"].get("pitch") or 0.0), 0.015 * pr)
-            d_phi = (c["parameters"]["phase"] - r["parameters"]["phase"]) % (2 * np.pi)
-            sign = 1.0 if min(d_phi, 2 * np.pi - d_phi) < 0.5 * np.pi else -1.0
-            off = min(d_phi, 2 * np.pi - d_phi) if sign > 0 else abs(d_phi - np.pi)
-            tol_f = max(3.0 * float(np.hypot(r["ci"].get("phase") or 0.0, c["ci"].get("phase") or 0.0)), 0.15)
-            if abs(pr - pc) <= tol_p and off <= tol_f and r["parameters"]["amplitude"] > 0:
+            same, f_hold = _holds_ripple(r, c, x_range)
+            if same and r["parameters"]["amplitude"] > 0:
                 # the cogging term b·sin(θ + φ) = −A_r·F_hold·sin(θ + φ_r) (ripple w = −A sin·F_amp)
-                f_hold = -sign * c["parameters"]["amplitude"] / r["parameters"]["amplitude"]
                 r["parameters"]["holding_force"] = float(f_hold)
                 r["units"]["holding_force"] = "N"
                 r["ci"]["holding_force"] = None
