@@ -40,7 +40,9 @@ it works on numpy arrays and CasADi symbols alike.
   :class:`~gpff_opt.plant.machine_effects.InputDelay` removes the current input, ``gain = −1``,
   and re-injects a buffered one as a force; kept for existing models.)
 * Explicit evaluation at k−1 means stiff terms must satisfy (stiffness·Ts)/(m/Ts) ≪ 1; for
-  friction ``tanh(v/v_eps)`` that is F_c·Ts/(m·v_eps) ≪ 1.
+  friction ``tanh(v/v_eps)`` that is F_c·Ts/(m·v_eps) ≪ 1 — except for frictions of the own
+  velocity (:meth:`Effect.friction`), which "zoh" and strictly proper "tf" plants integrate
+  along the sample (:mod:`gpff_opt.plant.simulator`).
 
 Sign convention: ``force`` terms are subtracted from the actuator force (friction opposes
 motion for positive ``force``); ``mass`` and ``gain`` terms are *relative* (dimensionless),
@@ -50,6 +52,7 @@ motion for positive ``force``); ``mass`` and ``gain`` terms are *relative* (dime
 from __future__ import annotations
 
 import abc
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
@@ -77,6 +80,8 @@ __all__ = [
     "ForceConstantRipple",
     "Cogging",
     "CoulombFriction",
+    "tanh_path_mean",
+    "stribeck_path_mean",
     "DampingChange",
     "PositionDependentMass",
     "CrossAxisCoupling",
@@ -99,6 +104,12 @@ def _np_if_else(c: Any, a: Any, b: Any) -> Any:
     return np.where(c, a, b)
 
 
+def _np_erf(x: Any) -> Any:
+    from scipy.special import erf
+
+    return erf(x)
+
+
 class Backend:
     """A namespace of math functions (``sin``, ``tanh``, ``fmax``, …) for one array library."""
 
@@ -114,7 +125,7 @@ class Backend:
 NUMPY_OPS = Backend(
     "numpy", pi=np.pi, sin=np.sin, cos=np.cos, tan=np.tan, tanh=np.tanh, exp=np.exp,
     log=np.log, sqrt=np.sqrt, fabs=np.abs, fmax=np.maximum, fmin=np.minimum,
-    sign=np.sign, if_else=_np_if_else, atan=np.arctan, expm1=np.expm1,
+    sign=np.sign, if_else=_np_if_else, atan=np.arctan, expm1=np.expm1, erf=_np_erf,
 )
 
 
@@ -124,7 +135,7 @@ def _casadi_ops() -> Backend:
     return Backend(
         "casadi", pi=np.pi, sin=ca.sin, cos=ca.cos, tan=ca.tan, tanh=ca.tanh, exp=ca.exp,
         log=ca.log, sqrt=ca.sqrt, fabs=ca.fabs, fmax=ca.fmax, fmin=ca.fmin,
-        sign=ca.sign, if_else=ca.if_else, atan=ca.atan, expm1=ca.expm1,
+        sign=ca.sign, if_else=ca.if_else, atan=ca.atan, expm1=ca.expm1, erf=ca.erf,
     )
 
 
@@ -227,6 +238,43 @@ class Effect(abc.ABC):
         EffectTerms
             Relative mass and gain changes, added damping (N·s/m) and force (N).
         """
+
+    def friction(self, v: Any, ops: Any) -> Any:
+        """g(v) (N) when the effect is a force of the own axis' velocity only (a friction), else None.
+
+        A friction's :meth:`terms` must be ``EffectTerms(force=g(v))``.  The "zoh" simulator (and
+        the "tf" one for a strictly proper plant) then does not hold g(v(k − 1)) over the sample
+        but integrates it along the interval
+        (:mod:`gpff_opt.plant.simulator`: linearised at v(k − 1), the remainder averaged with
+        :meth:`friction_mean`), so a sharp friction whose velocity crosses zero, or sticks, within
+        a sample is simulated as the continuous machine.
+
+        Parameters
+        ----------
+        v : float, ndarray or CasADi SX
+            Velocity of the axis the effect acts on (m/s).
+        ops : namespace
+            Backend functions.
+
+        Returns
+        -------
+        force or None
+        """
+        return None
+
+    def friction_mean(self, v0: Any, v1: Any, ops: Any) -> Any:
+        """Mean of g(v) along the straight velocity path v0 → v1 (N); only for a friction.
+
+        Default: the trapezoid (g(v0) + g(v1))/2; sharp frictions override it with the exact mean.
+
+        Parameters
+        ----------
+        v0, v1 : float, ndarray or CasADi SX
+            Velocities at the start and (predicted) end of the sample interval (m/s).
+        ops : namespace
+            Backend functions.
+        """
+        return 0.5 * (self.friction(v0, ops) + self.friction(v1, ops))
 
     def check(self, axis: int, n_axes: int) -> None:
         """Validate that the effect can act on ``axis`` of a machine with ``n_axes`` axes.
@@ -349,6 +397,76 @@ class Effect(abc.ABC):
         return f"{type(self).__name__}({params})"
 
 
+# ---------------------------------------------------------------------- friction along a sample
+#: |v1 − v0| below this fraction of the sharpest velocity scale: the mean is g at the midpoint
+#: (error ~ (Δv/v_eps)²/24 ≈ 4e-14 of the level; above it the difference quotient loses at most
+#: ~1e-10 of the level to rounding)
+PATH_MEAN_SMALL = 1e-6
+
+
+def _path_quotient(num: Any, v0: Any, v1: Any, scale: Any, mid_value: Callable, ops: Any) -> Any:
+    """num/(v1 − v0), or ``mid_value((v0 + v1)/2)`` where |v1 − v0| ≤ PATH_MEAN_SMALL·scale."""
+    dv = v1 - v0
+    small = ops.fabs(dv) <= PATH_MEAN_SMALL * scale
+    return ops.if_else(small, mid_value(0.5 * (v0 + v1)), num / ops.if_else(small, 1.0, dv))
+
+
+def _log1p_exp_m2(w: Any, v_eps: Any, ops: Any) -> Any:
+    """log(1 + e^{−2w/v_eps}) for w ≥ 0: log cosh(w/v_eps) = w/v_eps + this − log 2."""
+    return ops.log(1.0 + ops.exp(-2.0 * w / v_eps))
+
+
+def tanh_path_mean(v0: Any, v1: Any, v_eps: Any, ops: Any = NUMPY_OPS) -> Any:
+    """Mean of tanh(v/v_eps) along the straight path v0 → v1 (dimensionless).
+
+    (1/(v1 − v0))·∫ tanh(v/v_eps) dv = v_eps·[log cosh(v1/v_eps) − log cosh(v0/v_eps)]/(v1 − v0),
+    written as (|v1| − |v0| + v_eps·[log(1 + e^{−2|v|/v_eps})]₀¹)/(v1 − v0) so that nothing large
+    cancels; tanh at the midpoint when v1 → v0.
+
+    Parameters
+    ----------
+    v0, v1 : float, ndarray or CasADi SX
+        Velocities at the ends of the path (m/s).
+    v_eps : float or CasADi SX
+        Velocity scale of the smooth sign (m/s), > 0.
+    ops : namespace
+        Backend functions.
+    """
+    a0, a1 = ops.fabs(v0), ops.fabs(v1)
+    num = a1 - a0 + v_eps * (_log1p_exp_m2(a1, v_eps, ops) - _log1p_exp_m2(a0, v_eps, ops))
+    return _path_quotient(num, v0, v1, v_eps, lambda v: ops.tanh(v / v_eps), ops)
+
+
+def stribeck_path_mean(v0: Any, v1: Any, coulomb: Any, excess: Any, v_stribeck: Any, v_eps: Any,
+                       ops: Any = NUMPY_OPS) -> Any:
+    """Mean of (F_c + ΔF·e^{−(v/v_s)²})·tanh(v/v_eps) along the straight path v0 → v1 (N).
+
+    ∫ g dv = F_c·|v| + ΔF·v_s·(√π/2)·erf(|v|/v_s) + (F_c + ΔF)·v_eps·log(1 + e^{−2|v|/v_eps}) + c:
+    exact for ΔF = 0 (F_c·v_eps·log cosh(v/v_eps)); the last term, the smoothing of the sign,
+    takes the level at v = 0, so the mean is off by at most 0.2415·ΔF·(v_eps/v_s)² (the largest
+    |tanh z − sign z|·z²; 2 % of ΔF at v_s = 7 v_eps).
+
+    Parameters
+    ----------
+    v0, v1 : float, ndarray or CasADi SX
+        Velocities at the ends of the path (m/s).
+    coulomb, excess : float or CasADi SX
+        F_c and ΔF = F_s − F_c (N).
+    v_stribeck, v_eps : float or CasADi SX
+        v_s and the smoothing velocity (m/s), > 0.
+    ops : namespace
+        Backend functions.
+    """
+    a0, a1 = ops.fabs(v0), ops.fabs(v1)
+    h = 0.5 * math.sqrt(math.pi) * v_stribeck
+    num = (coulomb * (a1 - a0) + excess * h * (ops.erf(a1 / v_stribeck) - ops.erf(a0 / v_stribeck))
+           + (coulomb + excess) * v_eps * (_log1p_exp_m2(a1, v_eps, ops) - _log1p_exp_m2(a0, v_eps, ops)))
+    def g(v: Any) -> Any:
+        return (coulomb + excess * ops.exp(-(v / v_stribeck) ** 2)) * ops.tanh(v / v_eps)
+
+    return _path_quotient(num, v0, v1, v_eps, g, ops)
+
+
 # ---------------------------------------------------------------------- profiles of position
 class FunctionEffect(Effect):
     """An effect given by functions (e.g. of symbolic parameters; no validation).
@@ -356,14 +474,28 @@ class FunctionEffect(Effect):
     ``terms_fn(ctx) -> EffectTerms``; ``next_fn(prev, new) -> list`` for ``n_states`` > 0
     (default: the state is kept); ``rest_fn(axis, x0, y0, u0) -> list`` the state at the static
     equilibrium (default zeros; e.g. a delay buffer holds u0[axis], a second body rests at y0[axis]).
+    A friction of the own velocity gives ``friction_fn(v, ops) -> g(v)`` (then ``terms_fn`` must
+    return ``EffectTerms(force=g(ctx.v[axis]))``) and optionally ``mean_fn(v0, v1, ops)``, its mean
+    along a straight velocity path (:meth:`Effect.friction`).
     """
 
     def __init__(self, terms_fn: Callable, n_states: int = 0, next_fn: Callable | None = None,
-                 rest_fn: Callable | None = None) -> None:
+                 rest_fn: Callable | None = None, friction_fn: Callable | None = None,
+                 mean_fn: Callable | None = None) -> None:
         self._terms = terms_fn
         self.n_states = int(n_states)
         self._next = next_fn
         self._rest = rest_fn
+        self._friction = friction_fn
+        self._mean = mean_fn
+
+    def friction(self, v: Any, ops: Any) -> Any:
+        return None if self._friction is None else self._friction(v, ops)
+
+    def friction_mean(self, v0: Any, v1: Any, ops: Any) -> Any:
+        if self._mean is None:
+            return super().friction_mean(v0, v1, ops)
+        return self._mean(v0, v1, ops)
 
     def rest_state(self, axis: int, x0: np.ndarray, y0: Sequence[float], u0: Sequence[float]) -> Sequence[Any]:
         if self._rest is None:
@@ -632,8 +764,11 @@ class CoulombFriction(Effect):
     force : float
         Coulomb level F_c (N), ≥ 0.
     v_eps : float
-        Velocity scale of the smooth sign (m/s), > 0.  Evaluated explicitly at v(k − 1),
-        the loop stays well-behaved for F_c·Ts/(m·v_eps) ≪ 1.
+        Velocity scale of the smooth sign (m/s), > 0.  On "zoh" plants (and strictly proper
+        "tf" plants) the simulator integrates the friction along each sample
+        (:meth:`Effect.friction`), sharp down to v_eps far below the velocity change of one
+        sample; on "delta" plants it is evaluated explicitly at v(k − 1) and the loop stays
+        well-behaved for F_c·Ts/(m·v_eps) ≪ 1.
     """
 
     def __init__(self, force: float, v_eps: float) -> None:
@@ -641,7 +776,13 @@ class CoulombFriction(Effect):
         self.v_eps = check_positive(v_eps, "v_eps")
 
     def terms(self, ctx: StepContext) -> EffectTerms:
-        return EffectTerms(force=self.force * ctx.ops.tanh(ctx.v[ctx.axis] / self.v_eps))
+        return EffectTerms(force=self.friction(ctx.v[ctx.axis], ctx.ops))
+
+    def friction(self, v: Any, ops: Any) -> Any:
+        return self.force * ops.tanh(v / self.v_eps)
+
+    def friction_mean(self, v0: Any, v1: Any, ops: Any) -> Any:
+        return self.force * tanh_path_mean(v0, v1, self.v_eps, ops)
 
 
 class DampingChange(PositionEffect):

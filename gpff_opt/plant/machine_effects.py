@@ -36,7 +36,7 @@ import numpy as np
 
 from .._validation import check_nonnegative, check_positive
 from ..errors import InputError
-from ..plant.effects import Effect, EffectTerms, StepContext, real_number
+from ..plant.effects import Effect, EffectTerms, StepContext, real_number, stribeck_path_mean, tanh_path_mean
 
 __all__ = [
     "CoggingForce",
@@ -148,7 +148,13 @@ class SignedCoulomb(Effect):
         self.v_eps = check_positive(v_eps, "v_eps")
 
     def terms(self, ctx: StepContext) -> EffectTerms:
-        return EffectTerms(force=self.level * ctx.ops.tanh(ctx.v[ctx.axis] / self.v_eps))
+        return EffectTerms(force=self.friction(ctx.v[ctx.axis], ctx.ops))
+
+    def friction(self, v: Any, ops: Any) -> Any:
+        return self.level * ops.tanh(v / self.v_eps)
+
+    def friction_mean(self, v0: Any, v1: Any, ops: Any) -> Any:
+        return self.level * tanh_path_mean(v0, v1, self.v_eps, ops)
 
 
 class StribeckFriction(Effect):
@@ -173,9 +179,14 @@ class StribeckFriction(Effect):
         self.v_eps = check_positive(v_eps, "v_eps")
 
     def terms(self, ctx: StepContext) -> EffectTerms:
-        v, ops = ctx.v[ctx.axis], ctx.ops
+        return EffectTerms(force=self.friction(ctx.v[ctx.axis], ctx.ops))
+
+    def friction(self, v: Any, ops: Any) -> Any:
         level = self.coulomb + self.static_excess * ops.exp(-(v / self.v_stribeck) ** 2)
-        return EffectTerms(force=level * ops.tanh(v / self.v_eps))
+        return level * ops.tanh(v / self.v_eps)
+
+    def friction_mean(self, v0: Any, v1: Any, ops: Any) -> Any:
+        return stribeck_path_mean(v0, v1, self.coulomb, self.static_excess, self.v_stribeck, self.v_eps, ops)
 
 
 class InputDelay(Effect):

@@ -11,12 +11,20 @@ e(k) = r(k) − y(k), u(k) = f(k) + (C e)(k), and the amplifier holds gain·u(k)
 
   u_τ(k) = (1 − α) u(k − n) + α u(k − n − 1) for τ = n + α (u_τ = u(k) without delay);
 * ``"zoh"``: the exact ZOH sampling of m ẍ + d ẋ = k·u(t − τ) − F over [t_{k−1}, t_k), the hold
-  split exactly at α·Ts for a fractional delay, the machine force F held over the interval,
+  split exactly at α·Ts for a fractional delay, the machine force F held over the interval
+  (frictions: below),
   the state [y, ẏ] (v is the continuous velocity);
 * ``"tf"``: a discrete force→position G(q⁻¹) in its state space, driven by k·u_τ(k) − F.
 
 Every position/velocity-dependent quantity (the effects' terms) is evaluated at the previous
-sample; the force-constant terms multiply the delayed amplifier force.  The controller runs in its
+sample; the force-constant terms multiply the delayed amplifier force.  Exception: a friction
+of the axis' own velocity (:meth:`~gpff_opt.plant.effects.Effect.friction`) on a "zoh" plant, or
+on a "tf" plant with D_G = 0, is integrated along the interval instead of held — linearised with
+a secant slope that is integrated exactly (stable however stiff: sticking within a sample), the
+remainder averaged along the predicted velocity path (exact for tanh: a velocity crossing zero
+within the sample).  Against the continuous machine (scipy ``solve_ivp``) a sharp Coulomb
+friction tanh(v/1.5e-4) at 2.7 kHz is then reproduced to 0.2 % ("zoh") / 1 % ("tf") of its
+effect, where the held force missed by 8 % / 28 % (``tests/test_interval_force.py``).  The controller runs in its
 transposed-direct-form-II state space (A_c, B_c, C_c, D_c) (:meth:`DiscreteTF.to_ss`) on
 the measured error r − y − n, and the algebraic loop
 
@@ -45,6 +53,7 @@ every call, reproducible from ``seed``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -329,8 +338,86 @@ def state_layout(n: int, n_xc: Sequence[int], n_states: Sequence[Sequence[int]],
     return StateLayout(n, tuple(xc), tuple(eff), tuple(buf), tuple(pl), off)
 
 
+#: smallest velocity step (m/s) of the friction's secant slope (a smaller predicted change takes
+#: the secant over this step, ≈ the tangent; rounding costs at most ~2e-6·|g| of J, J ~ |g|/v_eps)
+SECANT_SMALL = 1e-10
+
+
 def _is_zero(v: Any) -> bool:
     return isinstance(v, (int, float)) and v == 0.0
+
+
+def _e12(x: Any) -> tuple[Any, Any]:
+    """((1 − e^{−x})/x, (x − 1 + e^{−x})/x²) for symbolic x from one ``expm1``; a 7-term Horner
+    series below |x| < 1e-2 (truncation < 3e-19, the closed form's cancellation there < 5e-14)."""
+    import casadi as ca
+
+    small = ca.fabs(x) < 1e-2
+    xs = ca.if_else(small, 1.0, x)
+    em = ca.expm1(-xs)
+    s1, s2 = 0.0, 0.0
+    for k in range(6, -1, -1):                  # Σ (−x)^k/(k+1)!  and  Σ (−x)^k/(k+2)!
+        s1 = 1.0 / math.factorial(k + 1) - x * s1
+        s2 = 1.0 / math.factorial(k + 2) - x * s2
+    return ca.if_else(small, s1, -em / xs), ca.if_else(small, s2, (xs + em) / (xs * xs))
+
+
+def _zoh_step_weights(m: Any, d: Any, Ts: float, al: float) -> tuple:
+    """(Φ₁₂, Φ₂₂, Γ_y, Γ_v, g2y, g2v, g1y, g1v) of the ZOH mass–damper (:func:`zoh_phi`,
+    :func:`zoh_gamma`, :func:`_zoh_input_weights`): plain numbers for numeric m, d; for symbolic
+    ones the same quantities with one ``expm1`` per sub-interval (Φ₂₂ = 1 − x·e₁)."""
+    if isinstance(m, float) and isinstance(d, float):
+        p12, p22 = zoh_phi(m, d, Ts)
+        gy, gv = zoh_gamma(m, d, Ts)
+        return (p12, p22, gy, gv) + tuple(_zoh_input_weights(m, d, Ts, al))
+
+    def parts(h: float) -> tuple:
+        x = d / m * h
+        e1, e2 = _e12(x)
+        return h * e1, 1.0 - x * e1, h * h * e2 / m, h * e1 / m      # Φ₁₂, Φ₂₂, Γ_y, Γ_v over h
+
+    p12, p22, gy, gv = parts(Ts)
+    if al == 0.0:
+        return p12, p22, gy, gv, gy, gv, 0.0, 0.0
+    q12, q22, g2y, g2v = parts((1.0 - al) * Ts)
+    _, _, a1y, a1v = parts(al * Ts)
+    return p12, p22, gy, gv, g2y, g2v, a1y + q12 * a1v, q22 * a1v
+
+
+def _tf_friction(frictions: list, v_sym: Any, AG: np.ndarray, BG: np.ndarray, CG: np.ndarray, xg: Any,
+                 y_k: Any, v_last: Any, w_other: Any, Ts: float) -> Any:
+    """The friction force held over [t_k, t_{k+1}) on a strictly proper "tf" plant (N).
+
+    The plant has no velocity state; its output over the coming interval is y(k+1) = C_G A_G x_G
+    + c·Ts·w(k), c = C_G B_G/Ts, so the interval's mean velocity v̄ = a + c·w(k), a = (C_G A_G x_G −
+    y(k))/Ts, is known as a function of the force.  The friction is that of a straight velocity
+    path with mean v̄ starting at (v_last + v̄)/2 (v_last: the mean velocity of the last
+    interval), solved linearly implicitly in v̄ with a secant slope J (stable for stiff J·c, as
+    the "zoh" step): stage 1 linearises g about v_last, stage 2 averages g along the path of the
+    stage-1 v̄ (:meth:`Effect.friction_mean`) and linearises about it.
+    """
+    import casadi as ca
+
+    a = ((ca.mtimes(ca.DM(CG @ AG), xg) if AG.shape[0] else 0.0) - y_k) / Ts
+    c = float((CG @ BG).ravel()[0]) / Ts if AG.shape[0] else 0.0
+    g_sum = sum(g for _, g in frictions)
+
+    def g_at(v: Any) -> Any:
+        return ca.substitute(g_sum, v_sym, v)
+
+    g_last = g_at(v_last)
+    vh = a + c * (w_other - g_last)                     # the held-force prediction, for the slope
+    dv = vh - v_last
+    dv = ca.if_else(ca.fabs(dv) <= SECANT_SMALL, SECANT_SMALL, dv)
+    J = (g_at(v_last + dv) - g_last) / dv
+    # stage 1: w = w_o − g(v_last) − J·(v̄ − v_last),  v̄ = a + c·w
+    w1 = (w_other - g_last - J * (a - v_last)) / (1.0 + J * c)
+    vbar = a + c * w1
+    v0 = 0.5 * (v_last + vbar)
+    g_mean = sum(eff.friction_mean(v0, 2.0 * vbar - v0, CASADI_OPS) for eff, _ in frictions)
+    # stage 2: w = w_o − ḡ − J·(v̄ − v̄₁): the friction is w_o − w
+    w2 = (w_other - g_mean - J * (a - vbar)) / (1.0 + J * c)
+    return w_other - w2
 
 
 def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_states: Sequence[Sequence[int]],
@@ -396,7 +483,15 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
         nd, al = (0, 0.0) if P is None else split_delay(P.delay)
         buf = bufs[i]
         terms = EffectTerms()
+        # frictions integrated along the interval: "zoh", and "tf" plants whose y(k) does not
+        # depend on the force of sample k (D_G = 0); elsewhere held at v(k − 1) with the other forces
+        along = kind == "zoh" or (kind == "tf" and float(P.tf.to_ss()[3][0, 0]) == 0.0)
+        frictions, v_sym = [], ca.SX.sym("v_path")
         for eff, s in zip(effects, est[i]):
+            g = eff.friction(v_sym, CASADI_OPS) if along else None
+            if g is not None:                           # integrated along the interval, below
+                frictions.append((eff, g))
+                continue
             ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts, ops=CASADI_OPS)
             terms = terms + eff.terms(ctx)
         kf = gain * (1.0 + terms.gain)
@@ -426,14 +521,42 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
         elif kind == "zoh":
             m = mass * (1.0 + terms.mass)
             d = damping + terms.damping
-            sym = not (isinstance(m, float) and isinstance(d, float))
-            ops = CASADI_OPS if sym else None
-            p12, p22 = zoh_phi(m, d, Ts, ops)
-            gy, gv = zoh_gamma(m, d, Ts, ops)
-            g2y, g2v, g1y, g1v = _zoh_input_weights(m, d, Ts, al, ops)
+            fm = -terms.force                           # machine force held over [t_{k−1}, t_k)
+            if frictions:
+                # a friction g(v) along the interval, not held at g(v0) (exponential Rosenbrock
+                # with a secant slope, two stages): g ≈ g(v0) + J·(v − v0) joins the damping and
+                # is integrated exactly — stable however stiff J·Ts/m is (a stick inside the
+                # sample); the remainder g − g(v0) − J·(v − v0) is averaged along the straight
+                # path from v0 to the end velocity this linearised step predicts (exactly for
+                # tanh, :meth:`Effect.friction_mean`) and held, so a velocity that crosses zero
+                # within the sample meets the friction the continuous machine meets.  Measured
+                # against solve_ivp (tests/test_interval_force.py)
+                g_sum = sum(g for _, g in frictions)
+                g0 = ca.substitute(g_sum, v_sym, v[i])
+                # the slope: the secant of g from v0 to the end velocity with g(v0) held (a
+                # tangent would brake a breakaway from rest, where v leaves the band of width
+                # v_eps within the sample; the secant is the tangent where v stays in the band)
+                _, p22h, _, gvh, _, w2v, _, w1v = _zoh_step_weights(m, d, Ts, al)
+                v_held = p22h * v[i] + gvh * (fm - g0) + kf * (w2v * buf[nd] + (w1v * buf[nd + 1] if al > 0.0 else 0.0))
+                dv_h = v_held - v[i]
+                dv_h = ca.if_else(ca.fabs(dv_h) <= SECANT_SMALL, SECANT_SMALL, dv_h)
+                J = (ca.substitute(g_sum, v_sym, v[i] + dv_h) - g0) / dv_h
+                d = d + J
+                fm = fm - g0 + J * v[i]
+            if frictions:
+                p12, p22, gy, gv, g2y, g2v, g1y, g1v = _zoh_step_weights(m, d, Ts, al)
+            else:                                       # (unchanged: bit-identical to before)
+                sym = not (isinstance(m, float) and isinstance(d, float))
+                ops = CASADI_OPS if sym else None
+                p12, p22 = zoh_phi(m, d, Ts, ops)
+                gy, gv = zoh_gamma(m, d, Ts, ops)
+                g2y, g2v, g1y, g1v = _zoh_input_weights(m, d, Ts, al, ops)
             ua = buf[nd]
             ub = buf[nd + 1] if al > 0.0 else 0.0
-            fm = -terms.force                           # machine force held over [t_{k−1}, t_k)
+            if frictions:
+                v_pred = p22 * v[i] + gv * fm + kf * (g2v * ua + g1v * ub)
+                g_mean = sum(eff.friction_mean(v[i], v_pred, CASADI_OPS) for eff, _ in frictions)
+                fm = fm - (g_mean - g0 - J * (0.5 * (v_pred - v[i])))
             y_i = y[i] + p12 * v[i] + gy * fm + kf * (g2y * ua + g1y * ub)
             v_i = p22 * v[i] + gv * fm + kf * (g2v * ua + g1v * ub)
             u_i = f[i] + fb_free + dc * (r_meas[i] - y_i)
@@ -450,6 +573,8 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
             y_i = yfree + alpha * u_i
             v_i = (y_i - y[i]) / Ts
             w = kf * (c_now * u_i + past) - terms.force
+            if frictions:
+                w = w - _tf_friction(frictions, v_sym, AG, BG, CG, xgs[i], y_i, v_i, w, Ts)
             if AG.shape[0]:
                 xg_new.append(ca.mtimes(ca.DM(AG), xgs[i]) + ca.DM(BG) * w)
         e_c = r_meas[i] - y_i                           # measured error, controller input
