@@ -503,7 +503,10 @@ class CoulombCandidate(Candidate):
         import casadi as ca
 
         i, ve = self.axis, ca.fmax(ca.exp(th[1]), 0.5 * self.v_lo)
-        spec.effects.append(FunctionEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve))))
+        # a friction of the own velocity: integrated along the sample on "zoh" plants (Effect.friction)
+        spec.effects.append(FunctionEffect(lambda ctx: EffectTerms(force=th[0] * ctx.ops.tanh(ctx.v[i] / ve)),
+                                           friction_fn=lambda v, o: th[0] * o.tanh(v / ve),
+                                           mean_fn=lambda v0, v1, o: th[0] * pe.tanh_path_mean(v0, v1, ve, o)))
 
     def physical(self, p, cov):
         ve = math.exp(p[1])
@@ -608,7 +611,9 @@ class StribeckCandidate(Candidate):
             v, o = ctx.v[i], ctx.ops
             return EffectTerms(force=(th[0] + th[1] * o.exp(-(v / vs) ** 2)) * o.tanh(v / ve))
 
-        spec.effects.append(FunctionEffect(terms))
+        spec.effects.append(FunctionEffect(
+            terms, friction_fn=lambda v, o: (th[0] + th[1] * o.exp(-(v / vs) ** 2)) * o.tanh(v / ve),
+            mean_fn=lambda v0, v1, o: pe.stribeck_path_mean(v0, v1, th[0], th[1], vs, ve, o)))
 
     def physical(self, p, cov):
         ve, vs = math.exp(p[2]), math.exp(p[3])
