@@ -179,3 +179,32 @@ def test_without_friction_the_loop_is_exact(plant):
     # "tf": scipy's cont2discrete coefficients (ill-conditioned: a double pole near z = 1) carry
     # ~5e-13 m over this trial, four decades below the friction effects compared above
     np.testing.assert_allclose(y, y_ref, rtol=0, atol=1e-15 if plant == "zoh" else 2e-12)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.4])
+@pytest.mark.parametrize("d", [0.0, 9.5, 3e2, 4e4])
+def test_symbolic_zoh_weights_match_the_matrix_exponential(d, alpha):
+    """The friction step's ZOH weights for a symbolic damping (d + J, J up to ~F_c/v_eps) against
+    scipy's expm of the augmented matrix [[A, B], [0, 0]]."""
+    import casadi as ca
+    from scipy.linalg import expm
+
+    from gpff_opt.plant.simulator import _zoh_step_weights
+
+    m, Ts = 2.4, 1 / 2700
+    ds = ca.SX.sym("d")
+    w = ca.Function("w", [ds], [ca.vertcat(*_zoh_step_weights(m, 1.0 * ds, Ts, alpha))])
+    got = np.asarray(w(d)).ravel()
+
+    def blocks(h):
+        M = np.zeros((3, 3))
+        M[0, 1], M[1, 1], M[1, 2] = 1.0, -d / m, 1.0 / m
+        E = expm(M * h)
+        return E[:2, :2], E[:2, 2]
+
+    Phi, Gam = blocks(Ts)
+    Phi2, G2 = blocks((1 - alpha) * Ts)          # u(k − n) acts over the last (1 − α)·Ts
+    _, G1 = blocks(alpha * Ts)                    # u(k − n − 1) over the first α·Ts, then Φ(h2)
+    g1 = Phi2 @ G1
+    ref = [Phi[0, 1], Phi[1, 1], Gam[0], Gam[1], G2[0], G2[1], g1[0], g1[1]]
+    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-300)
