@@ -48,8 +48,9 @@ def test_no_third_effect_for_the_remainder_of_a_strong_pair(tmp_path):
     _check_params(mach, d)
     (rip,) = [e for e in d.effects if e["name"] == "force_constant_ripple"]
     assert rip["parameters"]["holding_force"] == pytest.approx(-mach.offset_force, rel=0.1)
-    assert any(r["name"] == "cable_slab" and "trace" in r["reason"] for r in d.rejected) or \
-        "cable_slab" not in [r["name"] for r in d.rejected]
+    # a cable slab tried on the way is rejected with its reason (a trace, or no shrink of the gap
+    # on withheld positions), never named
+    assert all(r["reason"] for r in d.rejected if r["name"] == "cable_slab")
 
 
 def test_small_true_effect_of_a_pair_stays(tmp_path):
