@@ -1,10 +1,9 @@
 """Ripple + Coulomb friction pairs on independent machines: exactly the two effects, nothing more.
 
 At a few hundred σ of visibility the two effects leave a remainder of ~1e-5 of the gap (the
-model's own approximations, e.g. a sharp friction's discretisation).  A third term that takes up
-part of it is significant at that N and shrinks the *remaining* withheld gap by a large share, but
-what it explains is a trace (below 0.5 % of the nominal gap and below one noise σ in RMS): it must
-not be named.  A small true effect of a pair (ripple at 19 σ beside Coulomb friction at 48 σ)
+model's own approximations: a sharp friction held over a sample, before the fit simulator
+integrated it along the sample).  A third term that took up part of it (a cable slab in 600203, the
+ripple's own term on the held offset force in 600225) must not be named.  A small true effect of a pair (ripple at 19 σ beside Coulomb friction at 48 σ)
 stays.  Machines from the independent family (its own integrator, controllers and effect laws, no
 library code); the references are the machine's own parameters (and its offset force, which the
 integral action holds: the ripple acts on it, reported as the ripple's ``holding_force``).

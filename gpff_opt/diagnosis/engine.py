@@ -37,7 +37,7 @@ from .ladder import Ladder, withheld_ladder, withheld_residuals
 from .model import MachineModel, load_model
 from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
-from .selection import (TRACE_SHARE, Component, ModelState, SelectionStep, component_covariances,
+from .selection import (Component, ModelState, SelectionStep, component_covariances,
                         forward_select, gauss_newton, stability_test)
 
 logger = logging.getLogger(__name__)
@@ -332,49 +332,32 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     loo_energy: dict = {}
     ctx = library_context(data, noise=noise)
     x_range = list(zip(map(float, ctx.x_lo), map(float, ctx.x_hi)))     # positions visited (m)
-    if do_ladder:
-        # practical size: the nominal withheld gap and the noise energy n·σ² of every axis
-        g_nom0 = withheld_gap([])
-        noise_energy = [gap_energy(data, cache[()], nz)["noise_energy"] for nz in noise]
+    # No "trace" rule on the final model (a size rule, < TRACE_SHARE of the nominal withheld gap
+    # and < 1 σ RMS, was tried in session 5): the selection's own trace stop already ends the
+    # forward steps, and once the fit simulator integrated frictions along the sample the small
+    # terms it had been written for (a cable slab taking up a held sharp friction, 600203) were
+    # gone; on the library's own machines it rejected true flexible modes of pairs (0.003–0.03 %
+    # of the gap, 0.3–1.0 σ RMS: 4 of the first 12 own-family pairs of the full run).
     while do_ladder:
         effects_now = [c for c in st.comps if c.status != "recalibration"]
         if not effects_now:
             break
         g_full = withheld_gap(st.comps)
-        worst, worst_share, worst_trace = None, None, False
+        worst, worst_share = None, None
         for e in effects_now:
             g_wo = withheld_gap([c for c in st.comps if c is not e])[e.axis]
             share = (g_wo - g_full[e.axis]) / g_wo if g_wo > 0 else 0.0
             loo_share[e.cand.key] = share
             loo_energy[e.cand.key] = g_wo - g_full[e.axis]
-            # a trace: what it explains on withheld positions is below TRACE_SHARE of the nominal
-            # gap of its axis *and* below the noise energy (RMS under one repeat-noise σ) — the
-            # forward selection's own stopping rule, applied to each effect of the final model so
-            # that it does not depend on the order of the steps.  At a few hundred σ a term that
-            # takes up the model's own small approximations (a sharp friction's discretisation)
-            # is significant and improves the withheld gap in relative terms; it is not an effect
-            # (a cogging that is a ripple's term on a held static force is part of that ripple)
-            trace = loo_energy[e.cand.key] < min(TRACE_SHARE * g_nom0[e.axis], noise_energy[e.axis]) \
-                and not (e.cand.name == "cogging" and any(
-                    _holds_ripple({**_physical(k), "axis": k.axis}, {**_physical(e), "axis": e.axis}, x_range)[0]
-                    for k in effects_now if k.cand.name == "force_constant_ripple" and k.axis == e.axis))
-            if (share < min_withheld_share or trace) and (worst is None or share < worst_share):
-                worst, worst_share, worst_trace = e, share, trace
+            if share < min_withheld_share and (worst is None or share < worst_share):
+                worst, worst_share = e, share
         if worst is None:
             break
-        if worst_trace and worst_share >= min_withheld_share:
-            frac = loo_energy[worst.cand.key] / g_nom0[worst.axis] if g_nom0[worst.axis] > 0 else 0.0
-            rms = np.sqrt(max(loo_energy[worst.cand.key], 0.0) / noise_energy[worst.axis]) \
-                if noise_energy[worst.axis] > 0 else 0.0
-            why = (f"explains a trace only: {100 * frac:.2g} % of the withheld nominal gap of its axis "
-                   f"(below {100 * TRACE_SHARE:.2g} %), {rms:.2g} × the repeat-noise σ in RMS (below 1)")
-        else:
-            why = "does not shrink the gap on withheld positions"
         say(f"axis {worst.axis}: {worst.cand.key} rejected: leaving it out of the model changes the gap on "
-            f"withheld positions by {100 * worst_share:.1f} % only" if why.startswith("does") else
-            f"axis {worst.axis}: {worst.cand.key} rejected: it {why}")
+            f"withheld positions by {100 * worst_share:.1f} % only")
         rejected.append({"name": worst.cand.name, "key": worst.cand.key, "axis": worst.axis,
-                         "withheld_share": worst_share, **_physical(worst), "reason": why})
+                         "withheld_share": worst_share, **_physical(worst),
+                         "reason": "does not shrink the gap on withheld positions"})
         st = ModelState(nominal, [c for c in st.comps if c is not worst])
         st, run, _ = gauss_newton(st, data, noise)
         component_covariances(st, data, noise, run)
