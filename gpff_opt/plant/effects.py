@@ -273,6 +273,11 @@ class Effect(abc.ABC):
             Velocities at the start and (predicted) end of the sample interval (m/s).
         ops : namespace
             Backend functions.
+
+        Returns
+        -------
+        float, ndarray or CasADi SX
+            The mean friction force over the path (N).
         """
         return 0.5 * (self.friction(v0, ops) + self.friction(v1, ops))
 
