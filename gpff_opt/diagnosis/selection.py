@@ -32,8 +32,7 @@ Gauss–Newton from several starts and must be physically plausible (:meth:`Cand
 A candidate that refines another (Stribeck friction over Coulomb friction) is screened as a
 nested model: its increment column is tested with the refined component kept in the design.
 The selection also stops at a *trace*: a remainder below 0.5 % of the gap it started from and
-below the noise energy (F < 2) is not attributed to further effects — unless one candidate
-explains at least half of it (a small effect of its own beside a large one).
+below the noise energy (F < 2) is not attributed to further effects.
 """
 
 from __future__ import annotations
@@ -882,7 +881,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
 
     The selection stops when the remaining gap is at the noise floor, or when it is a trace:
     below ``trace_share`` of the (whitened, above-noise) gap it started from and less than the
-    noise energy itself (F statistic < 2), and no candidate explains half of it.
+    noise energy itself (F statistic < 2).
 
     An accepted candidate with several starts (other local maxima of its scan) is fitted
     ``start_iter`` Gauss–Newton iterations from each; only the best is iterated to convergence.
