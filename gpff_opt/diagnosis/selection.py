@@ -934,7 +934,15 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         excess_w = max(0.0, gt.T / s2 - gt.n1)
         if step == 1:
             excess_first = excess_w
-        trace = step > 1 and excess_w < trace_share * excess_first and gt.ratio < 2.0
+        elif excess_w < trace_share * excess_first and gt.ratio < 2.0:
+            # what is left is a trace of the gap the selection started from (e.g. the small
+            # mismatch of a sharp friction's discretisation): naming effects for it would
+            # attribute the model's own approximations to the machine
+            steps.append(SelectionStep(axis, step, None, [], 0.0, False,
+                                       f"the remaining gap is a trace ({100 * excess_w / excess_first:.2g} % of the "
+                                       f"gap the selection started from, below {100 * trace_share:.2g} %, and its F "
+                                       f"statistic {gt.ratio:.3g} < 2)"))
+            break
         results = []
         base_cache = {}
         for c in eligible:
@@ -980,17 +988,6 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 thr_la = stats.chi2.ppf(1.0 - alpha, 1) + 1e-3 * abs(own)
                 if la[0] is not best and la[1] < own - thr_la:
                     best = la[0]
-        if trace and (best is None or best.dsse < 0.5 * excess_w):
-            # what is left is a trace of the gap the selection started from (e.g. the small
-            # mismatch of a sharp friction's discretisation) that no single candidate explains:
-            # naming effects for it would attribute the model's own approximations to the
-            # machine.  A candidate that explains most of the trace is a small effect of its own
-            # (a fractional delay beside a large ripple) and is considered as usual.
-            steps.append(SelectionStep(axis, step, None, [], 0.0, False,
-                                       f"the remaining gap is a trace ({100 * excess_w / excess_first:.2g} % of the "
-                                       f"gap the selection started from, below {100 * trace_share:.2g} %, and its F "
-                                       f"statistic {gt.ratio:.3g} < 2)"))
-            break
         if best is None:
             steps.append(SelectionStep(axis, step, None, table, cv0, False,
                                        "no candidate is significant against the repeat-noise floor, improves the "
