@@ -113,6 +113,11 @@ def test_delay_pair_on_a_pd_stage_with_its_own_delay_is_diagnosed(tmp_path, spec
     assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=5e-2)
 
 
+@pytest.mark.xfail(strict=True, reason=(
+    "known miss (issue #10, session 5): the delay's remainder is a trace (0.09 % of the starting gap, "
+    "F = 1.32), which stops the forward selection; going on past a trace when one candidate explains "
+    "half of it found this delay but, without a size rule on the final model, also named small extra "
+    "cogging terms in other pairs (600221, 600227) and was reverted"))
 def test_small_delay_beside_a_large_ripple_is_not_a_trace(tmp_path):
     """Independent machine (PI-lead, 14 kHz, an offset force held by the integrator): a 2.7 %
     force-constant ripple and a 0.49-sample extra delay whose trace is 0.09 % of the gap the

@@ -52,11 +52,6 @@ def test_no_third_effect_for_the_remainder_of_a_strong_pair(tmp_path):
     assert all(r["reason"] for r in d.rejected if r["name"] == "cable_slab")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known over-naming (issue #10, session 5): the forward selection goes on past a trace when one "
-    "candidate explains half of it (kept for 600231's small delay), and with no size rule on the "
-    "final model (it rejected true flexible modes of pairs on the library's own machines) a cogging "
-    "term at 27.8 mm beside the 25.3 mm ripple, 0.04 % of the gap, is named as well"))
 def test_small_true_effect_of_a_pair_stays(tmp_path):
     # 600221: Coulomb friction at 48 σ and a ripple at 19 σ
     mach, d = _case(600221, tmp_path)
