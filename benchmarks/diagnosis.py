@@ -1,7 +1,7 @@
 """Benchmark: the sim-to-real gap diagnosis on machines whose effects are withheld from it.
 
     python benchmarks/diagnosis.py [--family own|independent|all] [--quick] [--json FILE] [--jobs J]
-                                   [--seed S] [--cases-dir DIR] [--scheduler local:N|ADDRESS]
+                                   [--seed S] [--cases-dir DIR [--reuse-cases]] [--scheduler local:N|ADDRESS]
 
 ``--scheduler`` runs the cases on Dask (the ``[dask]`` extra): ``local:N`` worker processes on
 this machine or the address of a running scheduler; without it (and without ``--jobs``) they run
@@ -14,7 +14,9 @@ the same keys (:func:`summarise`):
 * ``independent``: machines written with numpy/scipy only (``benchmarks/independent_family.py``,
   no code shared with the library's simulator or effect classes), handed to the diagnosis the way
   a user does: a ``gpff-model`` version-2 file and a ``gpff-trials-1`` file (``--cases-dir`` keeps
-  them, with the truth record, one folder per case).
+  them, with the truth record, one folder per case; ``--reuse-cases`` diagnoses the stored ones
+  again instead of re-simulating them: the family shares no code with the library, so its data
+  do not change with it).
 
 Own family: "measured" trials come from a higher-fidelity simulator (:mod:`gpff_opt.diagnosis.synthetic`):
 the nominal mass–damper machine (PID + low-pass, 5 kHz) with its mass and damping off by up to
@@ -211,17 +213,53 @@ def _run_independent(case: dict):
 
     import independent_family as fam
 
-    t0 = time.perf_counter()
+    if case.get("reuse_cases") and case.get("cases_dir"):
+        folder = Path(case["cases_dir"]) / _independent_name(case)
+        if _stored_case_valid(case, folder):
+            truth = json.loads((folder / "truth.json").read_text(encoding="utf-8"))
+            with np.load(folder / "trials.npz") as z:
+                n_trials, n_samples = int(z["r"].shape[0]), int(z["r"].shape[1])
+            t1 = time.perf_counter()
+            d = diagnose(str(folder / "model.json"), str(folder / "trials.npz"))
+            return d, truth, n_trials, n_samples, float(truth["noise_std"]), t1, time.perf_counter()
     c = fam.make_case(case)
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(case["cases_dir"]) / c["model"]["name"] if case.get("cases_dir") else Path(tmp)
         paths = fam.write_case(c, folder)
+        if case.get("cases_dir"):
+            (folder / "case.json").write_text(json.dumps(_case_key(case), indent=1), encoding="utf-8")
         t1 = time.perf_counter()
         d = diagnose(paths["model"], paths["trials"])
         t2 = time.perf_counter()
     tr = c["trials"]
-    del t0
     return d, c["truth"], int(tr["r"].shape[0]), int(tr["r"].shape[1]), float(c["noise_std"]), t1, t2
+
+
+def _independent_name(case: dict) -> str:
+    """Folder name of an independent case (as :func:`independent_family.make_case` names its model)."""
+    return f"indep-{case['kind']}-{'+'.join(case['effects']) or 'none'}-{case['seed']}"
+
+
+def _case_key(case: dict) -> dict:
+    """What a stored independent case was generated from: its spec and the generator's source hash.
+
+    The independent family imports nothing from the library, so a stored case stays valid across
+    library changes; it is regenerated when the spec or ``independent_family.py`` changes."""
+    import hashlib
+
+    src = (Path(__file__).resolve().parent / "independent_family.py").read_bytes()
+    return {"spec": {k: case.get(k) for k in ("kind", "effects", "seed", "quick", "signatures")},
+            "generator_sha256": hashlib.sha256(src).hexdigest()}
+
+
+def _stored_case_valid(case: dict, folder: Path) -> bool:
+    files = [folder / n for n in ("model.json", "trials.npz", "truth.json", "case.json")]
+    if not all(f.is_file() for f in files):
+        return False
+    try:
+        return json.loads(files[3].read_text(encoding="utf-8")) == json.loads(json.dumps(_case_key(case)))
+    except ValueError:
+        return False
 
 
 def score(case: dict, d, truth: dict, *, n_trials: int, n_samples: int, noise: float, seconds: dict) -> dict:
@@ -391,6 +429,9 @@ def main(argv=None) -> int:
     ap.add_argument("--limit", type=int, default=None, help="run only the first LIMIT cases of each family")
     ap.add_argument("--cases-dir", type=Path, default=None,
                     help="keep the independent family's model, trial and truth files here")
+    ap.add_argument("--reuse-cases", action="store_true",
+                    help="with --cases-dir: diagnose the independent cases stored there (generated from the same "
+                         "spec by the same independent_family.py) instead of simulating them again")
     ap.add_argument("--wire-bonder-only", action="store_true", help="run only the wire-bonder case")
     ap.add_argument("--jsonl", type=Path, default=None,
                     help="also append every case's result to this file as it finishes (one JSON line each)")
@@ -423,7 +464,10 @@ def main(argv=None) -> int:
             fc = plan(args.quick, args.seed) if fam_name == "own" else _independent_plan(args.quick, args.seed)
             cases += fc[:args.limit] if args.limit else fc
     if args.cases_dir:
-        cases = [{**c, "cases_dir": str(args.cases_dir)} if c["family"] == "independent" else c for c in cases]
+        cases = [{**c, "cases_dir": str(args.cases_dir), "reuse_cases": bool(args.reuse_cases)}
+                 if c["family"] == "independent" else c for c in cases]
+    elif args.reuse_cases:
+        ap.error("--reuse-cases needs --cases-dir")
     if args.interleave:
         cases = _round_robin([_round_robin(_groups(g, lambda c: tuple(c["effects"])))
                               for g in _groups(cases, lambda c: (c["family"], c["kind"]))])
