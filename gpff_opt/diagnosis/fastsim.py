@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..errors import SolverError
 from ..plant.effects import FunctionEffect
 from ..plant.simulator import RestSolver, state_layout, symbolic_step
 from .effects import AxisSpec
@@ -102,6 +103,44 @@ class CompiledSim:
             self._maps[key] = fn
         return fn
 
+    #: call the compiled map through a CasADi ``FunctionBuffer`` (numpy arrays in and out, no
+    #: DM conversion); False: the ordinary call, kept as the reference path (the tests compare them)
+    use_buffer = True
+
+    def _call(self, fn: Any, args: Sequence[np.ndarray], n_blocks: int, nb: int) -> np.ndarray:
+        """Evaluate ``fn`` (the batch map) and return its second output (K·2n, nb·n_blocks).
+
+        The ordinary call converts every input and output between numpy and CasADi DM matrices,
+        which for the long outputs of the time map costs as much as the simulation; the buffer
+        path binds numpy memory directly (column-major, every mapped input given in full)."""
+        if not self.use_buffer:
+            return np.asarray(fn(*args)[1].full(), float)
+        key = ("buffer", n_blocks, nb)
+        entry = self._maps.get(key)
+        if entry is None:
+            buf, trigger = fn.buffer()
+            outs = [np.zeros(fn.nnz_out(j)) for j in range(fn.n_out())]
+            for j, o in enumerate(outs):
+                buf.set_res(j, memoryview(o))
+            entry = (buf, trigger, outs)
+            self._maps[key] = entry
+        buf, trigger, outs = entry
+        bound = []
+        for j, a in enumerate(args):
+            a = np.asarray(a, float)
+            rows, cols = fn.size1_in(j), fn.size2_in(j)
+            if a.ndim < 2:
+                a = a.reshape(-1, 1)
+            if a.shape != (rows, cols):          # a shared input (θ): repeated for every call
+                a = np.tile(a, (1, cols // a.shape[1]))
+            flat = np.ravel(a, order="F").copy()
+            bound.append(flat)                   # kept alive until the call returns
+            buf.set_arg(j, memoryview(flat))
+        trigger()
+        if buf.ret() != 0:
+            raise SolverError(f"the compiled model simulation failed (CasADi return code {buf.ret()})")
+        return np.ascontiguousarray(outs[1].reshape(fn.size2_out(1), fn.size1_out(1)).T)   # outs are reused
+
     def initial_state(self, x0: np.ndarray, theta: np.ndarray | None = None) -> np.ndarray:
         """The state at the static equilibrium at ρ = ``x0`` of the model with parameters θ."""
         th = np.zeros(1) if theta is None or not self.n_theta else np.asarray(theta, float).reshape(-1)
@@ -123,8 +162,8 @@ class CompiledSim:
         th = np.asarray(theta, float).reshape(-1) if self.n_theta else np.zeros(1)
         X0 = self._rest.states(positions, th)
         x0 = np.repeat(positions.T, n_blocks, axis=1)          # mapaccum maps every input over time
-        _, yu = fn(X0, P, x0, th)
-        out = yu.full().reshape(K, 2 * n, nb, n_blocks).transpose(1, 2, 3, 0).reshape(2 * n, nb, n_blocks * K)
+        yu = self._call(fn, (X0, P, x0, th), n_blocks, nb)
+        out = yu.reshape(K, 2 * n, nb, n_blocks).transpose(1, 2, 3, 0).reshape(2 * n, nb, n_blocks * K)
         Y = out[0:n, :, :N].transpose(2, 1, 0)
         U = out[n:2 * n, :, :N].transpose(2, 1, 0)
         return r - Y, U
