@@ -72,3 +72,57 @@ def test_buffer_is_rebound_on_every_call(data_and_model, monkeypatch):
     for a, b, c in zip(run2.e, ref2.e, e1):
         np.testing.assert_array_equal(a, b)
         assert np.max(np.abs(a - c)) > 0
+
+
+def test_one_pass_whitening_equals_w_then_the_ar_filter():
+    """The prewhitening as one cascade (W's sections, then A factored into sections) against the
+    two filters applied one after the other with scipy (sosfilt, then lfilter of the FIR A)."""
+    from scipy import signal
+
+    from gpff_opt.diagnosis.residual import estimate_noise, whiten, whitening_sos
+
+    model = sy.test_machine(1)
+    P = np.array([[0.03], [0.12], [0.08]])
+    conds = sy.design(model, P, speeds=(0.3, 0.15), a_max=15.0, distance=0.012, n_samples=2000)
+    data = TrialData(sy.measure(model, conds, noise_std=2e-8, repeats=2, seed=3), model)
+    nz = estimate_noise(data, model)[0]
+    assert nz.whitener.size > 2                   # a real AR filter, not the identity
+    x = np.random.default_rng(0).standard_normal((2000, 5))
+    ref = signal.lfilter(nz.whitener, [1.0], signal.sosfilt(nz.w_sos, x, axis=0), axis=0)
+    np.testing.assert_allclose(whiten(x, nz), ref, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    np.testing.assert_allclose(whiten(x.T, nz, axis=-1), ref.T, rtol=0, atol=1e-12 * np.max(np.abs(ref)))
+    # A = 1: W alone
+    np.testing.assert_array_equal(whitening_sos(nz.w_sos, np.ones(1)), nz.w_sos)
+
+
+def test_filters_apply_equals_the_filters_one_after_the_other():
+    """Filters.apply (one cascade, the steady-state start added as a whitened step) against
+    S·G_F started in its steady state, then W, then the FIR A, each applied with scipy."""
+    from scipy import signal
+
+    from gpff_opt.diagnosis.residual import estimate_noise
+
+    model = sy.test_machine(1)
+    P = np.array([[0.03], [0.12], [0.08]])
+    conds = sy.design(model, P, speeds=(0.3, 0.15), a_max=15.0, distance=0.012, n_samples=2000)
+    data = TrialData(sy.measure(model, conds, noise_std=2e-8, repeats=2, seed=3), model)
+    nz = estimate_noise(data, model)
+    state = ModelState(model, [Component(ef.Recalibration(0), np.zeros(2), "recalibration")])
+    filt = state.filters(nz)
+    rng = np.random.default_rng(1)
+    N, nb, k = 2000, 3, 2
+    cols = rng.standard_normal((N, nb, k)).cumsum(axis=0) + 5.0      # a large value at k = 0
+    w = rng.uniform(0.5, 2.0, nb)
+    # this loop has integral action (H(1) = 0); a loop without it holds a static error H(1)·w(0):
+    # exercised with a nonzero H(1) (apply's algebra does not depend on where it comes from)
+    filt.dc[0] = 0.37
+    got = filt.apply(cols, 0, w)
+    ref = np.empty((nb, N, k))
+    for b in range(nb):
+        for j in range(k):
+            c = cols[:, b, j]
+            y = signal.sosfilt(filt.sos[0], c - c[0]) + filt.dc[0] * c[0]
+            y = signal.lfilter(nz[0].whitener, [1.0], signal.sosfilt(nz[0].w_sos, y))
+            ref[b, :, j] = np.sqrt(w[b]) * y
+    ref = ref.reshape(nb * N, k)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-10 * np.max(np.abs(ref)))

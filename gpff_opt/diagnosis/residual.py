@@ -42,6 +42,7 @@ independent of the deviations behind σ_w² (n₂ = Σ_c (k_c − 1)·N_c sample
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any, Sequence
 
 import numpy as np
@@ -54,7 +55,7 @@ from .data import PHASES, TrialData
 from .model import MachineModel
 
 __all__ = ["ModelRun", "run_model", "residuals", "AxisSignals", "axis_signals", "AxisNoise",
-           "estimate_noise", "whiten", "sos_of", "sos_dc_gain", "force_filter", "inverse_sensitivity", "GapTest", "gap_test", "gap_energy", "gap_map", "welch_psd"]
+           "estimate_noise", "whiten", "whitening_sos", "sos_of", "sos_dc_gain", "force_filter", "inverse_sensitivity", "GapTest", "gap_test", "gap_energy", "gap_map", "welch_psd"]
 
 
 # ------------------------------------------------------------------------------ model runs
@@ -193,12 +194,34 @@ def inverse_sensitivity(S: DiscreteTF, rho: float) -> DiscreteTF:
     return DiscreteTF.from_factors(den, new_den, S.Ts, gain=1.0 / g)
 
 
-def whiten(x: np.ndarray, noise: "AxisNoise") -> np.ndarray:
-    """Prewhiten along axis 0: the leaky inverse sensitivity W, then the AR filter A."""
-    y = signal.sosfilt(noise.w_sos, x, axis=0)
-    if noise.whitener.size > 1:
-        y = signal.lfilter(noise.whitener, [1.0], y, axis=0)
-    return y
+def whitening_sos(w_sos: np.ndarray, whitener: np.ndarray) -> np.ndarray:
+    """The prewhitening W then A as one cascade of second-order sections.
+
+    Parameters
+    ----------
+    w_sos : ndarray, shape (n_sections, 6)
+        Second-order sections of the leaky inverse sensitivity W.
+    whitener : ndarray, shape (p + 1,)
+        FIR AR filter A(q⁻¹), ascending powers, A[0] = 1.
+
+    Returns
+    -------
+    ndarray, shape (n_sections + ⌈p/2⌉, 6)
+        W's sections followed by A factored into sections with their poles at the origin (one
+        filter pass instead of two, and no per-row FIR loop: :func:`scipy.signal.lfilter` runs an
+        FIR filter row by row in Python).
+    """
+    w_sos = np.asarray(w_sos, float)
+    a = np.asarray(whitener, float).ravel()
+    if a.size <= 1:          # A = 1: W alone (the callers never applied a one-tap A)
+        return w_sos
+    return np.concatenate([w_sos, signal.tf2sos(a, [1.0])], axis=0)
+
+
+def whiten(x: np.ndarray, noise: "AxisNoise", axis: int = 0) -> np.ndarray:
+    """Prewhiten along ``axis`` (default 0): the leaky inverse sensitivity W, then the AR filter A
+    (one pass of :attr:`AxisNoise.white_sos`)."""
+    return signal.sosfilt(noise.white_sos, x, axis=axis)
 
 
 def _acov(series: Sequence[np.ndarray], max_lag: int) -> tuple[np.ndarray, int]:
@@ -283,6 +306,12 @@ class AxisNoise:
     psd: np.ndarray = field(repr=False)
     n_repeated_conditions: int = 0
     w_corner_hz: float = 0.0
+
+    @cached_property
+    def white_sos(self) -> np.ndarray:
+        """The prewhitening W then A as one cascade of second-order sections
+        (:func:`whitening_sos`), shape (n_sections, 6)."""
+        return whitening_sos(self.w_sos, self.whitener)
 
     def to_dict(self) -> dict:
         return {"axis": self.axis, "source": self.source, "sigma": self.sigma, "dof": self.dof,

@@ -51,7 +51,7 @@ from .effects import AxisSpec, Candidate
 from .fastsim import CompiledSim
 from .model import FastLoop, MachineModel
 from .residual import (AxisNoise, ModelRun, axis_signals, force_filter, gap_test, residuals, run_model,
-                       sos_dc_gain)
+                       sos_dc_gain, whiten)
 
 __all__ = ["Component", "ModelState", "Filters", "gauss_newton", "component_covariances", "ScreenResult", "screen",
            "hac_gram", "forward_select", "SelectionStep", "TRACE_SHARE"]
@@ -229,21 +229,38 @@ class Filters:
         dc = getattr(loop, "dc_SGF", None)
         self.dc = [float(dc[i]) for i in range(len(self.sos))] if dc is not None else [sos_dc_gain(s) for s in self.sos]
         self.noise = list(noise)
+        self._cascades: dict = {}
+        self._steps: dict = {}
+
+    def _cascade(self, axis: int) -> np.ndarray:
+        """S·G_F's sections followed by the prewhitening's (W, then A)."""
+        c = self._cascades.get(axis)
+        if c is None:
+            c = self._cascades[axis] = np.concatenate([self.sos[axis], self.noise[axis].white_sos], axis=0)
+        return c
+
+    def _white_step(self, axis: int, N: int) -> np.ndarray:
+        """The prewhitening's response to a unit step at k = 0, shape (N,)."""
+        st = self._steps.get((axis, N))
+        if st is None:
+            st = self._steps[(axis, N)] = signal.sosfilt(self.noise[axis].white_sos, np.ones(N))
+        return st
 
     def apply(self, cols: np.ndarray, axis: int, w: np.ndarray | None = None, sg0: bool = True) -> np.ndarray:
         """Filter (N, n_b, k) force columns (N; weights ``w`` (n_b,) → rows scaled by √w); returns
         flat (n_b·N, k) in trial-major order."""
         N, nb, k = cols.shape
         Y = np.ascontiguousarray(cols.transpose(1, 2, 0).reshape(nb * k, N))
-        if sg0:
-            y0 = Y[:, :1].copy()
-            Y = signal.sosfilt(self.sos[axis], Y - y0, axis=-1)
-            if self.dc[axis] != 0.0:
-                Y += self.dc[axis] * y0
         nz = self.noise[axis]
-        Y = signal.sosfilt(nz.w_sos, Y, axis=-1)
-        if nz.whitener.size > 1:
-            Y = signal.lfilter(nz.whitener, [1.0], Y, axis=-1)
+        if sg0:
+            # S·G_F then the prewhitening in one pass of the filter cascade; the steady-state
+            # start H(1)·w(0) is a constant, so its whitened image is w(0)·H(1)·(step response)
+            y0 = Y[:, :1].copy()
+            Y = signal.sosfilt(self._cascade(axis), Y - y0, axis=-1)
+            if self.dc[axis] != 0.0:
+                Y += (self.dc[axis] * y0) * self._white_step(axis, N)[None, :]
+        else:
+            Y = signal.sosfilt(nz.white_sos, Y, axis=-1)
         if w is not None:
             Y = Y * np.repeat(np.sqrt(w), k)[:, None]
         return Y.reshape(nb, k, N).transpose(0, 2, 1).reshape(nb * N, k)
@@ -259,10 +276,7 @@ def _whiten_flat(resid, noise: AxisNoise, axis: int, data: TrialData | None = No
     """Whitened (and √w-weighted) residual of one axis, flat (trial-major)."""
     parts = []
     for bi, r in enumerate(resid):
-        x = np.ascontiguousarray(r[:, :, axis].T)
-        x = signal.sosfilt(noise.w_sos, x, axis=-1)
-        if noise.whitener.size > 1:
-            x = signal.lfilter(noise.whitener, [1.0], x, axis=-1)
+        x = whiten(np.ascontiguousarray(r[:, :, axis].T), noise, axis=-1)
         if data is not None:
             x = x * np.sqrt(data.batches[bi].w)[:, None]
         parts.append(x.reshape(-1))
