@@ -155,21 +155,16 @@ def test_compiled_simulator_matches_trial_simulator():
     conds = sy.design(model, P, speeds=(0.3,), a_max=15.0, distance=0.012, n_samples=1000)
     data = TrialData(sy.measure(model, conds, noise_std=0.0, repeats=1), model)
     comps = _all_components(data)
-    # a delay next to a static force (cogging, cable: absolute forces, so the machine rests with
-    # u0 ≠ 0) needs the rest solver to see the delay buffer's dependence on u0 (not yet): the
-    # delay is checked in a second structure without static forces
-    delay = [c for c in comps if c.cand.name == "time_delay"]
-    static = ("cogging", "cable_slab")
-    for part in ([c for c in comps if c.cand.name != "time_delay"],
-                 [c for c in comps if c.cand.name not in static]):
-        st = ModelState(model, part)
-        fast = st.simulate(data)
-        ref = run_model(st.build(), data)          # TrialSimulator with the plant effect classes
-        for a, b in zip(fast.e, ref.e):
-            assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
-        for a, b in zip(fast.u, ref.u):
-            assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
-    assert delay
+    # every candidate in one structure: the delay next to static forces (cogging, cable:
+    # absolute forces, so the machine rests with u0 ≠ 0 and the delay buffer holds u0)
+    assert {"time_delay", "cogging", "cable_slab"} <= {c.cand.name for c in comps}
+    st = ModelState(model, comps)
+    fast = st.simulate(data)
+    ref = run_model(st.build(), data)          # TrialSimulator with the plant effect classes
+    for a, b in zip(fast.e, ref.e):
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+    for a, b in zip(fast.u, ref.u):
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
 
 
 @pytest.mark.parametrize("make", [
