@@ -92,6 +92,38 @@ def test_delay_candidate_adds_to_the_axis_delay_next_to_static_forces(tmp_path, 
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
 
 
+def _ripple(ctx):
+    """A 4 % force-constant ripple: a gain term, which scales the force the amplifier produces."""
+    return [Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.03, -0.025, math.log(0.021)]))]
+
+
+@pytest.mark.parametrize("own, extra", [(0.0, 1.0), (1.0, 2.0)])
+def test_ripple_acts_on_the_force_after_the_candidate_delay(tmp_path, own, extra):
+    """The ripple scales the amplifier's delayed force: model delay ``own`` + candidate τ + ripple
+    ≡ the model with delay own + τ and the same ripple (the axis' own delay applies gain terms to
+    the delayed input).  Before, the ripple scaled the input before the candidate's extra delay."""
+    base = _pd_model(tmp_path, own)
+    ref_model = _pd_model(tmp_path, own + extra)
+    data = _trials(base)
+    ctx = ef.library_context(data)
+    comps = _static_forces(ctx) + _ripple(ctx)
+    st = ModelState(base, comps + [Component(ef.TimeDelayCandidate(0, ctx), np.array([math.log(extra)]))])
+    got = st.simulate(data)
+    ctx_ref = ef.library_context(_trials(ref_model))
+    ref = ModelState(ref_model, _static_forces(ctx_ref) + _ripple(ctx_ref)).simulate(data)
+    # the ripple matters: without it the trials differ by far more than the tolerance
+    plain = ModelState(ref_model, _static_forces(ctx_ref)).simulate(data)
+    for a, b, c in zip(got.e, ref.e, plain.e):
+        assert np.max(np.abs(b - c)) > 1e-3 * np.max(np.abs(b))
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+    for a, b in zip(got.u, ref.u):
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+    # the plant effect classes (TrialSimulator with InputDelay and the ripple) agree
+    slow = run_model(st.build(), data)
+    for a, b in zip(got.e, slow.e):
+        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+
+
 @pytest.mark.parametrize("spec_effects, seed", [(["cogging", "time_delay"], 9102)])
 def test_delay_pair_on_a_pd_stage_with_its_own_delay_is_diagnosed(tmp_path, spec_effects, seed):
     """Independent machine: PD loop (no integral action), a model file with a 1.18-sample delay,
@@ -147,3 +179,15 @@ def test_small_delay_beside_a_large_ripple_is_not_a_trace(tmp_path):
         cog = found["cogging"]["parameters"]
         assert cog["pitch"] == pytest.approx(rip["pitch"], rel=1e-2)
         assert cog["amplitude"] / rip["amplitude"] == pytest.approx(abs(mach.offset_force), rel=0.1)
+
+
+def test_two_input_delays_on_one_axis_are_a_named_error():
+    from gpff_opt.errors import InputError
+    from gpff_opt.plant.effects import EffectTerms
+
+    one = EffectTerms(gain=0.1, input_weight=0.25, input_past=2.0)
+    k_u, F = (one + EffectTerms(force=0.5)).actuator(3.0)
+    # amplifier 3·(1 + 0.1) on 0.25·u + 2: k_u = 0.825, F = 0.5 − 3.3·2
+    assert k_u == pytest.approx(3.0 * 1.1 * 0.25) and F == pytest.approx(0.5 - 3.0 * 1.1 * 2.0)
+    with pytest.raises(InputError, match="at most one input delay"):
+        one + EffectTerms(input_weight=0.0, input_past=1.0)

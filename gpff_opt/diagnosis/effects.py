@@ -724,13 +724,14 @@ class TimeDelayCandidate(Candidate):
     def apply_sym(self, spec, th):
         import casadi as ca
 
-        i, k0, nm = self.axis, spec.gain, self.n_max
+        i, nm = self.axis, self.n_max
         tau = ca.fmin(ca.exp(th[0]) + self.lag_offset, nm - 1.0)
         w = [ca.fmax(0.0, 1.0 - ca.fabs(tau - j)) for j in range(nm + 1)]
 
         def terms(ctx):
             s = ctx.state
-            return EffectTerms(gain=w[0] - 1.0, force=-k0 * sum(w[j] * s[j - 1] for j in range(1, nm + 1)))
+            # the amplifier (with any gain term, e.g. a ripple) acts on the delayed input
+            return EffectTerms(input_weight=w[0], input_past=sum(w[j] * s[j - 1] for j in range(1, nm + 1)))
 
         def nxt(prev, new):
             return [new.u[i]] + list(prev.state)[:-1]

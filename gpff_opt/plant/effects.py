@@ -36,9 +36,11 @@ it works on numpy arrays and CasADi symbols alike.
   x(k), v(k), a(k), u(k).  A flexible mode, for example, is a state (q, q̇) of a second
   body driven by the axis, contributing ``force = k_s (x − q) + c_s (v − q̇)``.
 * A computational delay belongs to the axis (``AxisPlant.delay``): the simulator then applies
-  the ``gain`` terms (ripple) to the delayed amplifier force.  (The older effect
-  :class:`~gpff_opt.plant.machine_effects.InputDelay` removes the current input, ``gain = −1``,
-  and re-injects a buffered one as a force; kept for existing models.)
+  the ``gain`` terms (ripple) to the delayed amplifier force.  An effect that delays the
+  amplifier input further (:class:`~gpff_opt.plant.machine_effects.InputDelay`, the diagnosis'
+  time-delay candidate) sets ``input_weight``/``input_past`` of :class:`EffectTerms`: the
+  amplifier, with its gain terms, then acts on ``input_weight·u + input_past`` (at most one such
+  effect per axis).
 * Explicit evaluation at k−1 means stiff terms must satisfy (stiffness·Ts)/(m/Ts) ≪ 1; for
   friction ``tanh(v/v_eps)`` that is F_c·Ts/(m·v_eps) ≪ 1 — except for frictions of the own
   velocity (:meth:`Effect.friction`), which "zoh" and strictly proper "tf" plants integrate
@@ -201,16 +203,35 @@ class EffectTerms:
     damping : additional viscous damping (N s/m)
     gain : relative force-constant change (k = k0 (1 + Σ gain)), dimensionless
     force : force subtracted from the actuator force (N)
+    input_weight, input_past : an input (transport) delay of the amplifier: the amplifier acts on
+        ``input_weight·u + input_past`` (u the axis' own, possibly delayed, input; ``input_past``
+        a combination of buffered earlier inputs) instead of u, and every gain term acts on that
+        delayed input too (a force-constant ripple scales the force the amplifier produces).
+        ``None``: no delay.  At most one effect per axis may set them.
     """
 
     mass: Any = 0.0
     damping: Any = 0.0
     gain: Any = 0.0
     force: Any = 0.0
+    input_weight: Any = None
+    input_past: Any = None
 
     def __add__(self, other: "EffectTerms") -> "EffectTerms":
+        if self.input_weight is not None and other.input_weight is not None:
+            raise InputError("effects: at most one input delay per axis (give the axis one delay, the sum)")
+        w, pst = (self.input_weight, self.input_past) if self.input_weight is not None else \
+            (other.input_weight, other.input_past)
         return EffectTerms(self.mass + other.mass, self.damping + other.damping,
-                           self.gain + other.gain, self.force + other.force)
+                           self.gain + other.gain, self.force + other.force, w, pst)
+
+    def actuator(self, gain: Any) -> tuple[Any, Any]:
+        """(k_u, F): the actuator force is k_u·u − F for the axis' input u, with the gain terms
+        and an input delay applied (``gain`` the nominal force constant k0, N per unit input)."""
+        k = gain * (1.0 + self.gain)
+        if self.input_weight is None:
+            return k, self.force
+        return k * self.input_weight, self.force - k * self.input_past
 
 
 class Effect(abc.ABC):

@@ -196,16 +196,18 @@ class InputDelay(Effect):
     axis' own delay instead (``dataclasses.replace(axis, delay=axis.delay + τ)``): on a "zoh"
     axis this effect adds τ − 1 samples (see :attr:`gpff_opt.plant.axis.AxisPlant.input_lag`).
 
-    u(k − τ) is interpolated linearly between whole-sample delays.  Implemented through the
-    effect seam as ``gain = −1`` (the current input does not act; ``−α`` for τ = α < 1) and
-    ``force = −k0·u_delayed`` from a buffer of the last ⌊τ⌋ + 1 inputs.
+    u(k − τ) is interpolated linearly between whole-sample delays from a buffer of the last
+    ⌊τ⌋ + 1 inputs, and handed to the amplifier through the effect seam
+    (:attr:`EffectTerms.input_weight` / ``input_past``): the axis' force constant and every gain
+    term (a force-constant ripple) act on the delayed input, as they do on a real amplifier.
 
     Parameters
     ----------
     delay : float
         τ in samples, ≥ 0.
     k0 : float
-        Nominal force constant of the axis (the AxisPlant ``gain``).
+        Nominal force constant of the axis (the AxisPlant ``gain``), kept in saved model files.
+        The simulation uses the axis' own gain (with its gain terms) on the delayed input.
     """
 
     def __init__(self, delay: float, k0: float = 1.0) -> None:
@@ -220,9 +222,9 @@ class InputDelay(Effect):
     def terms(self, ctx: StepContext) -> EffectTerms:
         n, al, s = self._n, self._alpha, ctx.state
         if n == 0:   # u_τ = (1 − α) u(k) + α u(k − 1)
-            return EffectTerms(gain=-al, force=-self.k0 * al * s[0])
+            return EffectTerms(input_weight=1.0 - al, input_past=al * s[0])
         # state[j] = u(k − 1 − j):  u(k − n) = s[n − 1], u(k − n − 1) = s[n]
-        return EffectTerms(gain=-1.0, force=-self.k0 * ((1.0 - al) * s[n - 1] + al * s[n]))
+        return EffectTerms(input_weight=0.0, input_past=(1.0 - al) * s[n - 1] + al * s[n])
 
     def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
         s = list(prev.state)

@@ -494,7 +494,8 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
                 continue
             ctx = StepContext(axis=i, x=x_abs, v=v, a=a, u=u_prev, x0=x0, state=s, Ts=Ts, ops=CASADI_OPS)
             terms = terms + eff.terms(ctx)
-        kf = gain * (1.0 + terms.gain)
+        # actuator force kf·u − F_t: the gain terms and an effect's input delay applied
+        kf, F_t = terms.actuator(gain)
         # the interpolated delayed input u_τ(k) = c_now·u(k) + past  ("delta" and "tf")
         if nd == 0:
             c_now, past = 1.0 - al, (al * buf[0] if al > 0.0 else 0.0)
@@ -510,10 +511,10 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
             den = m / Ts + d
             if P is None or P.is_legacy:                # m δ²y + d δy = k u − F  (v(k) = av·u(k) + bv)
                 av = kf / den
-                bv = (m * v[i] / Ts - terms.force) / den
+                bv = (m * v[i] / Ts - F_t) / den
             else:
                 av = kf * c_now / den
-                bv = (kf * past + m * v[i] / Ts - terms.force) / den
+                bv = (kf * past + m * v[i] / Ts - F_t) / den
             alpha, beta = Ts * av, y[i] + Ts * bv       # y(k) = beta + alpha·u(k)
             u_i = (f[i] + fb_free + dc * (r_meas[i] - beta)) / (1.0 + dc * alpha)
             v_i = av * u_i + bv
@@ -521,7 +522,7 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
         elif kind == "zoh":
             m = mass * (1.0 + terms.mass)
             d = damping + terms.damping
-            fm = -terms.force                           # machine force held over [t_{k−1}, t_k)
+            fm = -F_t                           # machine force held over [t_{k−1}, t_k)
             if frictions:
                 # a friction g(v) along the interval, not held at g(v0) (exponential Rosenbrock
                 # with a secant slope, two stages): g ≈ g(v0) + J·(v − v0) joins the damping and
@@ -566,13 +567,13 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
                                  "neither; use force terms (or a mass-damper plant)")
             AG, BG, CG, DG = P.tf.to_ss()
             dg = float(DG[0, 0])
-            w_free = kf * past - terms.force
+            w_free = kf * past - F_t
             yfree = (ca.mtimes(ca.DM(CG), xgs[i]) if AG.shape[0] else 0.0) + dg * w_free
             alpha = dg * kf * c_now
             u_i = (f[i] + fb_free + dc * (r_meas[i] - yfree)) / (1.0 + dc * alpha)
             y_i = yfree + alpha * u_i
             v_i = (y_i - y[i]) / Ts
-            w = kf * (c_now * u_i + past) - terms.force
+            w = kf * (c_now * u_i + past) - F_t
             if frictions:
                 w = w - _tf_friction(frictions, v_sym, AG, BG, CG, xgs[i], y_i, v_i, w, Ts)
             if AG.shape[0]:
@@ -685,8 +686,9 @@ class RestSolver:
                 ctx = StepContext(axis=i, x=[X0[j] + Y0[j] for j in range(n)], v=zero, a=zero, u=u0l, x0=x0l,
                                   state=st, Ts=Ts, ops=CASADI_OPS)
                 terms = terms + eff.terms(ctx)
-            kf.append(gain * (1.0 + terms.gain))
-            F.append(terms.force)
+            k_u, F_t = terms.actuator(gain)
+            kf.append(k_u)
+            F.append(F_t)
         KF, FF = ca.vertcat(*kf), ca.vertcat(*F)
         Z = ca.vertcat(Y0, U0)
         SS = ca.vertcat(*S_all) if S_all else ca.SX(0, 1)
