@@ -302,6 +302,18 @@ class AxisPlant:
             return n + 1 + (1 if al > 0.0 else 0)
         return n + (1 if al > 0.0 else 0)
 
+    def _rigid_mass(self) -> float:
+        """The mass of a mass-damper plant ("delta"/"zoh"; ``__post_init__`` makes it a float)."""
+        if self.mass is None:
+            raise InputError(f"mass: a {self.discretisation!r} plant has no mass (kg); expected a mass-damper plant")
+        return self.mass
+
+    def _plant_tf(self) -> DiscreteTF:
+        """The force→position transfer function of a "tf" plant (``__post_init__`` requires it)."""
+        if self.tf is None:
+            raise InputError(f"tf: a {self.discretisation!r} plant has no transfer function; expected a 'tf' plant")
+        return self.tf
+
     def polynomials(self, Ts: float, mass: float | None = None, damping: float | None = None,
                     gain: float | None = None) -> dict:
         """Polynomials (ascending q⁻¹) of the plant: ``den_factors`` (a_G as factors), ``b0``
@@ -323,17 +335,17 @@ class AxisPlant:
             ``"den_factors"`` (list of ndarray), ``"b0"`` and ``"bF"`` (ndarray), ascending
             powers of q⁻¹.
         """
-        m = self.mass if mass is None else mass
         d = self.damping if damping is None else damping
         k = self.gain if gain is None else gain
         if self.discretisation == "zoh":
-            return zoh_mass_damper(m, d, Ts, self.delay, k)
+            return zoh_mass_damper(self._rigid_mass() if mass is None else mass, d, Ts, self.delay, k)
         if self.discretisation == "delta":
+            m = self._rigid_mass() if mass is None else mass
             aG = m * np.array([1.0, -2.0, 1.0]) / Ts**2 + d * np.array([1.0, -1.0, 0.0]) / Ts
             return {"den_factors": [aG], "b0": k * delay_polynomial(self.delay), "bF": np.ones(1)}
         if mass is not None or damping is not None:
             raise InputError("mass/damping: a 'tf' plant has no mass or damping to recalibrate")
-        g, nf, df = self.tf.factors()
+        g, nf, df = self._plant_tf().factors()
         bF = g * _prod(nf)
         return {"den_factors": df if df else [np.ones(1)], "b0": k * np.convolve(delay_polynomial(self.delay), bF),
                 "bF": bF}
@@ -352,7 +364,7 @@ class AxisPlant:
             Amplifier input (controller units) → position (m).
         """
         if self.is_legacy:
-            return self.gain * mass_damper(self.mass, self.damping, Ts)
+            return self.gain * mass_damper(self._rigid_mass(), self.damping, Ts)
         p = self.polynomials(Ts)
         return DiscreteTF.from_factors([p["b0"]], p["den_factors"], Ts)
 

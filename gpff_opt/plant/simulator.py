@@ -90,7 +90,7 @@ class _Machine:
         self.n_eff = [[int(e.n_states) for e in ax.effects] for ax in axes]
         self.layout = state_layout(self.n_axes, self.n_xc, self.n_eff, axes)
         self.nx = self.layout.nx
-        self._step = None
+        self._step: Any = None  # the CasADi Function of step(), built on first use
         self._rest: RestSolver | None = None
         self._maps: dict[int, Any] = {}
 
@@ -485,7 +485,7 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
         terms = EffectTerms()
         # frictions integrated along the interval: "zoh", and "tf" plants whose y(k) does not
         # depend on the force of sample k (D_G = 0); elsewhere held at v(k − 1) with the other forces
-        along = kind == "zoh" or (kind == "tf" and float(P.tf.to_ss()[3][0, 0]) == 0.0)
+        along = kind == "zoh" or (kind == "tf" and P is not None and float(P.tf.to_ss()[3][0, 0]) == 0.0)
         frictions, v_sym = [], ca.SX.sym("v_path")
         for eff, s in zip(effects, est[i]):
             g = eff.friction(v_sym, CASADI_OPS) if along else None
@@ -564,6 +564,8 @@ def symbolic_step(axes: Sequence[tuple], ss: Sequence[tuple], Ts: float, n_state
             if not (_is_zero(terms.mass) and _is_zero(terms.damping)):
                 raise InputError(f"axis {i}: an effect changes the mass or damping of a 'tf' plant, which has "
                                  "neither; use force terms (or a mass-damper plant)")
+            if P is None:  # kind "tf" comes from a plant (kind is "delta" without one)
+                raise InputError(f"plants[{i}]: expected the 'tf' plant of axis {i}, got None")
             AG, BG, CG, DG = P.tf.to_ss()
             dg = float(DG[0, 0])
             w_free = kf * past - terms.force
@@ -696,7 +698,8 @@ class RestSolver:
         # rest states are linear in the rest values: x_c = P1 e0 + P2 u0 from (I − A) x_c = B e0,
         # C x_c + D e0 = u0 (observable realisation: a unique solution); likewise a tf plant's state
         self._xc_maps = [_rest_maps(A, B, C, D) for A, B, C, D in self.ss]
-        self._xg_maps = [_rest_maps(*P.tf.to_ss()) if P.discretisation == "tf" else (None, None) for P in plants]
+        # (a tf plant's axis only: the other plants have no plant state)
+        self._xg_maps = {i: _rest_maps(*P.tf.to_ss()) for i, P in enumerate(plants) if P.discretisation == "tf"}
 
     def _mapped(self, nb: int) -> Any:
         fn = self._maps.get(nb)
