@@ -67,6 +67,30 @@ class Batch:
     def n_b(self) -> int:
         return self.r.shape[1]
 
+    def weights(self) -> np.ndarray:
+        """``w``, the weight of every trial, shape (n_b,).
+
+        Raises
+        ------
+        InputError
+            The batch was built without weights (:class:`TrialData` always gives them).
+        """
+        if self.w is None:
+            raise InputError("Batch.w: expected the trial weights, shape (n_b,), got None")
+        return self.w
+
+    def phase_labels(self) -> np.ndarray:
+        """``phases``, the motion phase of every sample, shape (N, n_b, n_axes).
+
+        Raises
+        ------
+        InputError
+            The batch was built without phases (:class:`TrialData` always gives them).
+        """
+        if self.phases is None:
+            raise InputError("Batch.phases: expected the motion phases, shape (N, n_b, n_axes), got None")
+        return self.phases
+
 
 def _records(trials: Any, model: MachineModel) -> tuple[list[TrialRecord], dict]:
     if isinstance(trials, (str, os.PathLike)):
@@ -141,6 +165,11 @@ class TrialData:
         Wrong number of output, input or position channels.
     """
 
+    # set on the data :meth:`condition_means` returns: the data it averages and, per
+    # condition, the indices of its trials there (declarations only, no class attributes)
+    parent: TrialData
+    members: list[np.ndarray]
+
     def __init__(self, trials: Any, model: MachineModel, n_folds: int = 3,
                  settle_samples: Any = None, min_samples: int = 32, weights: Any = None) -> None:
         if not isinstance(model, MachineModel):
@@ -207,7 +236,7 @@ class TrialData:
             for j, t in enumerate(idx):
                 self.trial_batch[t] = (bi, j)
         self.flat_trial = self.flatten([np.broadcast_to(b.idx[None, :], (b.N, b.n_b)) for b in self.batches]).astype(int)
-        self.flat_weight = self.flatten([np.broadcast_to(b.w[None, :], (b.N, b.n_b)) for b in self.batches])
+        self.flat_weight = self.flatten([np.broadcast_to(b.weights()[None, :], (b.N, b.n_b)) for b in self.batches])
         self.flat_sample = self.flatten([np.broadcast_to(np.arange(b.N)[:, None], (b.N, b.n_b)) for b in self.batches]).astype(int)
 
         # -- conditions (repeats), positions, speeds
@@ -303,7 +332,7 @@ class TrialData:
         return [a[:, :, axis] for a in arrays]
 
     def phase_flat(self, axis: int) -> np.ndarray:
-        return self.flatten([b.phases[:, :, axis] for b in self.batches]).astype(int)
+        return self.flatten([b.phase_labels()[:, :, axis] for b in self.batches]).astype(int)
 
     def condition_means(self) -> "TrialData":
         """One pseudo-trial per condition: the mean error of its repeats, weighted by their number.

@@ -229,10 +229,10 @@ def welch_psd(series: Sequence[np.ndarray], Ts: float, nperseg: int = 256) -> tu
     if not series:
         return np.zeros(0), np.zeros(0)
     nps = min(nperseg, min(s.shape[0] for s in series))
-    acc, w, f = None, 0, None
-    for s in series:
+    acc, w, f = np.zeros(0), 0, np.zeros(0)
+    for j, s in enumerate(series):
         f_s, p = signal.welch(s, fs=1.0 / Ts, nperseg=nps, detrend=False)
-        if acc is None:
+        if j == 0:
             acc, f = np.zeros_like(p), f_s
         acc += p * s.shape[0]
         w += s.shape[0]
@@ -293,7 +293,7 @@ class AxisNoise:
 
 def _deviations(data: TrialData, blocks: Sequence[np.ndarray], axis: int) -> list[np.ndarray]:
     """Scaled deviations from the condition mean of every repeated condition (one series per trial)."""
-    out = []
+    out: list[np.ndarray] = []
     for idx in data.repeated_conditions:
         k = idx.size
         series = []
@@ -443,7 +443,7 @@ def gap_test(data: TrialData, resid: Sequence[np.ndarray], noise: AxisNoise, tri
         if not np.any(sel):
             continue
         W = whiten(blk[:, sel, i], noise)
-        T += float(np.sum(b.w[sel] * np.sum(W * W, axis=0)))
+        T += float(np.sum(b.weights()[sel] * np.sum(W * W, axis=0)))
         n1 += int(b.N * np.count_nonzero(sel))
     n2 = noise.dof
     s2 = noise.sigma_w2
@@ -522,7 +522,7 @@ def gap_map(data: TrialData, resid: Sequence[np.ndarray], noise: Sequence[AxisNo
                              "gap_rms": ge["gap_rms"],
                              "share": ge["excess"] / tot["excess"] if tot["excess"] > 0 else 0.0})
         # √w·ε̄ has the noise level of one trial (w repeats averaged), comparable with the floor
-        series = [np.sqrt(b.w[j]) * blk[:, j, i] for b, blk in zip(data.batches, resid) for j in range(blk.shape[1])]
+        series = [np.sqrt(b.weights()[j]) * blk[:, j, i] for b, blk in zip(data.batches, resid) for j in range(blk.shape[1])]
         f, p = welch_psd(series, data.Ts)
         pn = np.interp(f, nz.freq, nz.psd) if nz.freq.size else np.zeros_like(f)
         ratio = p / np.maximum(pn, 1e-300)
