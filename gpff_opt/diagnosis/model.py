@@ -104,6 +104,8 @@ class MachineModel:
     Ts: float
     name: str = ""
     meta: dict = field(default_factory=dict)
+    #: loops and compiled simulators built on first use (not a parameter; reset by ``__post_init__``)
+    _cache: dict[str, Any] = field(init=False, repr=False, compare=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         axes = (self.axes,) if isinstance(self.axes, AxisPlant) else self.axes
