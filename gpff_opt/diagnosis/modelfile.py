@@ -57,7 +57,7 @@ import math
 import numbers
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 
 from ..errors import FileFormatError, GpffError, InputError
@@ -87,7 +87,7 @@ class ModelChecksumError(ModelFileError):
 
 
 # ------------------------------------------------------------------------------ field checks
-def _fail(where: str, msg: str) -> None:
+def _fail(where: str, msg: str) -> NoReturn:
     raise ModelFileError(f"{where}: {msg}")
 
 
@@ -188,7 +188,7 @@ EFFECT_TYPES = sorted([*_PERIODIC, "CoulombFriction", "DampingChange", "Position
 def effect_to_dict(eff: pe.Effect) -> dict:
     """A JSON-able description of a plant effect (see the module docstring)."""
     name = type(eff).__name__
-    if name in _PERIODIC and type(eff) is getattr(pe, name):
+    if type(eff) is pe.ForceConstantRipple or type(eff) is pe.Cogging:  # _PERIODIC
         return {"type": name, "amplitude": eff.profile.amplitude, "pitch": eff.profile.pitch,
                 "phase": eff.profile.phase, "of_axis": eff.of_axis, "schedule": eff.schedule}
     if type(eff) is pe.CoulombFriction:
@@ -305,7 +305,7 @@ def controller_from_dict(d: Any, Ts: float, where: str = "controller") -> Discre
 
 
 def _plant_to_dict(ax: AxisPlant) -> dict:
-    if ax.discretisation == "tf":
+    if ax.tf is not None:  # the plant of kind "tf" (AxisPlant: tf given ⇔ kind "tf")
         g, num, den = ax.tf.factors()
         out = {"type": "tf", "tf_gain": g, "num_factors": [f.tolist() for f in num],
                "den_factors": [f.tolist() for f in den], "gain": ax.gain}
