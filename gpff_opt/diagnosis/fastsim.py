@@ -56,9 +56,7 @@ class CompiledSim:
         specs = []
         for ax in base.axes:
             m2 = sum(getattr(e, "m2", 0.0) for e in ax.effects if type(e).__name__ == "FlexibleMode")
-            spec = AxisSpec(ax.mass + m2, ax.damping, ax.gain, list(ax.effects), m2)
-            spec.plant = ax           # the plant kind and delay (AxisPlant.input_lag) for delay candidates
-            specs.append(spec)
+            specs.append(AxisSpec(ax.mass + m2, ax.damping, ax.gain, list(ax.effects), m2))
         off = 0
         for c, k in zip(cands, sizes):
             c.apply_sym(specs[c.axis], th[off:off + k])

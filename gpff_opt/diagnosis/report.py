@@ -55,7 +55,7 @@ SSE_UNIT = ("σ_w² — the variance of the prewhitened noise floor (an SSE over
 
 
 def _strip_map(m: dict) -> dict:
-    out = {"axes": []}
+    out: dict[str, Any] = {"axes": []}
     for a in m["axes"]:
         b = dict(a)
         bf = dict(b["by_frequency"])

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import signal
 
+from ..errors import InputError
 from .data import TrialData
 from .model import MachineModel
 from .residual import true_runs
@@ -38,7 +39,12 @@ def theta_analysis(data: TrialData, nominal: MachineModel, fitted: MachineModel,
     """GP of every θ component over position vs the model's θ (module docstring)."""
     from ..gp import ConstantKernel, FixedMean, GaussianProcess, SquaredExponential
 
-    TH = np.vstack([r.theta for r in data.records])
+    thetas = [r.theta for r in data.records]
+    missing = [t for t, th in enumerate(thetas) if th is None]
+    if missing:
+        raise InputError(f"data: expected every trial to carry the θ it was run with (TrialRecord.theta), "
+                         f"trial(s) {missing} have none")
+    TH = np.vstack([th for th in thetas if th is not None])
     P = data.positions
     n_theta = TH.shape[1]
     names = list(names) if names is not None else list(data.metadata.get("theta_names", [])) or \
