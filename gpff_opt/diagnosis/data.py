@@ -49,6 +49,8 @@ class Batch:
     positions : ndarray, shape (n_b, n_axes)
     phases : ndarray of int8, shape (N, n_b, n_axes)
         Motion phase of every sample (index into :data:`PHASES`).
+    w : ndarray, shape (n_b,)
+        Weight of every trial in sums of squares (:class:`TrialData` ``weights``).
     """
 
     idx: np.ndarray
@@ -68,7 +70,12 @@ class Batch:
         return self.r.shape[1]
 
     def weights(self) -> np.ndarray:
-        """``w``, the weight of every trial, shape (n_b,).
+        """``w``, the weight of every trial in sums of squares.
+
+        Returns
+        -------
+        ndarray, shape (n_b,)
+            Positive weights (the number of repeats a condition mean stands for; 1 for a trial).
 
         Raises
         ------
@@ -80,7 +87,12 @@ class Batch:
         return self.w
 
     def phase_labels(self) -> np.ndarray:
-        """``phases``, the motion phase of every sample, shape (N, n_b, n_axes).
+        """``phases``, the motion phase of every sample.
+
+        Returns
+        -------
+        ndarray of int8, shape (N, n_b, n_axes)
+            Index into :data:`PHASES`.
 
         Raises
         ------
