@@ -39,6 +39,7 @@ from __future__ import annotations
 import ast
 import hashlib
 import json
+import os
 import re
 import sys
 import time
@@ -383,7 +384,7 @@ def random_mass_damper(rng: np.random.Generator) -> tuple:
 _MAGIC = re.compile(r"^\s*[%!]")
 
 
-def student_source(path: str | Path) -> str:
+def student_source(path: str | os.PathLike[str]) -> str:
     """Python source of a student's file: a ``.py`` as is, a ``.ipynb``'s code cells concatenated
     (IPython magics and shell lines, ``%…`` and ``!…``, commented out)."""
     p = Path(path)
@@ -403,7 +404,7 @@ def student_source(path: str | Path) -> str:
 _counter = [0]
 
 
-def load_student(path: str | Path) -> types.ModuleType:
+def load_student(path: str | os.PathLike[str]) -> types.ModuleType:
     """Execute a student's file as a fresh module (its own namespace, ``__name__`` is not
     ``"__main__"`` so ``main()`` does not run) and return it."""
     src = student_source(path)
@@ -468,10 +469,9 @@ def make_template(solution: str) -> str:
 def _strip_docstring(source: str) -> str:
     """Source without its module docstring (the notebook shows the exercise text instead)."""
     tree = ast.parse(source)
-    if tree.body and isinstance(tree.body[0], ast.Expr) and isinstance(getattr(tree.body[0], "value", None),
-                                                                          ast.Constant) \
-            and isinstance(tree.body[0].value.value, str):
-        end = tree.body[0].end_lineno
+    first = tree.body[0] if tree.body else None
+    if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(first.value.value, str):
+        end = first.end_lineno
         return "\n".join(source.splitlines()[end:])
     return source
 
@@ -483,7 +483,8 @@ def percent_cells(source: str) -> list[tuple[str, str]]:
     holds anything but blank lines.
     """
     cells: list[tuple[str, list[str]]] = []
-    kind, buf = "code", []
+    kind = "code"
+    buf: list[str] = []
     for line in _strip_docstring(source).splitlines():
         s = line.strip()
         if s.startswith("# %%"):
@@ -524,7 +525,7 @@ def make_notebook(source: str, text_md: str | None = None) -> dict:
     cells = ([("markdown", text_md.strip())] if text_md else []) + percent_cells(source)
     nb_cells = []
     for i, (kind, text) in enumerate(cells):
-        c = {"cell_type": kind, "id": _cell_id(kind, text, i), "metadata": {}, "source": _lines(text)}
+        c: dict[str, Any] = {"cell_type": kind, "id": _cell_id(kind, text, i), "metadata": {}, "source": _lines(text)}
         if kind == "code":
             c["execution_count"] = None
             c["outputs"] = []
@@ -628,12 +629,12 @@ class Question:
                 return None, want
             return g == str(want).lower(), want
         try:
-            g = float(given)
+            x = float(given)
         except (TypeError, ValueError):
             return None, want
-        if not np.isfinite(g):
+        if not np.isfinite(x):
             return None, want
-        return bool(abs(g - float(want)) <= self.rtol * abs(float(want))), want
+        return bool(abs(x - float(want)) <= self.rtol * abs(float(want))), want
 
     def describe(self) -> str:
         if self.choices:
