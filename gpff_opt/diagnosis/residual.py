@@ -42,7 +42,7 @@ independent of the deviations behind σ_w² (n₂ = Σ_c (k_c − 1)·N_c sample
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Protocol, Sequence
 
 import numpy as np
 from scipy import linalg, signal, stats
@@ -58,18 +58,34 @@ __all__ = ["ModelRun", "run_model", "residuals", "AxisSignals", "axis_signals", 
 
 
 # ------------------------------------------------------------------------------ model runs
+class RunModel(Protocol):
+    """What :func:`axis_signals` reads of the model behind a :class:`ModelRun`: a
+    :class:`MachineModel`, or the light stand-in of a fit
+    (:meth:`gpff_opt.diagnosis.selection.ModelState.simulate`)."""
+
+    @property
+    def axes(self) -> Sequence[Any]:
+        """Per axis an object with ``mass`` (kg), ``gain`` and ``effects``."""
+        ...
+
+    def delayed_input(self, u: np.ndarray, axis: int, u_rest: Any = None) -> np.ndarray:
+        """The amplifier input after the computational delay of ``axis``, shape of ``u``."""
+        ...
+
+
 @dataclass
 class ModelRun:
     """Noise-free trials of a model for every trial of a :class:`TrialData`.
 
     Attributes
     ----------
-    model : MachineModel
+    model : MachineModel or RunModel
+        The model simulated (what :func:`axis_signals` reads of it).
     e, u : list of ndarray, shape (N, n_b, n_axes) per batch
         Simulated error (m) and plant input (N).
     """
 
-    model: MachineModel
+    model: RunModel
     e: list
     u: list
 
