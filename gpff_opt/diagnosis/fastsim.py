@@ -119,7 +119,7 @@ class CompiledSim:
             buf, trigger = fn.buffer()
             outs = [np.zeros(fn.nnz_out(j)) for j in range(fn.n_out())]
             for j, o in enumerate(outs):
-                buf.set_res(j, memoryview(o))
+                buf.set_res(j, o.data)
             entry = (buf, trigger, outs)
             self._maps[key] = entry
         buf, trigger, outs = entry
@@ -133,7 +133,7 @@ class CompiledSim:
                 a = np.tile(a, (1, cols // a.shape[1]))
             flat = np.ravel(a, order="F").copy()
             bound.append(flat)                   # kept alive until the call returns
-            buf.set_arg(j, memoryview(flat))
+            buf.set_arg(j, flat.data)
         trigger()
         if buf.ret() != 0:
             raise SolverError(f"the compiled model simulation failed (CasADi return code {buf.ret()})")
