@@ -145,11 +145,6 @@ def test_delay_pair_on_a_pd_stage_with_its_own_delay_is_diagnosed(tmp_path, spec
     assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=5e-2)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known miss (issue #10, session 5): the delay's remainder is a trace (0.09 % of the starting gap, "
-    "F = 1.32), which stops the forward selection; going on past a trace when one candidate explains "
-    "half of it found this delay but, without a size rule on the final model, also named small extra "
-    "cogging terms in other pairs (600221, 600227) and was reverted"))
 def test_small_delay_beside_a_large_ripple_is_not_a_trace(tmp_path):
     """Independent machine (PI-lead, 14 kHz, an offset force held by the integrator): a 2.7 %
     force-constant ripple and a 0.49-sample extra delay whose trace is 0.09 % of the gap the
@@ -168,10 +163,13 @@ def test_small_delay_beside_a_large_ripple_is_not_a_trace(tmp_path):
     assert {"force_constant_ripple", "time_delay"} <= set(found) <= {"force_constant_ripple", "time_delay", "cogging"}
     rip, true_rip = found["force_constant_ripple"]["parameters"], mach.effects["force_constant_ripple"]
     assert rip["pitch"] == pytest.approx(true_rip["pitch"], rel=1e-2)
-    # amplitude and delay carry a known second-order bias of this candidate pair: the ripple
-    # multiplies the model's delayed input, not the extra-delayed one (measured: amplitude 2.53 %
-    # for 2.70 %, delay 0.448 for 0.489 samples, with the ripple's held-force term left out as a
-    # trace).  Held to the issue's benchmark targets for parameters (10 %), the pitch to 1 %.
+    # The selection stops at the delay's trace; the speed-group test then finds the ripple
+    # unstable, and the selection goes on past the trace for one effect (the delay); the cogging
+    # named before as a compromise is then a trace and dropped (engine, session 6).  Measured:
+    # amplitude 2.53 % for 2.70 %, delay 0.450 for 0.489 samples — a bias of 6–8 % that stays
+    # with the ripple on the delayed force (the composition fixed in session 6), so it is not that;
+    # the ripple's held-offset-force term, dropped as a trace, is the likely rest.  Held to the
+    # issue's benchmark targets for parameters (10 %), the pitch to 1 %.
     assert rip["amplitude"] == pytest.approx(true_rip["amplitude"], rel=0.1)
     extra = mach.delay - mach.delay_nom
     assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=0.1)

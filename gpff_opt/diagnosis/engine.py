@@ -10,8 +10,11 @@
    candidates and scan points, and aliasing checks;
 5. checks of every accepted effect: left out of the final model, the gap on withheld
    positions must grow (else it is rejected); where a real part of the gap stays unexplained,
-   its parameters must be the same at every speed (:func:`~gpff_opt.diagnosis.selection.stability_test`);
-   rejected effects are reported under ``rejected``, never as effects;
+   its parameters must be the same at every speed (:func:`~gpff_opt.diagnosis.selection.stability_test`).
+   An unstable effect first sends the selection of its axis on past the "trace" it stopped at,
+   for one more effect (a small effect the trace hid biases what was named: a 0.5-sample delay
+   beside a ripple); effects named before that are then only a trace are dropped, and the
+   checks run again.  Rejected effects are reported under ``rejected``, never as effects;
 6. the test of the remainder against the noise floor ("unexplained", with its share and where
    it sits; a significant remainder below ``min_unexplained_share`` of the gap is a "trace");
 7. the ladder of the withheld gap and the shares each effect explains ("how far");
@@ -25,12 +28,12 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from ..errors import InputError, InputTypeError
+from ..errors import InputError, InputTypeError, UnstableClosedLoopError
 from .data import TrialData, as_trial_data
 from .effects import Candidate, Recalibration, _experiment, default_library, library_context
 from .ladder import Ladder, withheld_ladder, withheld_residuals
@@ -38,7 +41,7 @@ from .model import MachineModel, load_model
 from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
 from .selection import (Component, ModelState, SelectionStep, component_covariances,
-                        forward_select, gauss_newton, stability_test)
+                        forward_select, gauss_newton, stability_test, TRACE_SHARE)
 
 logger = logging.getLogger(__name__)
 
@@ -296,6 +299,11 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     say("nominal gap: " + ", ".join(f"axis {i}: {m['gap_rms']:.3g} m RMS above a {m['noise_rms']:.3g} m noise floor"
                                     for i, m in enumerate(nominal_map["axes"])))
 
+    # the whitened excess over the noise floor each axis' selection starts from (its trace rule)
+    res_recal = residuals(data, run)
+    excess_start = [max(0.0, gt.T / nz.sigma_w2 - gt.n1) for gt, nz in
+                    ((gap_test(data, res_recal, nz), nz) for nz in noise)]
+
     # -- forward selection per axis
     if library is None:
         library = default_library(data, library_context(data, noise=noise))
@@ -338,35 +346,41 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     # terms it had been written for (a cable slab taking up a held sharp friction, 600203) were
     # gone; on the library's own machines it rejected true flexible modes of pairs (0.003–0.03 %
     # of the gap, 0.3–1.0 σ RMS: 4 of the first 12 own-family pairs of the full run).
-    while do_ladder:
-        effects_now = [c for c in st.comps if c.status != "recalibration"]
-        if not effects_now:
-            break
-        g_full = withheld_gap(st.comps)
-        worst, worst_share = None, None
-        for e in effects_now:
-            g_wo = withheld_gap([c for c in st.comps if c is not e])[e.axis]
-            share = (g_wo - g_full[e.axis]) / g_wo if g_wo > 0 else 0.0
-            loo_share[e.cand.key] = share
-            loo_energy[e.cand.key] = g_wo - g_full[e.axis]
-            if share < min_withheld_share and (worst is None or share < worst_share):
-                worst, worst_share = e, share
-        if worst is None:
-            break
-        say(f"axis {worst.axis}: {worst.cand.key} rejected: leaving it out of the model changes the gap on "
-            f"withheld positions by {100 * worst_share:.1f} % only")
-        rejected.append({"name": worst.cand.name, "key": worst.cand.key, "axis": worst.axis,
-                         "withheld_share": worst_share, **_physical(worst),
-                         "reason": "does not shrink the gap on withheld positions"})
-        st = ModelState(nominal, [c for c in st.comps if c is not worst])
-        st, run, _ = gauss_newton(st, data, noise)
-        component_covariances(st, data, noise, run)
-        res = residuals(data, run)
-        final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
+    def withheld_rounds() -> None:
+        """Reject, one at a time, every effect that does not shrink the withheld gap of its axis."""
+        nonlocal st, run, res, final_test
+        while do_ladder:
+            effects_now = [c for c in st.comps if c.status != "recalibration"]
+            if not effects_now:
+                break
+            g_full = withheld_gap(st.comps)
+            worst, worst_share = None, None
+            for e in effects_now:
+                g_wo = withheld_gap([c for c in st.comps if c is not e])[e.axis]
+                share = (g_wo - g_full[e.axis]) / g_wo if g_wo > 0 else 0.0
+                loo_share[e.cand.key] = share
+                loo_energy[e.cand.key] = g_wo - g_full[e.axis]
+                if share < min_withheld_share and (worst is None or share < worst_share):
+                    worst, worst_share = e, share
+            if worst is None:
+                break
+            say(f"axis {worst.axis}: {worst.cand.key} rejected: leaving it out of the model changes the gap on "
+                f"withheld positions by {100 * worst_share:.1f} % only")
+            rejected.append({"name": worst.cand.name, "key": worst.cand.key, "axis": worst.axis,
+                             "withheld_share": worst_share, **_physical(worst),
+                             "reason": "does not shrink the gap on withheld positions"})
+            st = ModelState(nominal, [c for c in st.comps if c is not worst])
+            st, run, _ = gauss_newton(st, data, noise)
+            component_covariances(st, data, noise, run)
+            res = residuals(data, run)
+            final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
+
+    withheld_rounds()
     # -- where the remainder stays above the noise floor, a named effect must at least be a stable
     #    physical effect: the same parameters at every speed (a Chow test); else not attributed
     g_nominal = withheld_gap([]) if do_ladder else None
-    for _ in range(4):
+    resumed: set = set()
+    for _ in range(5):
         unstable = None
         g_now = withheld_gap(st.comps) if do_ladder else None
         for e in [c for c in st.comps if c.status != "recalibration"]:
@@ -384,6 +398,57 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         if unstable is None:
             break
         e, p_st, what = unstable
+        if e.axis not in resumed:
+            # an effect whose parameters change with speed while the gap is not explained: the
+            # model lacks something.  If the selection stopped at a "trace" (a remainder too
+            # small to be worth naming on its own), that trace is evidently not ignorable — it
+            # biases what was named (a small delay beside a ripple, 600231).  Go on once with
+            # the trace stop off for one more effect; it faces the withheld check and this test again
+            resumed.add(e.axis)
+            n_named = sum(1 for c in st.on_axis(e.axis) if c.status != "recalibration")
+            before = {c.cand.key for c in st.on_axis(e.axis)}
+            if n_named < max_effects:
+                # one effect more (what the trace hid), not a new selection without a trace stop
+                st2, run2, s2, sp2 = forward_select(st, run, data, noise, library, e.axis, alpha=alpha,
+                                                    max_effects=1, min_share=min_share,
+                                                    progress=say, rejected=rejected, trace_share=0.0)
+                if {c.cand.key for c in st2.on_axis(e.axis)} - before:
+                    say(f"axis {e.axis}: {e.cand.key} is unstable across {what} groups (p = {p_st:.2g}); "
+                        "the selection went on past the trace it had stopped at")
+                    last = max((x.step for x in steps if x.axis == e.axis), default=0)
+                    steps += [replace(x, step=x.step + last) for x in s2]
+                    known = {a["key"] for a in span_aliases}
+                    span_aliases += [a for a in sp2 if a["key"] not in known]
+                    st, run, _ = gauss_newton(st2, data, noise)
+                    # what was named before as a compromise for the missing effect: an effect
+                    # whose removal now leaves only a trace (the rule that stopped the selection:
+                    # < TRACE_SHARE of the starting excess, F < 2) would not have been selected
+                    # with the new one in the model, and is dropped
+                    new_keys = {c.cand.key for c in st.on_axis(e.axis)} - before
+                    nz_e = noise[e.axis]
+                    for c in [c for c in st.on_axis(e.axis) if c.status != "recalibration"
+                              and c.cand.key not in new_keys]:
+                        try:
+                            st_wo, run_wo, _ = gauss_newton(ModelState(nominal, [k for k in st.comps if k is not c]),
+                                                            data, noise)
+                        except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
+                            continue
+                        gt_wo = gap_test(data, residuals(data, run_wo), nz_e)
+                        ex_wo = max(0.0, gt_wo.T / nz_e.sigma_w2 - gt_wo.n1)
+                        if gt_wo.p_value is not None and (gt_wo.p_value >= alpha or (
+                                ex_wo < TRACE_SHARE * excess_start[e.axis] and gt_wo.ratio < 2.0)):
+                            say(f"axis {e.axis}: {c.cand.key} dropped: with {sorted(new_keys)} in the model, "
+                                "leaving it out leaves only a trace")
+                            rejected.append({"name": c.cand.name, "key": c.cand.key, "axis": e.axis, **_physical(c),
+                                             "reason": f"a trace once {', '.join(sorted(new_keys))} is in the model "
+                                                       "(named before as a compromise for it)"})
+                            st, run = st_wo, run_wo
+                    component_covariances(st, data, noise, run)
+                    res = residuals(data, run)
+                    final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis)))
+                                  for nz in noise]
+                    withheld_rounds()
+                    continue
         say(f"axis {e.axis}: {e.cand.key} not attributed: its parameters differ between {what} groups "
             f"(p = {p_st:.2g}) while the remainder is unexplained")
         rejected.append({"name": e.cand.name, "key": e.cand.key, "axis": e.axis, **_physical(e),
