@@ -469,6 +469,12 @@ class CoulombCandidate(Candidate):
     family = "friction"
     n_lin = 1
     nl_keys = ("v_eps",)
+    #: a sharp friction changes the motion it is a function of: near v = 0 it acts as a damping
+    #: F_c/v_eps far above the controller's (the machine sticks), so neither the model's
+    #: friction-free velocity nor the rigid-body loop describe its effect.  Screened with the
+    #: measured motion (:func:`~gpff_opt.diagnosis.selection.measured_signals`); fitted with the
+    #: simulation's own Jacobian once the linearised one stops (:func:`~.selection.gauss_newton`)
+    changes_own_motion = True
 
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)
@@ -537,6 +543,8 @@ class StribeckCandidate(Candidate):
     #: screened as the increment over the accepted Coulomb friction (kept in the design)
     nested = True
     n_screen_nl = 1
+    #: screened with the measured motion and fitted as :class:`CoulombCandidate`
+    changes_own_motion = True
 
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis)

@@ -50,8 +50,8 @@ from .data import TrialData
 from .effects import AxisSpec, Candidate
 from .fastsim import CompiledSim
 from .model import FastLoop, MachineModel
-from .residual import (AxisNoise, ModelRun, axis_signals, force_filter, gap_test, residuals, run_model,
-                       sos_dc_gain)
+from .residual import (AxisNoise, AxisSignals, ModelRun, axis_signals, force_filter, gap_test, residuals,
+                       run_model, sos_dc_gain)
 
 __all__ = ["Component", "ModelState", "Filters", "gauss_newton", "component_covariances", "ScreenResult", "screen",
            "hac_gram", "forward_select", "SelectionStep", "TRACE_SHARE"]
@@ -396,6 +396,13 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
     crawl = 0           # accepted steps in a row whose decrease is below the misfit threshold
     it = 0
     converged = False
+    # a component that changes its own motion (sharp friction: near v = 0 a damping F_c/v_eps far
+    # above the controller's) makes the rigid-body Jacobian miss its feedback: it then predicts
+    # no decrease where the simulation has one (a Stribeck peak stopped 10 % off its velocity,
+    # 130 σ² above the machine's misfit).  Where the linearised steps stop, the fit goes on with
+    # the forward-difference Jacobian of the simulation until that one predicts no decrease
+    exact_end = any(getattr(state.comps[k].cand, "changes_own_motion", False) for i in axes for k in free[i])
+    exact = False
     for it in range(1, max_iter + 1):
         filt = state.filters(noise)
         sigs = axis_signals(data, run)
@@ -409,10 +416,14 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
         if not steps:
             converged = True
             break
+        if exact:
+            steps = _fd_jacobians(state, steps, rw, evaluate)
+            if steps is None:
+                break
         improved_any = False
         pred0 = 0.0
-        for jacobian in ("linearised", "finite-difference"):
-            if jacobian == "finite-difference":
+        for jacobian in (("finite-difference",) if exact else ("linearised", "finite-difference")):
+            if jacobian == "finite-difference" and not exact:
                 # the linearised Jacobian (rigid-body loop) can point the wrong way where the
                 # model's own dynamics matter (a resonance near the bandwidth): when its step
                 # promised more than 10 σ² + 1 % of the misfit above the noise floor and no
@@ -485,6 +496,10 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
             if improved_any or converged:
                 break
         if converged or not improved_any:
+            if exact_end and not exact:
+                exact, converged, crawl = True, False, 0
+                lam = {i: 1e-3 for i in axes}
+                continue
             converged = converged or not improved_any
             break
     return state, run, FitInfo(it, sse, converged)
@@ -577,6 +592,30 @@ def _project_out(Q: np.ndarray, Z: np.ndarray) -> np.ndarray:
     return Z - Q @ (Q.T @ Z) if Q.shape[1] else Z
 
 
+def measured_signals(data: TrialData, sigs) -> list[list[AxisSignals]]:
+    """:class:`~gpff_opt.diagnosis.residual.AxisSignals` of the *measured* motion, y = r − e_measured
+    (the model run's controller output, amplifier force, mass and gain kept), per batch and axis.
+
+    Used to screen the candidates that change the motion they are a function of
+    (``changes_own_motion``: sharp frictions, which make the machine stick).  The regressor at
+    sample k reads v(k − 1) and passes the strictly proper S·G_F: it depends on the noise up to
+    k − 2 only, so it is uncorrelated with the whitened residual's innovation at k and least
+    squares on it stays consistent; only the screen uses it, the fit is the simulated model's."""
+    out = []
+    for b, row in zip(data.batches, sigs):
+        out.append([AxisSignals(b.r[:, :, i] - b.e[:, :, i], s.u, s.x0, s.Ts, s.k, s.m, s.fa)
+                    for i, s in enumerate(row)])
+    return out
+
+
+def screen_signals(cand: Candidate, data: TrialData, sigs):
+    """The signals ``cand`` is screened with: the model's motion, or the measured motion for a
+    candidate that ``changes_own_motion`` (see :func:`measured_signals`)."""
+    if getattr(cand, "changes_own_motion", False):
+        return measured_signals(data, sigs)
+    return sigs
+
+
 def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarray, X: np.ndarray,
            Q: np.ndarray, noise: AxisNoise, comps_names: Sequence[str], refine: bool = True,
            fm: np.ndarray | None = None) -> ScreenResult:
@@ -586,6 +625,7 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
     fm = np.ones(data.n_flat, bool) if fm is None else fm
     s2 = noise.sigma_w2
     eps_p = _project_out(Q, eps)
+    sigs = screen_signals(cand, data, sigs)
 
     def columns(eta):
         Z = _flat_columns(data, sigs, filt, axis, lambda sb: cand.screen(sb, eta))[fm]
@@ -654,6 +694,8 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
     XZ = np.concatenate([X, Z], axis=1)
     beta_all, _ = _lstsq(XZ, eps)
     beta = beta_all[X.shape[1]:]
+    # the joint fit's step of the current components (their parameters in X's column order)
+    shift = beta_all[:X.shape[1]]
     C = covariance(XZ, data.flat_trial[fm], noise.acov)
     Cz = C[X.shape[1]:, X.shape[1]:]
     try:
@@ -665,12 +707,14 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
     cv = cv_baseline(data, eps, XZ, s2, fm)
     contribution = Zp @ _lstsq(Zp, eps_p)[0]
     out = ScreenResult(cand, eta, beta, d / s2, wald, k, pval, cv, False, contribution)
-    extra = []
+    extra, shifts = [], [shift]
     for e2 in starts[1:]:
         Z2 = columns(e2)
         b2, _ = _lstsq(np.concatenate([X, Z2], axis=1), eps)
         extra.append((e2, b2[X.shape[1]:]))
+        shifts.append(b2[:X.shape[1]])
     out.starts = [(eta, beta)] + extra
+    out.start_shifts = shifts
     return out
 
 
@@ -854,7 +898,8 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
     best, best_score = None, math.inf
     scores = {}
     for sd in seeds:
-        Zs = _flat_columns(data, sigs, filt, axis, lambda sb, sd=sd: sd.cand.screen(sb, sd.eta))
+        Zs = _flat_columns(data, screen_signals(sd.cand, data, sigs), filt, axis,
+                           lambda sb, sd=sd: sd.cand.screen(sb, sd.eta))
         X2 = np.concatenate([X, Zs], axis=1)
         sc = np.sqrt(np.einsum("ij,ij->j", X2, X2))
         Q2, _ = linalg.qr(X2 / np.where(sc > 0, sc, 1.0), mode="economic")
@@ -902,7 +947,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
     for c in lib:
         if c.requires:
             continue
-        Z = _flat_columns(data, sigs, filt, axis, lambda sb, c=c: c.screen(sb, c.grid()[0]))
+        Z = _flat_columns(data, screen_signals(c, data, sigs), filt, axis, lambda sb, c=c: c.screen(sb, c.grid()[0]))
         Zp = _project_out(Q, Z)
         nz, n0 = np.sqrt(np.einsum("ij,ij->j", Zp, Zp)), np.sqrt(np.einsum("ij,ij->j", Z, Z))
         if np.all(nz <= 1e-6 * n0):
@@ -1010,11 +1055,20 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         fits = []
         if not hasattr(best, "starts"):
             best.starts = [(best.eta, best.beta)]
-        for eta_s, beta_s in best.starts:
+        # a candidate screened with the measured motion (friction) starts from the joint fit of
+        # the screen: its level *and* the step of the current components (the recalibrated
+        # damping has taken up part of the friction; adding the friction on top of it starts
+        # the fit across a ridge of the misfit from the machine's parameters)
+        shifts = getattr(best, "start_shifts", None) if getattr(best.cand, "changes_own_motion", False) else None
+        for si, (eta_s, beta_s) in enumerate(best.starts):
             comp = Component(best.cand, best.cand.clip(best.cand.init_params(beta_s, eta_s)), status,
                              aliases=[a.cand for a in aliases], step=step)
             trial_state = new.copy()
             trial_state.comps = [c.copy() for c in new_comps] + [comp]
+            if shifts is not None and si < len(shifts):
+                shifted = _shifted_start(trial_state, state, axis, best.cand, shifts[si])
+                if shifted.valid():
+                    trial_state = shifted
             if not trial_state.valid():
                 continue
             try:
@@ -1067,6 +1121,28 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             progress(f"axis {axis}: step {step}: {best.cand.key} (p_adj = {best.p_adj:.2g}, "
                      f"withheld SSE {best.base_cv:.4g} → {best.cv:.4g})" + (f", aliased with {[a.cand.key for a in aliases]}" if aliases else ""))
     return state, run, steps, span_aliases
+
+
+def _shifted_start(trial: ModelState, state: ModelState, axis: int, cand: Candidate, shift: np.ndarray) -> ModelState:
+    """``trial`` (the current components without those ``cand`` replaces, then ``cand``) with the
+    screen's joint step ``shift`` added to the current components of ``axis``.
+
+    ``shift`` is in the column order of the screen's design: the components of ``axis`` in
+    ``state`` except those ``cand`` replaces (kept for a nested candidate; their entries are
+    then skipped, the candidate starts from their fitted values)."""
+    out = trial.copy()
+    nested = getattr(cand, "nested", False)
+    kept = [j for j, c in enumerate(state.comps) if not (c.axis == axis and c.cand.name in cand.replaces)]
+    off = 0
+    for j, c in enumerate(state.comps):
+        if c.axis != axis or (c.cand.name in cand.replaces and not nested):
+            continue
+        d = np.asarray(shift[off:off + c.p.size], float)
+        off += c.p.size
+        if j in kept and d.size == c.p.size and np.all(np.isfinite(d)):
+            k = kept.index(j)
+            out.comps[k].p = c.cand.clip(out.comps[k].p + d)
+    return out
 
 
 # ------------------------------------------------------------------------------ stability check

@@ -1,0 +1,72 @@
+"""Sharp friction on independent machines at 2–3 kHz: named by the forward selection, parameters right.
+
+A sharp friction (tanh(v/v_ε), v_ε = 0.1–0.2 mm/s) changes the motion it is a function of:
+near v = 0 it acts as a damping F_c/v_ε (17 000 N·s/m on 600130) far above the controller's,
+and the machine sticks.  Screened on the nominal model's friction-free velocity, the Coulomb
+column explained 28 % of the gap on 600130 at a v_ε 130 × too smooth; the fit started from it
+(and from the recalibrated damping, which had taken up the friction: +16 N·s/m against the
+machine's +0.6) ended in a local minimum at 10⁵ × the noise, and the case was "unexplained".
+The selection now screens frictions with the measured motion, starts their fit from the
+screen's joint step, and ends a fit of a friction with the simulation's own Jacobian.
+
+The machines are the independent family's (``benchmarks/independent_family.py``: its own
+integrator, controllers and friction law, no library code); every reference is the machine's
+own parameters.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import independent_family as fam  # noqa: E402
+
+from gpff_opt.diagnosis import diagnose  # noqa: E402
+
+
+def _plan_case(seed: int, tmp_path):
+    spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
+    c = fam.make_case({**spec, "signatures": False})
+    paths = fam.write_case(c, tmp_path)
+    return c["machine"], diagnose(paths["model"], paths["trials"])
+
+
+def test_sharp_coulomb_at_2_7_khz_with_a_pid_loop_is_named_coulomb(tmp_path):
+    # 600130: 2.7 kHz, PID, one-sample delay, F_c = 2.52 N with tanh(v/1.46e-4) (before: "unexplained",
+    # Coulomb rejected as "the nonlinear fit does not improve on the current model")
+    mach, d = _plan_case(600130, tmp_path)
+    true = mach.effects["coulomb_friction"]
+    assert 1.0 / mach.Ts < 3000 and true["v_eps"] < 2e-4
+    assert d.verdict == "explained", d.verdict_text
+    assert [e["name"] for e in d.effects] == ["coulomb_friction"], (d.verdict_text, d.rejected)
+    got = d.effects[0]["parameters"]
+    assert got["level"] == pytest.approx(true["level"], rel=0.01)
+    assert got["v_eps"] == pytest.approx(true["v_eps"], rel=0.05)
+
+
+def test_sharp_coulomb_beside_a_ripple_is_named_with_it(tmp_path):
+    # 600201: force-constant ripple 3.2 % (pitch 79 mm) + Coulomb 1.69 N, tanh(v/1.21e-4)
+    # (before: "unexplained", nothing named)
+    mach, d = _plan_case(600201, tmp_path)
+    assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"], \
+        (d.verdict_text, d.rejected)
+    by = {e["name"]: e["parameters"] for e in d.effects}
+    cf, rip = mach.effects["coulomb_friction"], mach.effects["force_constant_ripple"]
+    assert by["coulomb_friction"]["level"] == pytest.approx(cf["level"], rel=0.01)
+    assert by["force_constant_ripple"]["pitch"] == pytest.approx(rip["pitch"], rel=0.01)
+    assert by["force_constant_ripple"]["amplitude"] == pytest.approx(rip["amplitude"], rel=0.02)
+
+
+def test_stribeck_single_is_named_stribeck_with_its_peak(tmp_path):
+    # 600139: Stribeck F_c = 0.94 N, F_s = 2.75 N, v_s = 2.5 mm/s (before: "unexplained")
+    mach, d = _plan_case(600139, tmp_path)
+    assert [e["name"] for e in d.effects] == ["stribeck_friction"], (d.verdict_text, d.rejected)
+    got, true = d.effects[0]["parameters"], mach.effects["stribeck_friction"]
+    assert got["coulomb"] == pytest.approx(true["coulomb"], rel=0.02)
+    assert got["static"] == pytest.approx(true["static"], rel=0.02)
+    assert got["v_stribeck"] == pytest.approx(true["v_stribeck"], rel=0.05)
