@@ -70,3 +70,43 @@ def test_stribeck_single_is_named_stribeck_with_its_peak(tmp_path):
     assert got["coulomb"] == pytest.approx(true["coulomb"], rel=0.02)
     assert got["static"] == pytest.approx(true["static"], rel=0.02)
     assert got["v_stribeck"] == pytest.approx(true["v_stribeck"], rel=0.05)
+
+
+def test_the_cause_a_sticking_machine_is_described_by_its_measured_motion(tmp_path):
+    """600130, the first step of the selection: the Coulomb column of the recalibrated model's
+    friction-free velocity explains under half of the gap; the same column of the measured
+    velocity (y = r − e_measured, checked against numpy) explains ≥ 99.9 % of it, at a v_ε within
+    15 % of the machine's."""
+    import numpy as np
+
+    from gpff_opt.diagnosis import selection as sel
+    from gpff_opt.diagnosis.data import as_trial_data
+    from gpff_opt.diagnosis.effects import CoulombCandidate, Recalibration, library_context
+    from gpff_opt.diagnosis.model import load_model
+    from gpff_opt.diagnosis.residual import estimate_noise, gap_test, residuals
+
+    spec = next(c for c in fam.plan(False, 1) if c["seed"] == 600130)
+    c = fam.make_case({**spec, "signatures": False})
+    paths = fam.write_case(c, tmp_path)
+    nominal = load_model(paths["model"])
+    full = as_trial_data(paths["trials"], nominal)
+    noise = estimate_noise(full, nominal)
+    data = full.condition_means()
+    st = sel.ModelState(nominal, [sel.Component(Recalibration(0, nominal.axes[0].damping), np.zeros(2),
+                                                "recalibration")])
+    st, run, _ = sel.gauss_newton(st, data, noise)
+    filt, sigs, eps, X, Q, names = sel._axis_design(st, data, run, noise, 0)
+    ms = sel.measured_signals(data, sigs)
+    b = data.batches[0]
+    np.testing.assert_array_equal(ms[0][0].y, b.r[:, :, 0] - b.e[:, :, 0])
+    np.testing.assert_allclose(ms[0][0].vl[2:], np.diff(ms[0][0].y, axis=0)[:-1] / data.Ts, rtol=1e-12, atol=1e-15)
+    gt = gap_test(data, residuals(data, run), noise[0])
+    excess = gt.T / noise[0].sigma_w2 - gt.n1
+    coul = CoulombCandidate(0, library_context(data, noise=noise))
+    coul.changes_own_motion = False          # the screen of the model's motion (before)
+    before = sel.screen(coul, data, sigs, filt, eps, X, Q, noise[0], names)
+    coul.changes_own_motion = True
+    after = sel.screen(coul, data, sigs, filt, eps, X, Q, noise[0], names)
+    assert before.dsse < 0.5 * excess
+    assert after.dsse > 0.999 * excess
+    assert after.eta["v_eps"] == pytest.approx(c["machine"].effects["coulomb_friction"]["v_eps"], rel=0.15)

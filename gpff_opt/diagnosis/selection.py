@@ -31,6 +31,15 @@ Gauss–Newton from several starts and must be physically plausible (:meth:`Cand
 
 A candidate that refines another (Stribeck friction over Coulomb friction) is screened as a
 nested model: its increment column is tested with the refined component kept in the design.
+
+A candidate that changes the motion it is a function of (``changes_own_motion``: a sharp
+friction, near v = 0 a damping F_c/v_ε far above the controller's, so the machine sticks) is the
+exception to "regressors of the model's motion": it is screened with the *measured* motion
+(:func:`measured_signals`; lagged one sample and passed through the strictly proper S·G_F, the
+column is uncorrelated with the whitened residual's innovation), its fit starts from the screen's
+joint step of every component of the axis (the recalibrated damping has taken up part of the
+friction), and a fit with it ends with the forward-difference Jacobian of the simulation (the
+rigid-body one misses the friction's own feedback and stops short).
 The selection also stops at a *trace*: a remainder below 0.5 % of the gap it started from and
 below the noise energy (F < 2) is not attributed to further effects.
 """
