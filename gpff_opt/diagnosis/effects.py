@@ -6,8 +6,11 @@ frequency) and linear coefficients β.  It provides
 
 * ``screen(sig, η)`` — regressor columns w_j(η) of that force (N), built from the *model's*
   motion (its simulated position, velocity, acceleration and amplifier force for the trial's
-  reference and feedforward — never from the measured closed-loop signals, which would bias
-  least squares);
+  reference and feedforward — not from the measured closed-loop signals, which would bias
+  least squares).  The exception are frictions of the own velocity (``changes_own_motion``):
+  a machine that sticks moves unlike the friction-free model, so they are screened with the
+  measured motion at k − 1, which the strictly proper S·G_F keeps uncorrelated with the noise
+  innovation at k; their fit is the simulated model as for every candidate;
 * a parameter vector p = [β, log η] for the nonlinear fit, with ``force(sig, p)`` and its
   Jacobian;
 * ``apply(spec, p)``: the plant effect (:mod:`gpff_opt.plant.effects`,
