@@ -67,20 +67,26 @@ def test_inverse_sensitivity_flattens_the_noise(nominal):
 
 
 def test_flexible_mode_filter_matches_the_effect_recursion():
+    """flexible_mode_filter is the force FlexibleMode applies in each step (its held force term
+    plus its damping term on δy(k)), run sample by sample through the effect's own
+    terms/next_state (m2 = 1 kg, body at rest at k = 0)."""
+    from gpff_opt.plant.effects import NUMPY_OPS, StepContext
+
     f_hz, zeta = 300.0, 0.05
     b, a = de.flexible_mode_filter(f_hz, zeta, TS)
     y = np.cumsum(np.random.default_rng(1).standard_normal(400)) * 1e-6
-    # plain loop of FlexibleMode.terms/next_state (m2 = 1 kg)
-    w = 2 * np.pi * f_hz
-    dq = qd = acc = 0.0
+    eff = de.FlexibleMode(1.0, f_hz, zeta)
+    x0 = [0.0]
+
+    def ctx(yk, state):
+        return StepContext(axis=0, x=[yk], v=[0.0], a=[0.0], u=[0.0], x0=x0, state=state, Ts=TS, ops=NUMPY_OPS)
+
+    state, y_prev = list(eff.rest_state(0, x0, [0.0], [0.0])), 0.0
     F = np.zeros_like(y)
-    y_prev = 0.0
     for k in range(y.size):
-        F[k] = acc                                     # terms at k use the state after k − 1
-        v = (y[k] - y_prev) / TS
-        acc = w * w * (y[k] - dq) + 2 * zeta * w * (v - qd)
-        qd = qd + TS * acc
-        dq = dq + TS * qd
+        t = eff.terms(ctx(y_prev, state))             # terms of step k: the state after k − 1
+        F[k] = t.force + t.damping * (y[k] - y_prev) / TS
+        state = list(eff.next_state(ctx(y_prev, state), ctx(y[k], state)))
         y_prev = y[k]
     np.testing.assert_allclose(signal.lfilter(b, a, y), F, rtol=1e-9, atol=1e-9 * np.max(np.abs(F)))
 

@@ -44,8 +44,8 @@ from scipy import signal
 
 from ..plant import effects as pe
 from ..plant.effects import EffectTerms, FunctionEffect
-from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, SignedCoulomb,
-                            StribeckFriction, flexible_mode_filter)
+from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, ModeSampling, SignedCoulomb,
+                            StribeckFriction, flexible_mode_filter, mode_next, mode_terms)
 from .residual import AxisSignals
 
 __all__ = ["AxisSpec", "Candidate", "Recalibration", "library_context", "ForceConstantRippleCandidate", "CoggingCandidate",
@@ -904,24 +904,19 @@ class FlexibleModeCandidate(Candidate):
         spec.effects.append(FlexibleMode(m2, math.exp(p[1]), math.exp(p[2])))
 
     def apply_sym(self, spec, th):
-        import casadi as ca
-
-        i = self.axis
-        m2, w = th[0], 2.0 * np.pi * ca.exp(th[1])
-        z2 = 2.0 * ca.exp(th[2]) * w
+        # the arithmetic of FlexibleMode (ModeSampling, closed-form Φ for the symbolic f, ζ)
+        m2 = th[0]
+        ms = ModeSampling(2.0 * np.pi * pe.CASADI_OPS.exp(th[1]), pe.CASADI_OPS.exp(th[2]), self.Ts, pe.CASADI_OPS)
         spec.m2 = spec.m2 + m2
 
         def terms(ctx):
-            return EffectTerms(force=m2 * ctx.state[2])
+            return mode_terms(ms, m2, ctx)
 
         def nxt(prev, new):
-            dq, qd = prev.state[0], prev.state[1]
-            acc = w * w * ((new.x[i] - new.x0[i]) - dq) + z2 * (new.v[i] - qd)
-            qd_new = qd + new.Ts * acc
-            return [dq + new.Ts * qd_new, qd_new, acc]
+            return mode_next(ms, prev, new)
 
         def rest(axis, x0, y0, u0):         # the second body rests with the machine
-            return [y0[i], 0.0, 0.0]
+            return [y0[axis], 0.0, y0[axis]]
 
         spec.effects.append(FunctionEffect(terms, 3, nxt, rest))
 

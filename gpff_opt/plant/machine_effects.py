@@ -50,6 +50,7 @@ __all__ = [
     "QuadraticDrag",
     "ActuatorHysteresis",
     "flexible_mode_filter",
+    "ModeSampling",
 ]
 
 
@@ -259,13 +260,104 @@ class CableSlab(Effect):
         return EffectTerms(force=f)
 
 
+class ModeSampling:
+    """The exact sampling of a second body on a spring–damper driven by a sampled axis position.
+
+    The second body (position q, velocity q̇, per kg of its mass) obeys
+
+        q̈ = ω²·(x − q) + 2ζω·(ẋ − q̇),
+
+    driven by the axis position x(t).  A discrete effect knows x only at the samples, so the
+    path between them is fixed by a hold: on [t_{k−1}, t_k] the quadratic through x(k−2),
+    x(k−1), x(k) (a second-order hold, exact for an axis moving at constant acceleration — a
+    free "zoh" mass under a held force moves on exactly such a parabola).  With that path the
+    second body is integrated *exactly*: the path x(τ) = p₀ + p₁τ + ½p₂τ² has the particular
+    solution q_p = x(τ) − p₂/ω² (q̇_p = ẋ), and the deviation e = (q − q_p, q̇ − q̇_p) moves
+    freely, e(Ts) = Φ e(0), Φ = exp([[0, 1], [−ω², −2ζω]]·Ts) (:func:`scipy.linalg.expm` for
+    numbers; its closed form, ζ < 1, for CasADi symbols).  The reaction on the axis over the
+    interval, −m₂ q̈, is applied as its exact mean m₂·(q̇(k) − q̇(k−1))/Ts.
+
+    Parameters
+    ----------
+    w : float or casadi.SX
+        Natural frequency ω (rad/s), > 0.
+    zeta : float or casadi.SX
+        Damping ratio ζ (> 0; < 1 for symbols).
+    Ts : float
+        Sample time (s).
+    ops : backend namespace, optional
+        ``CASADI_OPS`` for symbolic ``w``/``zeta`` (closed-form Φ); None for numbers (expm).
+    """
+
+    def __init__(self, w: Any, zeta: Any, Ts: float, ops: Any = None) -> None:
+        self.Ts = float(Ts)
+        self.inv_w2 = 1.0 / (w * w)
+        if ops is None:
+            import scipy.linalg
+
+            w, zeta = float(w), float(zeta)
+            P = scipy.linalg.expm(np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]]) * self.Ts)
+            self.phi = tuple(float(v) for v in P.ravel())
+        else:   # closed form of the same exponential (underdamped)
+            sig, wd = zeta * w, w * ops.sqrt(1.0 - zeta * zeta)
+            ex, c, sn = ops.exp(-sig * self.Ts), ops.cos(wd * self.Ts), ops.sin(wd * self.Ts)
+            self.phi = (ex * (c + sig / wd * sn), ex * sn / wd, -w * w * ex * sn / wd, ex * (c - sig / wd * sn))
+        p11, p12, p21, p22 = self.phi
+        T = self.Ts
+        #: ∂(mean reaction per kg)/∂x(k)·Ts (N·s/m per kg): the part of the reaction that depends on
+        #: the sample being computed, carried by the plant as a damping (exact in the mean)
+        self.damping_per_kg = (1.5 + p21 * self.inv_w2 / T - 0.5 * p22) / T
+
+    def advance(self, dq: Any, qd: Any, y2: Any, y1: Any, y0: Any) -> tuple[Any, Any]:
+        """(q(k), q̇(k)) from (q(k−1), q̇(k−1)) and the axis at y(k−2), y(k−1), y(k) (m, m/s;
+        positions as displacements from the start position)."""
+        T = self.Ts
+        p1 = (y0 - y2) / (2.0 * T)
+        p2 = (y0 - 2.0 * y1 + y2) / (T * T)
+        e1, e2 = dq - y1 + p2 * self.inv_w2, qd - p1
+        p11, p12, p21, p22 = self.phi
+        return y0 - p2 * self.inv_w2 + p11 * e1 + p12 * e2, p1 + p2 * T + p21 * e1 + p22 * e2
+
+    def mean_force(self, dq: Any, qd: Any, y2: Any, y1: Any, y0: Any) -> Any:
+        """Mean of q̈ over [t_{k−1}, t_k] (N per kg of second body): (q̇(k) − q̇(k−1))/Ts."""
+        return (self.advance(dq, qd, y2, y1, y0)[1] - qd) / self.Ts
+
+
+def mode_terms(ms: ModeSampling, m2: Any, ctx: StepContext) -> EffectTerms:
+    # state (q(k−1) − ρ, q̇(k−1), y(k−2)); ctx.x: x(k−1).  The mean reaction over the interval is
+    # m2·f̄(y(k)) = m2·f̄(y(k−1)) + m2·c'·(y(k) − y(k−1))/Ts (f̄ is linear): the first part is held,
+    # the second is the damping c' = ∂f̄/∂y(k)·Ts acting on the plant's velocity in this interval
+    i = ctx.axis
+    y1 = ctx.x[i] - ctx.x0[i]
+    dq, qd, y2 = ctx.state[0], ctx.state[1], ctx.state[2]
+    return EffectTerms(force=m2 * ms.mean_force(dq, qd, y2, y1, y1), damping=m2 * ms.damping_per_kg)
+
+
+def mode_next(ms: ModeSampling, prev: StepContext, new: StepContext) -> list:
+    i = new.axis
+    y1, y0 = prev.x[i] - prev.x0[i], new.x[i] - new.x0[i]
+    dq, qd = ms.advance(prev.state[0], prev.state[1], prev.state[2], y1, y0)
+    return [dq, qd, y1]
+
+
 class FlexibleMode(Effect):
     """A second body of mass m2 on a spring–damper (a flexible mode at ``freq_hz``).
 
-    The second body moves as q̈ = ω²·(x − q) + 2ζω·(v − q̇), integrated semi-implicitly (q̇
-    first, then q) in :meth:`next_state`; its reaction on the axis is the force
-    F(k) = m2·q̈(k − 1) (action = reaction, one sample late like every effect term).  At low
-    frequency F → m2·ẍ, so the rigid-body mass of the axis is ``AxisPlant.mass + m2``.
+    Physics: m₂ q̈ = k (x − q) + c (ẋ − q̇), k = m₂ω², c = 2ζω m₂; the reaction on the axis is
+    −k (x − q) − c (ẋ − q̇) = −m₂ q̈.  Discretised by :class:`ModeSampling`: the second body is
+    integrated exactly along the second-order hold of the axis' samples, and the reaction acts as
+    its exact mean over each sample interval, in that interval (no lag): the part of the mean that
+    depends on the new sample x(k) enters the plant as a damping c' = m₂·∂f̄/∂x(k)·Ts
+    (≈ c + m₂ω²Ts/4), the rest as a force held over the interval.  On a "delta" plant the damping
+    acts on δy(k), so the applied force *is* that mean; on a "zoh" plant it acts along the
+    interval on ẋ(t), whose mean is δy(k): the same impulse over the interval.  (A "tf" plant has
+    no damping to carry it; give a flexible mode there as part of the transfer function.)
+
+    Against the exact ZOH of the continuous two-mass plant this is accurate to 0.2 %, 2 % and 7 %
+    of the mode's response at ωTs = 0.1, 0.4, 0.75 (rms over 0.02–3 ω; the semi-implicit Euler
+    with a one-sample-late reaction it replaces: 10 %, 43 %, 90 %; ``tests/test_flexible_mode.py``).
+    At low frequency the reaction is m₂·δ²y, so the rigid-body mass of the axis is
+    ``AxisPlant.mass + m2``.
 
     Parameters
     ----------
@@ -277,38 +369,42 @@ class FlexibleMode(Effect):
         Damping ratio ζ, > 0.
     """
 
-    n_states = 3   # [q − ρ, q̇, q̈]
+    n_states = 3   # [q(k) − ρ, q̇(k), y(k − 1)]
 
     def __init__(self, m2: float, freq_hz: float, zeta: float) -> None:
         self.m2 = _finite(m2, "m2")
         self.freq_hz = check_positive(freq_hz, "freq_hz")
         self.zeta = check_positive(zeta, "zeta")
+        self._ms: dict = {}
+
+    def sampling(self, Ts: float) -> ModeSampling:
+        """The :class:`ModeSampling` of this mode at sample time ``Ts`` (cached)."""
+        ms = self._ms.get(Ts)
+        if ms is None:
+            ms = self._ms[Ts] = ModeSampling(2.0 * np.pi * self.freq_hz, self.zeta, Ts)
+        return ms
 
     def terms(self, ctx: StepContext) -> EffectTerms:
-        return EffectTerms(force=self.m2 * ctx.state[2])
+        return mode_terms(self.sampling(ctx.Ts), self.m2, ctx)
 
     def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
-        w = 2.0 * np.pi * self.freq_hz
-        i = new.axis
-        dq, qd = prev.state[0], prev.state[1]
-        acc = w * w * ((new.x[i] - new.x0[i]) - dq) + 2.0 * self.zeta * w * (new.v[i] - qd)
-        qd_new = qd + new.Ts * acc
-        return [dq + new.Ts * qd_new, qd_new, acc]
+        return mode_next(self.sampling(new.Ts), prev, new)
 
     def rest_state(self, axis: int, x0: Any, y0: Any, u0: Any) -> Sequence[Any]:
         # the second body rests where the axis rests (no static spring force)
-        return [y0[axis], 0.0, 0.0]
+        return [y0[axis], 0.0, y0[axis]]
 
 
 def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete filter (b, a) from the displacement y = x − ρ to the unit-mass force of
-    :class:`FlexibleMode` (m2 = 1 kg), exactly as the effect is simulated.
+    """Discrete filter (b, a) from the displacement y = x − ρ to the force of :class:`FlexibleMode`
+    per kg of second body (m2 = 1 kg): its mean over the interval [t_{k−1}, t_k] acted on in step
+    k (the held part plus the damping part of :class:`FlexibleMode`), from the effect's own
+    arithmetic (:class:`ModeSampling`).
 
-    With P = ω² + 2ζω·(1 − q⁻¹)/Ts (so that P·y = ω² y + 2ζω v) and
-    D = (1 − q⁻¹)² + Ts²ω² q⁻¹ + 2ζω Ts q⁻¹(1 − q⁻¹), the recursion of
-    :meth:`FlexibleMode.next_state` gives q̈ = (1 − q⁻¹)² P / D · y and F = q⁻¹ q̈:
+    With s(k) = (q(k), q̇(k)) = Φ s(k−1) + B₀ y(k) + B₁ y(k−1) + B₂ y(k−2) and
+    f̄(k) = (q̇(k) − q̇(k−1))/Ts:
 
-        F / y = q⁻¹ (1 − q⁻¹)² P(q⁻¹) / D(q⁻¹).
+        f̄ / y = (1 − q⁻¹)/Ts · [Φ₂₁ q⁻¹, 1 − Φ₁₁ q⁻¹]·(B₀ + B₁ q⁻¹ + B₂ q⁻²) / det(I − Φ q⁻¹).
 
     Returns
     -------
@@ -316,11 +412,13 @@ def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float) -> tuple[np.nda
         Ascending powers of q⁻¹, for :func:`scipy.signal.lfilter`.
     """
     w = 2.0 * np.pi * check_positive(freq_hz, "freq_hz")
-    z2 = 2.0 * check_positive(zeta, "zeta") * w
-    Ts = check_positive(Ts, "Ts")
-    P = np.array([w * w + z2 / Ts, -z2 / Ts])
-    b = np.convolve([0.0, 1.0], np.convolve([1.0, -2.0, 1.0], P))
-    a = np.array([1.0, -2.0 + Ts * Ts * w * w + Ts * z2, 1.0 - Ts * z2])
+    ms = ModeSampling(w, check_positive(zeta, "zeta"), check_positive(Ts, "Ts"))
+    p11, p12, p21, p22 = ms.phi
+    # B_j: the advance of a body at rest under a unit sample y(k − j) (advance is linear)
+    B = np.array([ms.advance(0.0, 0.0, *(1.0 if j == jj else 0.0 for jj in (2, 1, 0))) for j in (0, 1, 2)]).T
+    row = np.convolve([0.0, p21], B[0]) + np.convolve([1.0, -p11], B[1])
+    b = np.convolve([1.0, -1.0], row) / Ts
+    a = np.array([1.0, -(p11 + p22), p11 * p22 - p12 * p21])
     return b, a
 
 
