@@ -9,15 +9,16 @@ draws its modes at 0.19–0.75):
 
 * the frequency response G = y/u of the plant, measured from a periodic multisine in the closed
   loop, against C (zI − Φ)⁻¹ Γ of the reference;
-* the error of a smooth move under the PD loop, against the reference loop's (a minimum-jerk move:
-  far below the mode, where its signature is tiny; ωTs = 0.75 is a strict xfail with the cause).
+* the error of a smooth (minimum-jerk) move under the PD loop, against the reference loop's: far
+  below the mode, where its signature is tiny (its compliance) and a one-sample lag of the
+  reaction's large inertial part m2·ẍ swamps it.
 
 Each error is relative to the mode's own contribution (reference minus the rigid body of mass
-m1 + m2).  The frequency-response tolerance 0.25·(ωTs)² is that of a second-order-accurate
-sampling (the axis' path inside a sample taken as a parabola; the reaction applied as its mean):
-about twice what the discretisation reaches (0.1 %, 2 %, 7 % rms over 0.3–3 ω), while the
-semi-implicit Euler with its reaction one sample late that FlexibleMode used before missed by
-10 %, 43 % and 90 %.
+m1 + m2).  The tolerance 0.25·(ωTs)² is that of a second-order-accurate sampling (the axis' path
+inside a sample taken as a parabola, the reaction applied as its mean): the discretisation reaches
+0.1 %, 1.7 %, 6.6 % (frequency response, rms over 0.3–3 ω) and 0.08 %, 1.0 %, 1.9 % (slow move),
+while the semi-implicit Euler with its reaction one sample late that FlexibleMode used before
+missed by 5 %, 24 %, 58 % and 23 %, 410 %, 1450 %.
 """
 
 from __future__ import annotations
@@ -113,10 +114,7 @@ def _move(N: int) -> np.ndarray:
     return 5e-3 * (10 * s**3 - 15 * s**4 + 6 * s**5)
 
 
-@pytest.mark.parametrize("wTs", [0.1, 0.4, pytest.param(0.75, marks=pytest.mark.xfail(
-    strict=True, reason="a slow move's mode signature is the quasi-static m2·ẍ(t) − compliance term; the "
-    "reaction's inertial part held at its sample mean instead of acting along the sample (as a mass "
-    "would) leaves 0.7 of that tiny signature (old: 14)"))])
+@pytest.mark.parametrize("wTs", [0.1, 0.4, 0.75])
 def test_pd_loop_error_with_the_mode_matches_the_continuous_two_mass_plant(wTs):
     w = wTs / TS
     N = 1000
@@ -129,10 +127,10 @@ def test_pd_loop_error_with_the_mode_matches_the_continuous_two_mass_plant(wTs):
     e_lib_rigid = _model(w, mode=False).at([0.0], r[:, None])(f[:, None]).e[:, 0]
     assert np.max(np.abs(e_lib_rigid - e_rigid)) <= 1e-9 * np.max(np.abs(e_rigid))
     err = np.linalg.norm(e_model - e_true) / np.linalg.norm(e_true - e_rigid)
-    # a slow move excites the mode far below its resonance, where its signature (1e-4 of the rigid
-    # error at ωTs = 0.4) is the second body's compliance; there the sample-mean reaction acting held
-    # adds an (ωTs)²-scaled error: 0.1 %, 7 % (old discretisation: 23 %, 410 %)
-    assert err < 0.5 * wTs**2, f"mode response error {err:.4f} at ωTs = {wTs}"
+    # a slow move excites the mode far below its resonance, where its signature (5e-5 to 3e-3 of the
+    # rigid-body error) is the second body's compliance: 0.08 %, 1.0 %, 1.9 % of it here (the old
+    # discretisation: 23 %, 410 %, 1450 %)
+    assert err < 0.25 * wTs**2, f"mode response error {err:.4f} at ωTs = {wTs}"
 
 
 def test_flexible_mode_rests_with_the_axis_and_its_reaction_is_the_second_body_inertia_at_low_frequency():

@@ -862,8 +862,10 @@ class FlexibleModeCandidate(Candidate):
     """A flexible mode: a second body m2 on a spring–damper at f Hz, damping ratio ζ.
 
     With the rigid-body mass kept (the recalibrated mass includes m2), the column is
-    w = m2·(F_unit(f, ζ) − δ²y)/k with F_unit the second body's reaction per kg
-    (:func:`~gpff_opt.diagnosis.plant_effects.flexible_mode_filter`)."""
+    w = m2·(F_unit(f, ζ) − δ²y)/k with F_unit the second body's mean reaction per kg over each
+    sample, exactly as :class:`~gpff_opt.plant.machine_effects.FlexibleMode` applies it
+    (:func:`~gpff_opt.plant.machine_effects.flexible_mode_filter`); ``apply_sym`` runs the same
+    arithmetic (:class:`~gpff_opt.plant.machine_effects.ModeSampling`) with symbolic f, ζ."""
 
     name = "flexible_mode"
     label = "flexible mode"
@@ -916,9 +918,9 @@ class FlexibleModeCandidate(Candidate):
             return mode_next(ms, prev, new)
 
         def rest(axis, x0, y0, u0):         # the second body rests with the machine
-            return [y0[axis], 0.0, y0[axis]]
+            return [y0[axis], 0.0, y0[axis], y0[axis], y0[axis]]
 
-        spec.effects.append(FunctionEffect(terms, 3, nxt, rest))
+        spec.effects.append(FunctionEffect(terms, FlexibleMode.n_states, nxt, rest))
 
     def valid(self, p):
         return bool(np.all(np.isfinite(p)) and p[0] > 0 and 2 * math.pi * math.exp(p[1]) * self.Ts < 1.2 and math.exp(p[2]) < 0.5)

@@ -19,7 +19,7 @@ a loop whose integrator already holds F(ρ); they are kept for the diagnosis' ca
 
 Effects with memory use the ``n_states`` / ``initial_state`` / ``next_state`` seam:
 :class:`InputDelay` (a buffer of past inputs), :class:`FlexibleMode` (the position and
-velocity of a second body) and :class:`ActuatorHysteresis` (a play-type hysteron).  The seam
+velocity of a second body, and the last axis positions) and :class:`ActuatorHysteresis` (a play-type hysteron).  The seam
 expresses all of them; its one restriction is that a step must stay linear in the current
 input u(k), so a delay replaces the current input by a gain term ``−1`` (or ``−α`` for a
 fractional delay below one sample) and re-injects the delayed input as a force.  A delay and
@@ -324,40 +324,60 @@ class ModeSampling:
 
 
 def mode_terms(ms: ModeSampling, m2: Any, ctx: StepContext) -> EffectTerms:
-    # state (q(k−1) − ρ, q̇(k−1), y(k−2)); ctx.x: x(k−1).  The mean reaction over the interval is
-    # m2·f̄(y(k)) = m2·f̄(y(k−1)) + m2·c'·(y(k) − y(k−1))/Ts (f̄ is linear): the first part is held,
-    # the second is the damping c' = ∂f̄/∂y(k)·Ts acting on the plant's velocity in this interval
+    """The terms of step k of a mode (:class:`FlexibleMode`): state (q(k−1) − ρ, q̇(k−1), y(k−2),
+    y(k−3), y(k−4)), ``ctx.x`` = x(k−1)."""
+    # the mean reaction over the interval is m2·f̄(y(k)) = m2·f̄(y(k−1)) + m2·c'·(y(k) − y(k−1))/Ts
+    # (f̄ is linear): the first part is held, the second is the damping c' = ∂f̄/∂y(k)·Ts acting on
+    # the plant's velocity in this interval.  On a ZOH plant that damping acts along the interval
+    # on ẋ(t) (mean δy(k), a ramp of slope c'·ẍ), which moves the sample by −Ts³c'ẍ/(12 m) more than
+    # its mean held would — a position error that accumulates to −Ts²c'ẋ/(12 m) and at low frequency
+    # swamps the mode's own (compliance) signature; the held force (Ts² c'/12)·δ³y(k−1) cancels it
+    # to leading order
     i = ctx.axis
     y1 = ctx.x[i] - ctx.x0[i]
-    dq, qd, y2 = ctx.state[0], ctx.state[1], ctx.state[2]
-    return EffectTerms(force=m2 * ms.mean_force(dq, qd, y2, y1, y1), damping=m2 * ms.damping_per_kg)
+    dq, qd, y2, y3, y4 = ctx.state[0], ctx.state[1], ctx.state[2], ctx.state[3], ctx.state[4]
+    c = m2 * ms.damping_per_kg
+    jerk = (y1 - 3.0 * y2 + 3.0 * y3 - y4) / (ms.Ts * ms.Ts * ms.Ts)
+    return EffectTerms(force=m2 * ms.mean_force(dq, qd, y2, y1, y1) + c * ms.Ts * ms.Ts / 12.0 * jerk, damping=c)
 
 
 def mode_next(ms: ModeSampling, prev: StepContext, new: StepContext) -> list:
+    """The state after step k (:func:`mode_terms`)."""
     i = new.axis
     y1, y0 = prev.x[i] - prev.x0[i], new.x[i] - new.x0[i]
     dq, qd = ms.advance(prev.state[0], prev.state[1], prev.state[2], y1, y0)
-    return [dq, qd, y1]
+    return [dq, qd, y1, prev.state[2], prev.state[3]]
 
 
 class FlexibleMode(Effect):
     """A second body of mass m2 on a spring–damper (a flexible mode at ``freq_hz``).
 
     Physics: m₂ q̈ = k (x − q) + c (ẋ − q̇), k = m₂ω², c = 2ζω m₂; the reaction on the axis is
-    −k (x − q) − c (ẋ − q̇) = −m₂ q̈.  Discretised by :class:`ModeSampling`: the second body is
-    integrated exactly along the second-order hold of the axis' samples, and the reaction acts as
-    its exact mean over each sample interval, in that interval (no lag): the part of the mean that
-    depends on the new sample x(k) enters the plant as a damping c' = m₂·∂f̄/∂x(k)·Ts
-    (≈ c + m₂ω²Ts/4), the rest as a force held over the interval.  On a "delta" plant the damping
-    acts on δy(k), so the applied force *is* that mean; on a "zoh" plant it acts along the
-    interval on ẋ(t), whose mean is δy(k): the same impulse over the interval.  (A "tf" plant has
-    no damping to carry it; give a flexible mode there as part of the transfer function.)
+    −k (x − q) − c (ẋ − q̇) = −m₂ q̈.
 
-    Against the exact ZOH of the continuous two-mass plant this is accurate to 0.2 %, 2 % and 7 %
-    of the mode's response at ωTs = 0.1, 0.4, 0.75 (rms over 0.02–3 ω; the semi-implicit Euler
-    with a one-sample-late reaction it replaces: 10 %, 43 %, 90 %; ``tests/test_flexible_mode.py``).
-    At low frequency the reaction is m₂·δ²y, so the rigid-body mass of the axis is
-    ``AxisPlant.mass + m2``.
+    Discretisation (sample-timing convention of :mod:`gpff_opt.plant.axis`: a machine force of
+    step k acts on [t_{k−1}, t_k), the interval ending at the new sample y(k)).  A discrete effect
+    does not know the axis' path inside a sample; what is exact here (:class:`ModeSampling`):
+
+    * the second body, integrated exactly along the second-order hold of the axis' samples (the
+      parabola through y(k−2), y(k−1), y(k); exact for an axis at constant acceleration);
+    * the reaction as its exact mean over the interval, m₂·(q̇(k) − q̇(k−1))/Ts, acting in that
+      interval (no lag): its part that depends on the new sample y(k) enters the plant as a
+      damping c' = m₂·∂f̄/∂y(k)·Ts (≈ c + m₂ω²Ts/4; on a "delta" plant it acts on δy(k), so the
+      applied force *is* the mean; on a "zoh" plant on ẋ(t), whose mean over the interval is
+      δy(k)), the rest as a force held over the interval;
+    * on a "zoh" plant the damping's ramp along the interval shifts the sample by −Ts³c'ẍ/(12 m)
+      against its held mean; the held force (Ts² c'/12)·δ³y(k−1) cancels that to leading order
+      (without it the slow part of the mode's signature, its compliance, is off by 35–180 % at
+      ωTs = 0.4–0.75).
+
+    Against the exact ZOH of the continuous two-mass plant in a PD loop the mode's response is
+    right to 0.1 %, 1.7 %, 6.6 % at ωTs = 0.1, 0.4, 0.75 (frequency response over 0.3–3 ω) and
+    to 0.08 %, 1.0 %, 1.9 % (a slow move); the semi-implicit Euler with its reaction one sample
+    late that this class used before missed by 5–58 % and 23–1450 % (``tests/test_flexible_mode.py``).
+    A "tf" plant has no damping to carry the new-sample part: give a flexible mode there as part
+    of the transfer function.  At low frequency the reaction is m₂·δ²y, so the rigid-body mass
+    of the axis is ``AxisPlant.mass + m2``.
 
     Parameters
     ----------
@@ -369,7 +389,7 @@ class FlexibleMode(Effect):
         Damping ratio ζ, > 0.
     """
 
-    n_states = 3   # [q(k) − ρ, q̇(k), y(k − 1)]
+    n_states = 5   # [q(k) − ρ, q̇(k), y(k − 1), y(k − 2), y(k − 3)]
 
     def __init__(self, m2: float, freq_hz: float, zeta: float) -> None:
         self.m2 = _finite(m2, "m2")
@@ -392,7 +412,7 @@ class FlexibleMode(Effect):
 
     def rest_state(self, axis: int, x0: Any, y0: Any, u0: Any) -> Sequence[Any]:
         # the second body rests where the axis rests (no static spring force)
-        return [y0[axis], 0.0, y0[axis]]
+        return [y0[axis], 0.0, y0[axis], y0[axis], y0[axis]]
 
 
 def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
@@ -419,7 +439,10 @@ def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float) -> tuple[np.nda
     row = np.convolve([0.0, p21], B[0]) + np.convolve([1.0, -p11], B[1])
     b = np.convolve([1.0, -1.0], row) / Ts
     a = np.array([1.0, -(p11 + p22), p11 * p22 - p12 * p21])
-    return b, a
+    # the held correction (Ts² c'/12)·δ³y(k−1) of mode_terms
+    corr = np.convolve(a, ms.damping_per_kg / (12.0 * Ts) * np.array([0.0, 1.0, -3.0, 3.0, -1.0]))
+    n = max(b.size, corr.size)
+    return np.pad(b, (0, n - b.size)) + np.pad(corr, (0, n - corr.size)), a
 
 
 class QuadraticDrag(Effect):
