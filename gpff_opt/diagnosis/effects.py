@@ -101,6 +101,8 @@ class LibraryContext:
 
     #: (n_axes,) whether the controller has a pole at z = 1 (its denominator vanishes at DC)
     controller_integrates: np.ndarray | None = None
+    #: (n_axes,) plant kind of every axis ("delta", "zoh", "tf"; None: unknown, read as "delta")
+    discretisation: tuple | None = None
 
     def integral_action(self, axis: int) -> bool:
         """Whether the loop of ``axis`` holds a constant force without a static error: the
@@ -879,6 +881,8 @@ class FlexibleModeCandidate(Candidate):
         self.f_lo, self.f_hi = 0.02 / ctx.Ts, 0.15 / ctx.Ts
         self._f = list(np.geomspace(self.f_lo, self.f_hi, 14))
         self._z = [0.02, 0.05, 0.12]
+        kinds = ctx.discretisation
+        self._zoh = kinds is not None and kinds[axis] != "delta"
 
     def grid(self):
         return [{"freq_hz": f, "zeta": z} for f in self._f for z in self._z]
@@ -898,7 +902,13 @@ class FlexibleModeCandidate(Candidate):
         s = sig[self.axis]
         b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts)
         F = signal.lfilter(b, a, s.y - s.y[:1], axis=0)      # the second body at rest at k = 0
-        return (F - s.a)[:, :, None]
+        # minus what the mass m2 did in the rigid plant, as the force held over each sample: m2·δ²y(k)
+        # on a "delta" plant; on a ZOH plant m2 times the mean acceleration over [t_{k−1}, t_k]
+        # (2δ²y/(1 + q⁻¹) exactly; (3δ²y(k) − δ²y(k−1))/2 to second order, without the pole at
+        # q = −1) — δ²y(k) is centred half a sample earlier, and that lag of the large m2·ẍ would
+        # swamp the mode's own slow signature (its compliance)
+        acc = 1.5 * s.a - 0.5 * s.al if self._zoh else s.a
+        return (F - acc)[:, :, None]
 
     def apply(self, spec, p):
         m2 = float(p[0])
@@ -1094,4 +1104,6 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
     ctx = LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
                          start_span, peak_gain, offset)
     ctx.controller_integrates = integ
+    if model is not None:
+        ctx.discretisation = tuple(str(getattr(ax, "discretisation", "delta")) for ax in model.axes)
     return ctx
