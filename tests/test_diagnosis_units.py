@@ -67,9 +67,9 @@ def test_inverse_sensitivity_flattens_the_noise(nominal):
 
 
 def test_flexible_mode_filter_matches_the_effect_recursion():
-    """flexible_mode_filter is the force FlexibleMode applies in each step (its held force term
-    plus its damping term on δy(k)), run sample by sample through the effect's own
-    terms/next_state (m2 = 1 kg, body at rest at k = 0)."""
+    """flexible_mode_filter is the force FlexibleMode applies in each step on a "delta" plant (its
+    held force term plus its damping term on δy(k); the plant's velocity is δy), run sample by
+    sample through the effect's own terms/next_state (m2 = 1 kg, body at rest at k = 0)."""
     from gpff_opt.plant.effects import NUMPY_OPS, StepContext
 
     f_hz, zeta = 300.0, 0.05
@@ -78,16 +78,17 @@ def test_flexible_mode_filter_matches_the_effect_recursion():
     eff = de.FlexibleMode(1.0, f_hz, zeta)
     x0 = [0.0]
 
-    def ctx(yk, state):
-        return StepContext(axis=0, x=[yk], v=[0.0], a=[0.0], u=[0.0], x0=x0, state=state, Ts=TS, ops=NUMPY_OPS)
+    def ctx(yk, vk, state):
+        return StepContext(axis=0, x=[yk], v=[vk], a=[0.0], u=[0.0], x0=x0, state=state, Ts=TS, ops=NUMPY_OPS)
 
-    state, y_prev = list(eff.rest_state(0, x0, [0.0], [0.0])), 0.0
+    state, y_prev, v_prev = list(eff.rest_state(0, x0, [0.0], [0.0])), 0.0, 0.0
     F = np.zeros_like(y)
     for k in range(y.size):
-        t = eff.terms(ctx(y_prev, state))             # terms of step k: the state after k − 1
-        F[k] = t.force + t.damping * (y[k] - y_prev) / TS
-        state = list(eff.next_state(ctx(y_prev, state), ctx(y[k], state)))
-        y_prev = y[k]
+        t = eff.terms(ctx(y_prev, v_prev, state))             # terms of step k: the state after k − 1
+        v = (y[k] - y_prev) / TS
+        F[k] = t.force + t.damping * v
+        state = list(eff.next_state(ctx(y_prev, v_prev, state), ctx(y[k], v, state)))
+        y_prev, v_prev = y[k], v
     np.testing.assert_allclose(signal.lfilter(b, a, y), F, rtol=1e-9, atol=1e-9 * np.max(np.abs(F)))
 
 

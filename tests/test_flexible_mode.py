@@ -16,7 +16,7 @@ draws its modes at 0.19–0.75):
 Each error is relative to the mode's own contribution (reference minus the rigid body of mass
 m1 + m2).  The tolerance 0.25·(ωTs)² is that of a second-order-accurate sampling (the axis' path
 inside a sample taken as a parabola, the reaction applied as its mean): the discretisation reaches
-0.1 %, 1.7 %, 6.6 % (frequency response, rms over 0.3–3 ω) and 0.08 %, 1.0 %, 1.9 % (slow move),
+0.1 %, 1.7 %, 5.9 % (frequency response, rms over 0.3–3 ω) and 0.08 %, 1.0 %, 3.3 % (slow move),
 while the semi-implicit Euler with its reaction one sample late that FlexibleMode used before
 missed by 5 %, 24 %, 58 % and 23 %, 410 %, 1450 %.
 """
@@ -128,7 +128,7 @@ def test_pd_loop_error_with_the_mode_matches_the_continuous_two_mass_plant(wTs):
     assert np.max(np.abs(e_lib_rigid - e_rigid)) <= 1e-9 * np.max(np.abs(e_rigid))
     err = np.linalg.norm(e_model - e_true) / np.linalg.norm(e_true - e_rigid)
     # a slow move excites the mode far below its resonance, where its signature (5e-5 to 3e-3 of the
-    # rigid-body error) is the second body's compliance: 0.08 %, 1.0 %, 1.9 % of it here (the old
+    # rigid-body error) is the second body's compliance: 0.08 %, 1.0 %, 3.3 % of it here (the old
     # discretisation: 23 %, 410 %, 1450 %)
     assert err < 0.25 * wTs**2, f"mode response error {err:.4f} at ωTs = {wTs}"
 
@@ -142,14 +142,16 @@ def test_flexible_mode_rests_with_the_axis_and_its_reaction_is_the_second_body_i
     acc = 3.0
     t = np.arange(4000) * TS
     y = 0.5 * acc * t**2
-    ctx = lambda yk, st: StepContext(axis=0, x=[yk], v=[0.0], a=[0.0], u=[0.0], x0=[0.0], state=st, Ts=TS,  # noqa: E731
-                                     ops=NUMPY_OPS)
+    ctx = lambda yk, st, vk=0.0: StepContext(axis=0, x=[yk], v=[vk], a=[0.0], u=[0.0], x0=[0.0], state=st,  # noqa: E731
+                                             Ts=TS, ops=NUMPY_OPS)
     st = list(eff.rest_state(0, [0.0], [0.0], [0.0]))
     assert eff.terms(ctx(0.0, st)).force == 0.0
     F, y_prev = [], 0.0
-    for yk in y:
-        tm = eff.terms(ctx(y_prev, st))
-        F.append(tm.force + tm.damping * (yk - y_prev) / TS)
-        st = list(eff.next_state(ctx(y_prev, st), ctx(yk, st)))
-        y_prev = yk
+    v_prev = 0.0
+    for yk in y:                          # a "delta" plant: its velocity is δy
+        tm = eff.terms(ctx(y_prev, st, v_prev))
+        v = (yk - y_prev) / TS
+        F.append(tm.force + tm.damping * v)
+        st = list(eff.next_state(ctx(y_prev, st, v_prev), ctx(yk, st, v)))
+        y_prev, v_prev = yk, v
     np.testing.assert_allclose(F[-1], M2 * acc, rtol=1e-9)

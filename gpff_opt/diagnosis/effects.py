@@ -900,7 +900,7 @@ class FlexibleModeCandidate(Candidate):
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts)
+        b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts, "zoh" if self._zoh else "delta")
         F = signal.lfilter(b, a, s.y - s.y[:1], axis=0)      # the second body at rest at k = 0
         # minus what the mass m2 did in the rigid plant, as the force held over each sample: m2·δ²y(k)
         # on a "delta" plant; on a ZOH plant m2 times the mean acceleration over [t_{k−1}, t_k]
@@ -928,7 +928,7 @@ class FlexibleModeCandidate(Candidate):
             return mode_next(ms, prev, new)
 
         def rest(axis, x0, y0, u0):         # the second body rests with the machine
-            return [y0[axis], 0.0, y0[axis], y0[axis], y0[axis]]
+            return [0.0, 0.0, y0[axis], 0.0]
 
         spec.effects.append(FunctionEffect(terms, FlexibleMode.n_states, nxt, rest))
 

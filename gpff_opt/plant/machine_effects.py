@@ -19,7 +19,7 @@ a loop whose integrator already holds F(ρ); they are kept for the diagnosis' ca
 
 Effects with memory use the ``n_states`` / ``initial_state`` / ``next_state`` seam:
 :class:`InputDelay` (a buffer of past inputs), :class:`FlexibleMode` (the position and
-velocity of a second body, and the last axis positions) and :class:`ActuatorHysteresis` (a play-type hysteron).  The seam
+velocity of a second body relative to the axis, the last axis position and velocity offset) and :class:`ActuatorHysteresis` (a play-type hysteron).  The seam
 expresses all of them; its one restriction is that a step must stay linear in the current
 input u(k), so a delay replaces the current input by a gain term ``−1`` (or ``−α`` for a
 fractional delay below one sample) and re-injects the delayed input as a force.  A delay and
@@ -261,21 +261,18 @@ class CableSlab(Effect):
 
 
 class ModeSampling:
-    """The exact sampling of a second body on a spring–damper driven by a sampled axis position.
+    """The exact sampling of a second body on a spring–damper driven by a sampled axis.
 
-    The second body (position q, velocity q̇, per kg of its mass) obeys
+    Per kg of second body, the relative coordinate r = x − q obeys
 
-        q̈ = ω²·(x − q) + 2ζω·(ẋ − q̇),
+        r̈ + 2ζω·ṙ + ω²·r = ẍ,
 
-    driven by the axis position x(t).  A discrete effect knows x only at the samples, so the
-    path between them is fixed by a hold: on [t_{k−1}, t_k] the quadratic through x(k−2),
-    x(k−1), x(k) (a second-order hold, exact for an axis moving at constant acceleration — a
-    free "zoh" mass under a held force moves on exactly such a parabola).  With that path the
-    second body is integrated *exactly*: the path x(τ) = p₀ + p₁τ + ½p₂τ² has the particular
-    solution q_p = x(τ) − p₂/ω² (q̇_p = ẋ), and the deviation e = (q − q_p, q̇ − q̇_p) moves
-    freely, e(Ts) = Φ e(0), Φ = exp([[0, 1], [−ω², −2ζω]]·Ts) (:func:`scipy.linalg.expm` for
-    numbers; its closed form, ζ < 1, for CasADi symbols).  The reaction on the axis over the
-    interval, −m₂ q̈, is applied as its exact mean m₂·(q̇(k) − q̇(k−1))/Ts.
+    and the reaction on the axis is −q̈ = −(ẍ − r̈).  A discrete effect knows the axis only at the
+    samples; here its acceleration is taken as held at its mean over each sample, ā(k) =
+    (v(k) − v(k−1))/Ts (exact for a free "zoh" mass under a held force), and r is integrated
+    exactly: (r, ṙ)(k) = Φ (r, ṙ)(k−1) + Γ ā(k), Φ = exp([[0, 1], [−ω², −2ζω]]·Ts)
+    (:func:`scipy.linalg.expm` for numbers; its closed form, ζ < 1, for CasADi symbols),
+    Γ = (I − Φ)(1/ω², 0).  The reaction's exact mean over the sample is ā(k) − (ṙ(k) − ṙ(k−1))/Ts.
 
     Parameters
     ----------
@@ -304,49 +301,57 @@ class ModeSampling:
             self.phi = (ex * (c + sig / wd * sn), ex * sn / wd, -w * w * ex * sn / wd, ex * (c - sig / wd * sn))
         p11, p12, p21, p22 = self.phi
         T = self.Ts
-        #: ∂(mean reaction per kg)/∂x(k)·Ts (N·s/m per kg): the part of the reaction that depends on
-        #: the sample being computed, carried by the plant as a damping (exact in the mean)
-        self.damping_per_kg = (1.5 + p21 * self.inv_w2 / T - 0.5 * p22) / T
+        #: Γ of the relative coordinate r = x − q under a held axis acceleration ā,
+        #: (r, ṙ)(k) = Φ (r, ṙ)(k−1) + Γ ā(k): r̈ + 2ζω ṙ + ω² r = ā, Γ = (I − Φ)(1/ω², 0)
+        self.gamma = ((1.0 - p11) * self.inv_w2, -p21 * self.inv_w2)
+        #: fraction of m2·ā(k) the reaction carries within the sample (the rest follows from (r, ṙ)):
+        #: 1 − Γ₂/Ts ≈ ζωTs + (ωTs)²/6
+        self.inertia_fraction = 1.0 - self.gamma[1] / T
 
-    def advance(self, dq: Any, qd: Any, y2: Any, y1: Any, y0: Any) -> tuple[Any, Any]:
-        """(q(k), q̇(k)) from (q(k−1), q̇(k−1)) and the axis at y(k−2), y(k−1), y(k) (m, m/s;
-        positions as displacements from the start position)."""
-        T = self.Ts
-        p1 = (y0 - y2) / (2.0 * T)
-        p2 = (y0 - 2.0 * y1 + y2) / (T * T)
-        e1, e2 = dq - y1 + p2 * self.inv_w2, qd - p1
+    def advance_relative(self, r: Any, rd: Any, acc: Any) -> tuple[Any, Any]:
+        """(r(k), ṙ(k)) of r = x − q from (r(k−1), ṙ(k−1)) and the axis' mean acceleration ā(k)
+        over [t_{k−1}, t_k] (m/s²), exact for ā held over the interval."""
         p11, p12, p21, p22 = self.phi
-        return y0 - p2 * self.inv_w2 + p11 * e1 + p12 * e2, p1 + p2 * T + p21 * e1 + p22 * e2
+        return p11 * r + p12 * rd + self.gamma[0] * acc, p21 * r + p22 * rd + self.gamma[1] * acc
 
-    def mean_force(self, dq: Any, qd: Any, y2: Any, y1: Any, y0: Any) -> Any:
-        """Mean of q̈ over [t_{k−1}, t_k] (N per kg of second body): (q̇(k) − q̇(k−1))/Ts."""
-        return (self.advance(dq, qd, y2, y1, y0)[1] - qd) / self.Ts
+    def free_force(self, r: Any, rd: Any) -> Any:
+        """The mean reaction per kg over the next interval from (r, ṙ) alone (ā = 0): −Δṙ/Ts."""
+        p11, p12, p21, p22 = self.phi
+        return -(p21 * r + (p22 - 1.0) * rd) / self.Ts
 
 
 def mode_terms(ms: ModeSampling, m2: Any, ctx: StepContext) -> EffectTerms:
-    """The terms of step k of a mode (:class:`FlexibleMode`): state (q(k−1) − ρ, q̇(k−1), y(k−2),
-    y(k−3), y(k−4)), ``ctx.x`` = x(k−1)."""
-    # the mean reaction over the interval is m2·f̄(y(k)) = m2·f̄(y(k−1)) + m2·c'·(y(k) − y(k−1))/Ts
-    # (f̄ is linear): the first part is held, the second is the damping c' = ∂f̄/∂y(k)·Ts acting on
-    # the plant's velocity in this interval.  On a ZOH plant that damping acts along the interval
-    # on ẋ(t) (mean δy(k), a ramp of slope c'·ẍ), which moves the sample by −Ts³c'ẍ/(12 m) more than
-    # its mean held would — a position error that accumulates to −Ts²c'ẋ/(12 m) and at low frequency
-    # swamps the mode's own (compliance) signature; the held force (Ts² c'/12)·δ³y(k−1) cancels it
-    # to leading order
+    """The terms of step k of a mode (:class:`FlexibleMode`): state (r(k−1), ṙ(k−1), y(k−2),
+    D(k−2)) with r = x − q, ``ctx.x`` = x(k−1), ``ctx.v`` = v(k−1)."""
+    # mean reaction over [t_{k−1}, t_k] = m2·(ā − Δṙ/Ts) = m2·free_force(r, ṙ) + m_a·ā(k), m_a =
+    # m2·(1 − Γ₂/Ts), ā(k) = (v(k) − v(k−1))/Ts the plant's own mean acceleration (its mass acts with
+    # exactly that).  The held part is the free term; m_a·ā(k) depends on the sample being computed:
+    # m_a·(v̄(k) + D(k) − v(k−1))/Ts with v̄(k) = δy(k) the sample-mean velocity and D = v − δy — a
+    # damping m_a/Ts on the plant's velocity (on a "delta" plant that is δy(k) itself; on a "zoh"
+    # plant ẋ(t), whose mean over the sample is δy(k)) plus the held rest, D(k) predicted as
+    # 2D(k−1) − D(k−2) (exactly 0 on a "delta" plant, ≈ Ts·ẍ/2 on a ZOH plant).  On a ZOH plant the
+    # damping acts as a ramp along the sample (slope (m_a/Ts)·ẍ), which moves the sample by
+    # −Ts²m_a ẍ/(12 m) against its held mean — accumulating to a position error ∝ ẋ that would swamp
+    # the mode's slow (compliance) signature; the held (m_a/(6 Ts))·(D(k−1) − D(k−2)) ≈
+    # (Ts m_a/12)·x⃛ cancels it to leading order (0 on a "delta" plant)
     i = ctx.axis
     y1 = ctx.x[i] - ctx.x0[i]
-    dq, qd, y2, y3, y4 = ctx.state[0], ctx.state[1], ctx.state[2], ctx.state[3], ctx.state[4]
-    c = m2 * ms.damping_per_kg
-    jerk = (y1 - 3.0 * y2 + 3.0 * y3 - y4) / (ms.Ts * ms.Ts * ms.Ts)
-    return EffectTerms(force=m2 * ms.mean_force(dq, qd, y2, y1, y1) + c * ms.Ts * ms.Ts / 12.0 * jerk, damping=c)
+    r, rd, y2, D2 = ctx.state[0], ctx.state[1], ctx.state[2], ctx.state[3]
+    T = ms.Ts
+    ma = m2 * ms.inertia_fraction
+    v1 = ctx.v[i]
+    D1 = v1 - (y1 - y2) / T
+    held = m2 * ms.free_force(r, rd) + ma * (2.0 * D1 - D2 - v1) / T + ma / (6.0 * T) * (D1 - D2)
+    return EffectTerms(force=held, damping=ma / T)
 
 
 def mode_next(ms: ModeSampling, prev: StepContext, new: StepContext) -> list:
     """The state after step k (:func:`mode_terms`)."""
     i = new.axis
-    y1, y0 = prev.x[i] - prev.x0[i], new.x[i] - new.x0[i]
-    dq, qd = ms.advance(prev.state[0], prev.state[1], prev.state[2], y1, y0)
-    return [dq, qd, y1, prev.state[2], prev.state[3]]
+    acc = (new.v[i] - prev.v[i]) / ms.Ts
+    r, rd = ms.advance_relative(prev.state[0], prev.state[1], acc)
+    y1 = prev.x[i] - prev.x0[i]
+    return [r, rd, y1, prev.v[i] - (y1 - prev.state[2]) / ms.Ts]
 
 
 class FlexibleMode(Effect):
@@ -359,25 +364,24 @@ class FlexibleMode(Effect):
     step k acts on [t_{k−1}, t_k), the interval ending at the new sample y(k)).  A discrete effect
     does not know the axis' path inside a sample; what is exact here (:class:`ModeSampling`):
 
-    * the second body, integrated exactly along the second-order hold of the axis' samples (the
-      parabola through y(k−2), y(k−1), y(k); exact for an axis at constant acceleration);
-    * the reaction as its exact mean over the interval, m₂·(q̇(k) − q̇(k−1))/Ts, acting in that
-      interval (no lag): its part that depends on the new sample y(k) enters the plant as a
-      damping c' = m₂·∂f̄/∂y(k)·Ts (≈ c + m₂ω²Ts/4; on a "delta" plant it acts on δy(k), so the
-      applied force *is* the mean; on a "zoh" plant on ẋ(t), whose mean over the interval is
-      δy(k)), the rest as a force held over the interval;
-    * on a "zoh" plant the damping's ramp along the interval shifts the sample by −Ts³c'ẍ/(12 m)
-      against its held mean; the held force (Ts² c'/12)·δ³y(k−1) cancels that to leading order
-      (without it the slow part of the mode's signature, its compliance, is off by 35–180 % at
-      ωTs = 0.4–0.75).
+    * the relative coordinate r = x − q (r̈ + 2ζω ṙ + ω² r = ẍ) integrated exactly (matrix
+      exponential) under the axis' mean acceleration over each sample, ā(k) = (v(k) − v(k−1))/Ts —
+      the acceleration the plant's own mass acts with ("zoh": v the continuous velocity; "delta":
+      v = δy, ā = δ²y), so that at low frequency the reaction is exactly the inertia m₂·ā the
+      rigid-body model would give and only the mode's own dynamics differ;
+    * the reaction as its exact mean over the sample, m₂·(ā − Δṙ/Ts), acting in that sample (no
+      lag): the free part from (r, ṙ) held, the small part m₂(1 − Γ₂/Ts)·ā(k) ≈ m₂(ζωTs +
+      (ωTs)²/6)·ā(k) that depends on the sample being computed through a damping on the plant's
+      velocity (exact on "delta"; on "zoh" with the velocity's offset from its sample mean
+      predicted and the damping's ramp along the sample compensated, see :func:`mode_terms`).
 
     Against the exact ZOH of the continuous two-mass plant in a PD loop the mode's response is
-    right to 0.1 %, 1.7 %, 6.6 % at ωTs = 0.1, 0.4, 0.75 (frequency response over 0.3–3 ω) and
-    to 0.08 %, 1.0 %, 1.9 % (a slow move); the semi-implicit Euler with its reaction one sample
+    right to 0.1 %, 1.7 %, 5.9 % at ωTs = 0.1, 0.4, 0.75 (frequency response over 0.3–3 ω) and
+    to 0.08 %, 1.0 %, 3.3 % (a slow move); the semi-implicit Euler with its reaction one sample
     late that this class used before missed by 5–58 % and 23–1450 % (``tests/test_flexible_mode.py``).
     A "tf" plant has no damping to carry the new-sample part: give a flexible mode there as part
-    of the transfer function.  At low frequency the reaction is m₂·δ²y, so the rigid-body mass
-    of the axis is ``AxisPlant.mass + m2``.
+    of the transfer function.  At low frequency the reaction is m₂·ā, so the rigid-body mass of
+    the axis is ``AxisPlant.mass + m2``.
 
     Parameters
     ----------
@@ -389,7 +393,7 @@ class FlexibleMode(Effect):
         Damping ratio ζ, > 0.
     """
 
-    n_states = 5   # [q(k) − ρ, q̇(k), y(k − 1), y(k − 2), y(k − 3)]
+    n_states = 4   # [r(k) = x(k) − q(k), ṙ(k), y(k − 1), D(k − 1) = v(k − 1) − δy(k − 1)]
 
     def __init__(self, m2: float, freq_hz: float, zeta: float) -> None:
         self.m2 = _finite(m2, "m2")
@@ -412,37 +416,51 @@ class FlexibleMode(Effect):
 
     def rest_state(self, axis: int, x0: Any, y0: Any, u0: Any) -> Sequence[Any]:
         # the second body rests where the axis rests (no static spring force)
-        return [y0[axis], 0.0, y0[axis], y0[axis], y0[axis]]
+        return [0.0, 0.0, y0[axis], 0.0]
 
 
-def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
+def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float, plant: str = "delta") -> tuple[np.ndarray, np.ndarray]:
     """Discrete filter (b, a) from the displacement y = x − ρ to the force of :class:`FlexibleMode`
-    per kg of second body (m2 = 1 kg): its mean over the interval [t_{k−1}, t_k] acted on in step
-    k (the held part plus the damping part of :class:`FlexibleMode`), from the effect's own
-    arithmetic (:class:`ModeSampling`).
+    per kg of second body (m2 = 1 kg): its mean over [t_{k−1}, t_k], acted on in step k (the held
+    part plus the damping part), from the effect's own arithmetic (:class:`ModeSampling`).
 
-    With s(k) = (q(k), q̇(k)) = Φ s(k−1) + B₀ y(k) + B₁ y(k−1) + B₂ y(k−2) and
-    f̄(k) = (q̇(k) − q̇(k−1))/Ts:
+    With the axis' mean acceleration ā(k) over the sample, (r, ṙ)(k) = Φ (r, ṙ)(k−1) + Γ ā(k) and
+    f̄ = ā − Δṙ/Ts:
 
-        f̄ / y = (1 − q⁻¹)/Ts · [Φ₂₁ q⁻¹, 1 − Φ₁₁ q⁻¹]·(B₀ + B₁ q⁻¹ + B₂ q⁻²) / det(I − Φ q⁻¹).
+        f̄ = [1 − (1 − q⁻¹)/Ts · (Γ₂ + (Φ₂₁Γ₁ − Φ₁₁Γ₂) q⁻¹) / det(I − Φ q⁻¹)] · ā.
+
+    On a "delta" plant ā(k) = δ²y(k), and this is exact.  On a "zoh" plant ā(k) = (v(k) − v(k−1))/Ts
+    of the continuous velocity, which the displacement alone does not give: here its second-order
+    form (3δ²y(k) − δ²y(k−1))/2 (and without the effect's small velocity-based corrections).
+
+    Parameters
+    ----------
+    freq_hz : float
+        Natural frequency (Hz), > 0.
+    zeta : float
+        Damping ratio, > 0.
+    Ts : float
+        Sample time (s), > 0.
+    plant : {"delta", "zoh"}
+        The plant kind the mode acts on.
 
     Returns
     -------
     b, a : ndarray
         Ascending powers of q⁻¹, for :func:`scipy.signal.lfilter`.
     """
+    if plant not in ("delta", "zoh"):
+        raise InputError(f"plant: expected 'delta' or 'zoh', got {plant!r}")
     w = 2.0 * np.pi * check_positive(freq_hz, "freq_hz")
     ms = ModeSampling(w, check_positive(zeta, "zeta"), check_positive(Ts, "Ts"))
     p11, p12, p21, p22 = ms.phi
-    # B_j: the advance of a body at rest under a unit sample y(k − j) (advance is linear)
-    B = np.array([ms.advance(0.0, 0.0, *(1.0 if j == jj else 0.0 for jj in (2, 1, 0))) for j in (0, 1, 2)]).T
-    row = np.convolve([0.0, p21], B[0]) + np.convolve([1.0, -p11], B[1])
-    b = np.convolve([1.0, -1.0], row) / Ts
+    g1, g2 = ms.gamma
     a = np.array([1.0, -(p11 + p22), p11 * p22 - p12 * p21])
-    # the held correction (Ts² c'/12)·δ³y(k−1) of mode_terms
-    corr = np.convolve(a, ms.damping_per_kg / (12.0 * Ts) * np.array([0.0, 1.0, -3.0, 3.0, -1.0]))
-    n = max(b.size, corr.size)
-    return np.pad(b, (0, n - b.size)) + np.pad(corr, (0, n - corr.size)), a
+    acc = np.array([1.0, -2.0, 1.0]) / Ts**2                       # ā from y: δ²y(k)
+    if plant == "zoh":
+        acc = np.convolve(acc, [1.5, -0.5])
+    num = a - np.convolve([1.0, -1.0], [g2, p21 * g1 - p11 * g2]) / Ts
+    return np.convolve(num, acc), a
 
 
 class QuadraticDrag(Effect):
