@@ -47,8 +47,8 @@ from scipy import signal
 
 from ..plant import effects as pe
 from ..plant.effects import EffectTerms, FunctionEffect
-from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, SignedCoulomb,
-                            StribeckFriction, flexible_mode_filter)
+from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, ModeSampling, SignedCoulomb,
+                            StribeckFriction, flexible_mode_filter, mode_next, mode_terms)
 from .residual import AxisSignals
 
 __all__ = ["AxisSpec", "Candidate", "Recalibration", "library_context", "ForceConstantRippleCandidate", "CoggingCandidate",
@@ -104,6 +104,8 @@ class LibraryContext:
 
     #: (n_axes,) whether the controller has a pole at z = 1 (its denominator vanishes at DC)
     controller_integrates: np.ndarray | None = None
+    #: (n_axes,) plant kind of every axis ("delta", "zoh", "tf"; None: unknown, read as "delta")
+    discretisation: tuple | None = None
 
     def integral_action(self, axis: int) -> bool:
         """Whether the loop of ``axis`` holds a constant force without a static error: the
@@ -874,8 +876,10 @@ class FlexibleModeCandidate(Candidate):
     """A flexible mode: a second body m2 on a spring–damper at f Hz, damping ratio ζ.
 
     With the rigid-body mass kept (the recalibrated mass includes m2), the column is
-    w = m2·(F_unit(f, ζ) − δ²y)/k with F_unit the second body's reaction per kg
-    (:func:`~gpff_opt.diagnosis.plant_effects.flexible_mode_filter`)."""
+    w = m2·(F_unit(f, ζ) − δ²y)/k with F_unit the second body's mean reaction per kg over each
+    sample, exactly as :class:`~gpff_opt.plant.machine_effects.FlexibleMode` applies it
+    (:func:`~gpff_opt.plant.machine_effects.flexible_mode_filter`); ``apply_sym`` runs the same
+    arithmetic (:class:`~gpff_opt.plant.machine_effects.ModeSampling`) with symbolic f, ζ."""
 
     name = "flexible_mode"
     label = "flexible mode"
@@ -889,6 +893,8 @@ class FlexibleModeCandidate(Candidate):
         self.f_lo, self.f_hi = 0.02 / ctx.Ts, 0.15 / ctx.Ts
         self._f = list(np.geomspace(self.f_lo, self.f_hi, 14))
         self._z = [0.02, 0.05, 0.12]
+        kinds = ctx.discretisation
+        self._zoh = kinds is not None and kinds[axis] != "delta"
 
     def grid(self):
         return [{"freq_hz": f, "zeta": z} for f in self._f for z in self._z]
@@ -906,9 +912,15 @@ class FlexibleModeCandidate(Candidate):
 
     def columns(self, sig, eta):
         s = sig[self.axis]
-        b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts)
+        b, a = flexible_mode_filter(eta["freq_hz"], eta["zeta"], self.Ts, "zoh" if self._zoh else "delta")
         F = signal.lfilter(b, a, s.y - s.y[:1], axis=0)      # the second body at rest at k = 0
-        return (F - s.a)[:, :, None]
+        # minus what the mass m2 did in the rigid plant, as the force held over each sample: m2·δ²y(k)
+        # on a "delta" plant; on a ZOH plant m2 times the mean acceleration over [t_{k−1}, t_k]
+        # (2δ²y/(1 + q⁻¹) exactly; (3δ²y(k) − δ²y(k−1))/2 to second order, without the pole at
+        # q = −1) — δ²y(k) is centred half a sample earlier, and that lag of the large m2·ẍ would
+        # swamp the mode's own slow signature (its compliance)
+        acc = 1.5 * s.a - 0.5 * s.al if self._zoh else s.a
+        return (F - acc)[:, :, None]
 
     def apply(self, spec, p):
         m2 = float(p[0])
@@ -916,26 +928,21 @@ class FlexibleModeCandidate(Candidate):
         spec.effects.append(FlexibleMode(m2, math.exp(p[1]), math.exp(p[2])))
 
     def apply_sym(self, spec, th):
-        import casadi as ca
-
-        i = self.axis
-        m2, w = th[0], 2.0 * np.pi * ca.exp(th[1])
-        z2 = 2.0 * ca.exp(th[2]) * w
+        # the arithmetic of FlexibleMode (ModeSampling, closed-form Φ for the symbolic f, ζ)
+        m2 = th[0]
+        ms = ModeSampling(2.0 * np.pi * pe.CASADI_OPS.exp(th[1]), pe.CASADI_OPS.exp(th[2]), self.Ts, pe.CASADI_OPS)
         spec.m2 = spec.m2 + m2
 
         def terms(ctx):
-            return EffectTerms(force=m2 * ctx.state[2])
+            return mode_terms(ms, m2, ctx)
 
         def nxt(prev, new):
-            dq, qd = prev.state[0], prev.state[1]
-            acc = w * w * ((new.x[i] - new.x0[i]) - dq) + z2 * (new.v[i] - qd)
-            qd_new = qd + new.Ts * acc
-            return [dq + new.Ts * qd_new, qd_new, acc]
+            return mode_next(ms, prev, new)
 
         def rest(axis, x0, y0, u0):         # the second body rests with the machine
-            return [y0[i], 0.0, 0.0]
+            return [0.0, 0.0, y0[axis], 0.0]
 
-        spec.effects.append(FunctionEffect(terms, 3, nxt, rest))
+        spec.effects.append(FunctionEffect(terms, FlexibleMode.n_states, nxt, rest))
 
     def valid(self, p):
         return bool(np.all(np.isfinite(p)) and p[0] > 0 and 2 * math.pi * math.exp(p[1]) * self.Ts < 1.2 and math.exp(p[2]) < 0.5)
@@ -1109,4 +1116,6 @@ def library_context(data: Any, pitch_min: float = 5e-3, pitch_max: float | None 
     ctx = LibraryContext(data.Ts, n, lo, hi, vmax, stroke, pitch_min, pitch_max, static_gain, v_res,
                          start_span, peak_gain, offset)
     ctx.controller_integrates = integ
+    if model is not None:
+        ctx.discretisation = tuple(str(getattr(ax, "discretisation", "delta")) for ax in model.axes)
     return ctx

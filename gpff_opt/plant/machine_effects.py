@@ -19,7 +19,7 @@ a loop whose integrator already holds F(ρ); they are kept for the diagnosis' ca
 
 Effects with memory use the ``n_states`` / ``initial_state`` / ``next_state`` seam:
 :class:`InputDelay` (a buffer of past inputs), :class:`FlexibleMode` (the position and
-velocity of a second body) and :class:`ActuatorHysteresis` (a play-type hysteron).  The seam
+velocity of a second body relative to the axis, the last axis position and velocity offset) and :class:`ActuatorHysteresis` (a play-type hysteron).  The seam
 expresses all of them; its one restriction is that a step must stay linear in the current
 input u(k), so a delay replaces the current input by a gain term ``−1`` (or ``−α`` for a
 fractional delay below one sample) and re-injects the delayed input as a force.  A delay and
@@ -50,6 +50,7 @@ __all__ = [
     "QuadraticDrag",
     "ActuatorHysteresis",
     "flexible_mode_filter",
+    "ModeSampling",
 ]
 
 
@@ -261,13 +262,128 @@ class CableSlab(Effect):
         return EffectTerms(force=f)
 
 
+class ModeSampling:
+    """The exact sampling of a second body on a spring–damper driven by a sampled axis.
+
+    Per kg of second body, the relative coordinate r = x − q obeys
+
+        r̈ + 2ζω·ṙ + ω²·r = ẍ,
+
+    and the reaction on the axis is −q̈ = −(ẍ − r̈).  A discrete effect knows the axis only at the
+    samples; here its acceleration is taken as held at its mean over each sample, ā(k) =
+    (v(k) − v(k−1))/Ts (exact for a free "zoh" mass under a held force), and r is integrated
+    exactly: (r, ṙ)(k) = Φ (r, ṙ)(k−1) + Γ ā(k), Φ = exp([[0, 1], [−ω², −2ζω]]·Ts)
+    (:func:`scipy.linalg.expm` for numbers; its closed form, ζ < 1, for CasADi symbols),
+    Γ = (I − Φ)(1/ω², 0).  The reaction's exact mean over the sample is ā(k) − (ṙ(k) − ṙ(k−1))/Ts.
+
+    Parameters
+    ----------
+    w : float or casadi.SX
+        Natural frequency ω (rad/s), > 0.
+    zeta : float or casadi.SX
+        Damping ratio ζ (> 0; < 1 for symbols).
+    Ts : float
+        Sample time (s).
+    ops : backend namespace, optional
+        ``CASADI_OPS`` for symbolic ``w``/``zeta`` (closed-form Φ); None for numbers (expm).
+    """
+
+    def __init__(self, w: Any, zeta: Any, Ts: float, ops: Any = None) -> None:
+        self.Ts = float(Ts)
+        self.inv_w2 = 1.0 / (w * w)
+        if ops is None:
+            import scipy.linalg
+
+            w, zeta = float(w), float(zeta)
+            P = scipy.linalg.expm(np.array([[0.0, 1.0], [-w * w, -2.0 * zeta * w]]) * self.Ts)
+            self.phi = tuple(float(v) for v in P.ravel())
+        else:   # closed form of the same exponential (underdamped)
+            sig, wd = zeta * w, w * ops.sqrt(1.0 - zeta * zeta)
+            ex, c, sn = ops.exp(-sig * self.Ts), ops.cos(wd * self.Ts), ops.sin(wd * self.Ts)
+            self.phi = (ex * (c + sig / wd * sn), ex * sn / wd, -w * w * ex * sn / wd, ex * (c - sig / wd * sn))
+        p11, p12, p21, p22 = self.phi
+        T = self.Ts
+        #: Γ of the relative coordinate r = x − q under a held axis acceleration ā,
+        #: (r, ṙ)(k) = Φ (r, ṙ)(k−1) + Γ ā(k): r̈ + 2ζω ṙ + ω² r = ā, Γ = (I − Φ)(1/ω², 0)
+        self.gamma = ((1.0 - p11) * self.inv_w2, -p21 * self.inv_w2)
+        #: fraction of m2·ā(k) the reaction carries within the sample (the rest follows from (r, ṙ)):
+        #: 1 − Γ₂/Ts ≈ ζωTs + (ωTs)²/6
+        self.inertia_fraction = 1.0 - self.gamma[1] / T
+
+    def advance_relative(self, r: Any, rd: Any, acc: Any) -> tuple[Any, Any]:
+        """(r(k), ṙ(k)) of r = x − q from (r(k−1), ṙ(k−1)) and the axis' mean acceleration ā(k)
+        over [t_{k−1}, t_k] (m/s²), exact for ā held over the interval."""
+        p11, p12, p21, p22 = self.phi
+        return p11 * r + p12 * rd + self.gamma[0] * acc, p21 * r + p22 * rd + self.gamma[1] * acc
+
+    def free_force(self, r: Any, rd: Any) -> Any:
+        """The mean reaction per kg over the next interval from (r, ṙ) alone (ā = 0): −Δṙ/Ts."""
+        p11, p12, p21, p22 = self.phi
+        return -(p21 * r + (p22 - 1.0) * rd) / self.Ts
+
+
+def mode_terms(ms: ModeSampling, m2: Any, ctx: StepContext) -> EffectTerms:
+    """The terms of step k of a mode (:class:`FlexibleMode`): state (r(k−1), ṙ(k−1), y(k−2),
+    D(k−2)) with r = x − q, ``ctx.x`` = x(k−1), ``ctx.v`` = v(k−1)."""
+    # mean reaction over [t_{k−1}, t_k] = m2·(ā − Δṙ/Ts) = m2·free_force(r, ṙ) + m_a·ā(k), m_a =
+    # m2·(1 − Γ₂/Ts), ā(k) = (v(k) − v(k−1))/Ts the plant's own mean acceleration (its mass acts with
+    # exactly that).  The held part is the free term; m_a·ā(k) depends on the sample being computed:
+    # m_a·(v̄(k) + D(k) − v(k−1))/Ts with v̄(k) = δy(k) the sample-mean velocity and D = v − δy — a
+    # damping m_a/Ts on the plant's velocity (on a "delta" plant that is δy(k) itself; on a "zoh"
+    # plant ẋ(t), whose mean over the sample is δy(k)) plus the held rest, D(k) predicted as
+    # 2D(k−1) − D(k−2) (exactly 0 on a "delta" plant, ≈ Ts·ẍ/2 on a ZOH plant).  On a ZOH plant the
+    # damping acts as a ramp along the sample (slope (m_a/Ts)·ẍ), which moves the sample by
+    # −Ts²m_a ẍ/(12 m) against its held mean — accumulating to a position error ∝ ẋ that would swamp
+    # the mode's slow (compliance) signature; the held (m_a/(6 Ts))·(D(k−1) − D(k−2)) ≈
+    # (Ts m_a/12)·x⃛ cancels it to leading order (0 on a "delta" plant)
+    i = ctx.axis
+    y1 = ctx.x[i] - ctx.x0[i]
+    r, rd, y2, D2 = ctx.state[0], ctx.state[1], ctx.state[2], ctx.state[3]
+    T = ms.Ts
+    ma = m2 * ms.inertia_fraction
+    v1 = ctx.v[i]
+    D1 = v1 - (y1 - y2) / T
+    held = m2 * ms.free_force(r, rd) + ma * (2.0 * D1 - D2 - v1) / T + ma / (6.0 * T) * (D1 - D2)
+    return EffectTerms(force=held, damping=ma / T)
+
+
+def mode_next(ms: ModeSampling, prev: StepContext, new: StepContext) -> list:
+    """The state after step k (:func:`mode_terms`)."""
+    i = new.axis
+    acc = (new.v[i] - prev.v[i]) / ms.Ts
+    r, rd = ms.advance_relative(prev.state[0], prev.state[1], acc)
+    y1 = prev.x[i] - prev.x0[i]
+    return [r, rd, y1, prev.v[i] - (y1 - prev.state[2]) / ms.Ts]
+
+
 class FlexibleMode(Effect):
     """A second body of mass m2 on a spring–damper (a flexible mode at ``freq_hz``).
 
-    The second body moves as q̈ = ω²·(x − q) + 2ζω·(v − q̇), integrated semi-implicitly (q̇
-    first, then q) in :meth:`next_state`; its reaction on the axis is the force
-    F(k) = m2·q̈(k − 1) (action = reaction, one sample late like every effect term).  At low
-    frequency F → m2·ẍ, so the rigid-body mass of the axis is ``AxisPlant.mass + m2``.
+    Physics: m₂ q̈ = k (x − q) + c (ẋ − q̇), k = m₂ω², c = 2ζω m₂; the reaction on the axis is
+    −k (x − q) − c (ẋ − q̇) = −m₂ q̈.
+
+    Discretisation (sample-timing convention of :mod:`gpff_opt.plant.axis`: a machine force of
+    step k acts on [t_{k−1}, t_k), the interval ending at the new sample y(k)).  A discrete effect
+    does not know the axis' path inside a sample; what is exact here (:class:`ModeSampling`):
+
+    * the relative coordinate r = x − q (r̈ + 2ζω ṙ + ω² r = ẍ) integrated exactly (matrix
+      exponential) under the axis' mean acceleration over each sample, ā(k) = (v(k) − v(k−1))/Ts —
+      the acceleration the plant's own mass acts with ("zoh": v the continuous velocity; "delta":
+      v = δy, ā = δ²y), so that at low frequency the reaction is exactly the inertia m₂·ā the
+      rigid-body model would give and only the mode's own dynamics differ;
+    * the reaction as its exact mean over the sample, m₂·(ā − Δṙ/Ts), acting in that sample (no
+      lag): the free part from (r, ṙ) held, the small part m₂(1 − Γ₂/Ts)·ā(k) ≈ m₂(ζωTs +
+      (ωTs)²/6)·ā(k) that depends on the sample being computed through a damping on the plant's
+      velocity (exact on "delta"; on "zoh" with the velocity's offset from its sample mean
+      predicted and the damping's ramp along the sample compensated, see :func:`mode_terms`).
+
+    Against the exact ZOH of the continuous two-mass plant in a PD loop the mode's response is
+    right to 0.1 %, 1.7 %, 5.9 % at ωTs = 0.1, 0.4, 0.75 (frequency response over 0.3–3 ω) and
+    to 0.08 %, 1.0 %, 3.3 % (a slow move); the semi-implicit Euler with its reaction one sample
+    late that this class used before missed by 5–58 % and 23–1450 % (``tests/test_flexible_mode.py``).
+    A "tf" plant has no damping to carry the new-sample part: give a flexible mode there as part
+    of the transfer function.  At low frequency the reaction is m₂·ā, so the rigid-body mass of
+    the axis is ``AxisPlant.mass + m2``.
 
     Parameters
     ----------
@@ -279,51 +395,74 @@ class FlexibleMode(Effect):
         Damping ratio ζ, > 0.
     """
 
-    n_states = 3   # [q − ρ, q̇, q̈]
+    n_states = 4   # [r(k) = x(k) − q(k), ṙ(k), y(k − 1), D(k − 1) = v(k − 1) − δy(k − 1)]
 
     def __init__(self, m2: float, freq_hz: float, zeta: float) -> None:
         self.m2 = _finite(m2, "m2")
         self.freq_hz = check_positive(freq_hz, "freq_hz")
         self.zeta = check_positive(zeta, "zeta")
+        self._ms: dict = {}
+
+    def sampling(self, Ts: float) -> ModeSampling:
+        """The :class:`ModeSampling` of this mode at sample time ``Ts`` (cached)."""
+        ms = self._ms.get(Ts)
+        if ms is None:
+            ms = self._ms[Ts] = ModeSampling(2.0 * np.pi * self.freq_hz, self.zeta, Ts)
+        return ms
 
     def terms(self, ctx: StepContext) -> EffectTerms:
-        return EffectTerms(force=self.m2 * ctx.state[2])
+        return mode_terms(self.sampling(ctx.Ts), self.m2, ctx)
 
     def next_state(self, prev: StepContext, new: StepContext) -> Sequence[Any]:
-        w = 2.0 * np.pi * self.freq_hz
-        i = new.axis
-        dq, qd = prev.state[0], prev.state[1]
-        acc = w * w * ((new.x[i] - new.x0[i]) - dq) + 2.0 * self.zeta * w * (new.v[i] - qd)
-        qd_new = qd + new.Ts * acc
-        return [dq + new.Ts * qd_new, qd_new, acc]
+        return mode_next(self.sampling(new.Ts), prev, new)
 
     def rest_state(self, axis: int, x0: Any, y0: Any, u0: Any) -> Sequence[Any]:
         # the second body rests where the axis rests (no static spring force)
-        return [y0[axis], 0.0, 0.0]
+        return [0.0, 0.0, y0[axis], 0.0]
 
 
-def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete filter (b, a) from the displacement y = x − ρ to the unit-mass force of
-    :class:`FlexibleMode` (m2 = 1 kg), exactly as the effect is simulated.
+def flexible_mode_filter(freq_hz: float, zeta: float, Ts: float, plant: str = "delta") -> tuple[np.ndarray, np.ndarray]:
+    """Discrete filter (b, a) from the displacement y = x − ρ to the force of :class:`FlexibleMode`
+    per kg of second body (m2 = 1 kg): its mean over [t_{k−1}, t_k], acted on in step k (the held
+    part plus the damping part), from the effect's own arithmetic (:class:`ModeSampling`).
 
-    With P = ω² + 2ζω·(1 − q⁻¹)/Ts (so that P·y = ω² y + 2ζω v) and
-    D = (1 − q⁻¹)² + Ts²ω² q⁻¹ + 2ζω Ts q⁻¹(1 − q⁻¹), the recursion of
-    :meth:`FlexibleMode.next_state` gives q̈ = (1 − q⁻¹)² P / D · y and F = q⁻¹ q̈:
+    With the axis' mean acceleration ā(k) over the sample, (r, ṙ)(k) = Φ (r, ṙ)(k−1) + Γ ā(k) and
+    f̄ = ā − Δṙ/Ts:
 
-        F / y = q⁻¹ (1 − q⁻¹)² P(q⁻¹) / D(q⁻¹).
+        f̄ = [1 − (1 − q⁻¹)/Ts · (Γ₂ + (Φ₂₁Γ₁ − Φ₁₁Γ₂) q⁻¹) / det(I − Φ q⁻¹)] · ā.
+
+    On a "delta" plant ā(k) = δ²y(k), and this is exact.  On a "zoh" plant ā(k) = (v(k) − v(k−1))/Ts
+    of the continuous velocity, which the displacement alone does not give: here its second-order
+    form (3δ²y(k) − δ²y(k−1))/2 (and without the effect's small velocity-based corrections).
+
+    Parameters
+    ----------
+    freq_hz : float
+        Natural frequency (Hz), > 0.
+    zeta : float
+        Damping ratio, > 0.
+    Ts : float
+        Sample time (s), > 0.
+    plant : {"delta", "zoh"}
+        The plant kind the mode acts on.
 
     Returns
     -------
     b, a : ndarray
         Ascending powers of q⁻¹, for :func:`scipy.signal.lfilter`.
     """
+    if plant not in ("delta", "zoh"):
+        raise InputError(f"plant: expected 'delta' or 'zoh', got {plant!r}")
     w = 2.0 * np.pi * check_positive(freq_hz, "freq_hz")
-    z2 = 2.0 * check_positive(zeta, "zeta") * w
-    Ts = check_positive(Ts, "Ts")
-    P = np.array([w * w + z2 / Ts, -z2 / Ts])
-    b = np.convolve([0.0, 1.0], np.convolve([1.0, -2.0, 1.0], P))
-    a = np.array([1.0, -2.0 + Ts * Ts * w * w + Ts * z2, 1.0 - Ts * z2])
-    return b, a
+    ms = ModeSampling(w, check_positive(zeta, "zeta"), check_positive(Ts, "Ts"))
+    p11, p12, p21, p22 = ms.phi
+    g1, g2 = ms.gamma
+    a = np.array([1.0, -(p11 + p22), p11 * p22 - p12 * p21])
+    acc = np.array([1.0, -2.0, 1.0]) / Ts**2                       # ā from y: δ²y(k)
+    if plant == "zoh":
+        acc = np.convolve(acc, [1.5, -0.5])
+    num = a - np.convolve([1.0, -1.0], [g2, p21 * g1 - p11 * g2]) / Ts
+    return np.convolve(num, acc), a
 
 
 class QuadraticDrag(Effect):
