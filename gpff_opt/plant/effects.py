@@ -226,8 +226,21 @@ class EffectTerms:
                            self.gain + other.gain, self.force + other.force, w, pst)
 
     def actuator(self, gain: Any) -> tuple[Any, Any]:
-        """(k_u, F): the actuator force is k_u·u − F for the axis' input u, with the gain terms
-        and an input delay applied (``gain`` the nominal force constant k0, N per unit input)."""
+        """The actuator force k_u·u − F for the axis' input u, with the gain terms and an input
+        delay applied.
+
+        Parameters
+        ----------
+        gain : float or CasADi expression
+            Nominal force constant k0 of the axis (N per unit input).
+
+        Returns
+        -------
+        k_u : float or CasADi expression
+            k0·(1 + Σ gain)·input_weight (without a delay: k0·(1 + Σ gain)), N per unit input.
+        F : float or CasADi expression
+            Σ force − k0·(1 + Σ gain)·input_past (without a delay: Σ force), N.
+        """
         k = gain * (1.0 + self.gain)
         if self.input_weight is None:
             return k, self.force
