@@ -45,6 +45,7 @@ from typing import Any, Sequence
 import numpy as np
 from scipy import signal
 
+from ..errors import InputTypeError
 from ..plant import effects as pe
 from ..plant.effects import EffectTerms, FunctionEffect
 from ..plant.machine_effects import (CableForce, CoggingForce, FlexibleMode, InputDelay, SignedCoulomb,
@@ -183,7 +184,11 @@ class Candidate:
     def screen(self, sig: Sequence[AxisSignals], eta: dict) -> np.ndarray:
         """Columns used to screen the candidate (the linear columns, or a freely scaled offset)."""
         if self.screen_scale:
-            return self.offset(sig, eta)[:, :, None]
+            w = self.offset(sig, eta)
+            if w is None:
+                raise InputTypeError(f"{type(self).__name__}.screen: screen_scale is set, so offset() must "
+                                     "return the offset's columns, shape (N, n_b); got None")
+            return w[:, :, None]
         return self.columns(sig, eta)
 
     @property

@@ -81,6 +81,10 @@ class Component:
     cov: np.ndarray | None = None
     aliases: list = field(default_factory=list)
     step: int = 0
+    # set by component_covariances (not carried by copy()): the correlation matrix of the fitted
+    # parameters, shape (n_p, n_p), and the strongest correlation of each with another component
+    corr: np.ndarray | None = field(default=None, repr=False)
+    corr_other: list[dict] | None = field(default=None, repr=False)
 
     @property
     def axis(self) -> int:
@@ -287,7 +291,7 @@ def _whiten_flat(resid, noise: AxisNoise, axis: int, data: TrialData | None = No
     for bi, r in enumerate(resid):
         x = whiten(np.ascontiguousarray(r[:, :, axis].T), noise, axis=-1)
         if data is not None:
-            x = x * np.sqrt(data.batches[bi].w)[:, None]
+            x = x * np.sqrt(data.batches[bi].weights())[:, None]
         parts.append(x.reshape(-1))
     return np.concatenate(parts)
 
@@ -429,7 +433,7 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
     for it in range(1, max_iter + 1):
         filt = state.filters(noise)
         sigs = axis_signals(data, run)
-        steps = {}
+        steps: dict[int, tuple[list[int], np.ndarray]] = {}     # axis: (free components, Jacobian)
         for i in axes:
             ks = free[i]
             if not ks:
@@ -440,9 +444,10 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
             converged = True
             break
         if exact:
-            steps = _fd_jacobians(state, steps, rw, evaluate)
-            if steps is None:
+            fd = _fd_jacobians(state, steps, rw, evaluate)
+            if fd is None:
                 break
+            steps = fd
         improved_any = False
         pred0 = 0.0
         for jacobian in (("finite-difference",) if exact else ("linearised", "finite-difference")):
@@ -454,9 +459,10 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
                 # by forward differences of the simulation (n_params simulations)
                 if not pred0 > 10.0 + 1e-2 * max(0.0, sum(sse.values()) - n_res):
                     break
-                steps = _fd_jacobians(state, steps, rw, evaluate)
-                if steps is None:
+                fd = _fd_jacobians(state, steps, rw, evaluate)
+                if fd is None:
                     break
+                steps = fd
                 lam = {i: 1e-3 for i in axes}
             for attempt in range(8):
                 trial = state.copy()
@@ -529,7 +535,8 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
 
 
 
-def _fd_jacobians(state: ModelState, steps: dict, rw: dict, evaluate) -> dict | None:
+def _fd_jacobians(state: ModelState, steps: dict[int, tuple[list[int], np.ndarray]], rw: dict,
+                  evaluate) -> dict[int, tuple[list[int], np.ndarray]] | None:
     """Forward-difference Jacobians J = −∂ε_w/∂p of the free parameters per axis (None if a
     perturbed model does not simulate)."""
     out = {}
@@ -582,12 +589,13 @@ def component_covariances(state: ModelState, data: TrialData, noise: Sequence[Ax
             # with a parameter of another component on this axis (e.g. the recalibration)
             c.corr = np.nan_to_num(R[off:off + n, off:off + n])
             others = [k for k in range(len(names)) if names[k][0] is not c]
-            c.corr_other = []
+            corr_other: list[dict] = []
+            c.corr_other = corr_other
             for j in range(n):
                 if others:
                     k = max(others, key=lambda k: abs(np.nan_to_num(R[off + j, k])))
                     oc, oj = names[k]
-                    c.corr_other.append({"parameter": c.cand.param_names[j], "with": oc.cand.key,
+                    corr_other.append({"parameter": c.cand.param_names[j], "with": oc.cand.key,
                                          "with_parameter": oc.cand.param_names[oj],
                                          "correlation": float(np.nan_to_num(R[off + j, k]))})
             off += n
@@ -607,8 +615,15 @@ class ScreenResult:
     p_value: float
     cv: float                # withheld SSE (units of σ_w²)
     spanned: bool            # columns lie in the span of the current model
-    contribution: np.ndarray = field(repr=False, default=None)
+    contribution: np.ndarray | None = field(repr=False, default=None)
     spanned_by: list = field(default_factory=list)
+    # starts of the nonlinear fit [(η, β)] and the joint step of the current components for each
+    # (set by screen() for a candidate not spanned), then the selection's withheld baseline and
+    # the multiplicity-adjusted p-value (NaN until forward_select sets them)
+    starts: list[tuple[dict, np.ndarray]] | None = field(repr=False, default=None)
+    start_shifts: list[np.ndarray] | None = field(repr=False, default=None)
+    base_cv: float = math.nan
+    p_adj: float = math.nan
 
 
 def _project_out(Q: np.ndarray, Z: np.ndarray) -> np.ndarray:
@@ -676,7 +691,7 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
     d0, eta, spanned = best
     # other local maxima of the scan: starts for the nonlinear fit
     order = sorted(range(len(scan)), key=lambda j: -scan[j][0])
-    starts = []
+    starts: list[dict] = []
     for j in order:
         if len(starts) >= 3:
             break
@@ -1071,18 +1086,17 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             corr = float(cb @ cr / math.sqrt(max((cb @ cb) * (cr @ cr), 1e-300)))
             if corr > 0.98 and (best.dsse - r.dsse) < thr and (r.cv - best.cv) < thr:
                 aliases.append(r)
-        repl = [k for k in state.on_axis(axis) if k.cand.name in best.cand.replaces]
         new = state.copy()
         new_comps = [c for c in new.comps if not (c.axis == axis and c.cand.name in best.cand.replaces)]
         status = "aliased" if aliases else "accepted"
         fits = []
-        if not hasattr(best, "starts"):
+        if best.starts is None:
             best.starts = [(best.eta, best.beta)]
         # a candidate screened with the measured motion (friction) starts from the joint fit of
         # the screen: its level *and* the step of the current components (the recalibrated
         # damping has taken up part of the friction; adding the friction on top of it starts
         # the fit across a ridge of the misfit from the machine's parameters)
-        shifts = getattr(best, "start_shifts", None) if getattr(best.cand, "changes_own_motion", False) else None
+        shifts = best.start_shifts if getattr(best.cand, "changes_own_motion", False) else None
         for si, (eta_s, beta_s) in enumerate(best.starts):
             comp = Component(best.cand, best.cand.clip(best.cand.init_params(beta_s, eta_s)), status,
                              aliases=[a.cand for a in aliases], step=step)
