@@ -27,6 +27,7 @@ Everything is returned in one :class:`Diagnosis`; :mod:`gpff_opt.diagnosis.repor
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
@@ -122,6 +123,9 @@ class Diagnosis:
         experiment.
     cpu_seconds : float or None
         CPU time of the diagnosis' own process (s).
+    data_c : TrialData or None
+        The data the selection fitted: ``data``'s condition means (repeats averaged, each
+        weighted by its number of repeats; ``data`` itself when no condition is repeated).
     """
 
     verdict: str
@@ -154,6 +158,8 @@ class Diagnosis:
     repeatability: list = field(default_factory=list)
     #: CPU time of the diagnosis' own process (s; the wall clock on a loaded machine is longer)
     cpu_seconds: float | None = None
+    #: the condition means of ``data`` the selection fitted (not part of repr or ==)
+    data_c: TrialData | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         """The ``report.json`` content (documented in :mod:`gpff_opt.diagnosis.report`).
@@ -242,7 +248,10 @@ def diagnose(model: Any, trials: Any, *, library: Sequence[Candidate] | None = N
         def say(msg: str) -> None:
             return None
     elif callable(progress):
-        say = progress
+        user_say: Callable[[str], None] = progress
+
+        def say(msg: str) -> None:
+            user_say(msg)
     else:
         raise InputTypeError(f"progress: expected a callable, True/False or None, got {type(progress).__name__}")
     nominal = load_model(model)
@@ -354,7 +363,8 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             if not effects_now:
                 break
             g_full = withheld_gap(st.comps)
-            worst, worst_share = None, None
+            worst: Component | None = None
+            worst_share = math.inf      # read only with worst (set together)
             for e in effects_now:
                 g_wo = withheld_gap([c for c in st.comps if c is not e])[e.axis]
                 share = (g_wo - g_full[e.axis]) / g_wo if g_wo > 0 else 0.0
@@ -389,7 +399,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
                 continue
             # only where a real part of the gap is left (a trace of structure at 1e-3 of the gap
             # does not make an effect that explains the rest unstable)
-            if g_now is not None and g_nominal[e.axis] > 0 and g_now[e.axis] < min_unexplained_share * g_nominal[e.axis]:
+            if g_now is not None and g_nominal is not None and g_nominal[e.axis] > 0 and g_now[e.axis] < min_unexplained_share * g_nominal[e.axis]:
                 continue
             n_named = sum(1 for c in st.on_axis(e.axis) if c.status != "recalibration")
             p_st, what = stability_test(st, run, data, noise, e, inflate=t.ratio)
@@ -464,7 +474,8 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     effects_order = sorted([c for c in st.comps if c.status != "recalibration"],
                            key=lambda c: (-loo_energy.get(c.cand.key, 0.0), c.step, c.axis))
     rung_comps = [[], list(recal)]
-    names = [("nominal", "nominal model", None), ("recalibrated", "recalibrated mass and damping", None)]
+    names: list[tuple[str, str, int | None]] = [("nominal", "nominal model", None),
+                                                ("recalibrated", "recalibrated mass and damping", None)]
     for c in effects_order:
         rung_comps.append(rung_comps[-1] + [c])
         names.append((c.cand.key, c.cand.label, c.axis))
@@ -568,8 +579,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     if top is not None and g0 > 0:
         unexplained_fraction = float(min(1.0, max(0.0, sum(top.gap_energy)) / g0))
     for i, t in enumerate(final_test):
-        sig = t.significant(alpha / n)
-        if sig:
+        if t.significant(alpha / n):
             m = final_map["axes"][i]
             phases = sorted(m["by_phase"].items(), key=lambda kv: -kv[1]["share"])
             pos = sorted(m["by_position"], key=lambda d: -d["share"])
@@ -629,22 +639,23 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     # remainder whose best periodic explanation sits at the longest pitch scanned
     lib_by_key = {c.key: c for c in library}
     long_pitch = []
-    for e in effects_out:
-        c = lib_by_key.get(e["key"])
-        if getattr(c, "family", "") != "periodic":
+    for e_out in effects_out:
+        lib_c = lib_by_key.get(e_out["key"])
+        if getattr(lib_c, "family", "") != "periodic":
             continue
-        p, h = e["parameters"]["pitch"], e["ci"].get("pitch")
-        if p >= 0.9 * c.p_max or (h is not None and h > 0.25 * p):
-            long_pitch.append({"axis": e["axis"], "name": e["name"], "pitch_min": float(min(p, c.p_max)),
-                               "resolved": False, "found": True})
+        p, h = e_out["parameters"]["pitch"], e_out["ci"].get("pitch")
+        if p >= 0.9 * _pitch_max_of(lib_c) or (h is not None and h > 0.25 * p):
+            long_pitch.append({"axis": e_out["axis"], "name": e_out["name"],
+                               "pitch_min": float(min(p, _pitch_max_of(lib_c))), "resolved": False, "found": True})
     for u in relevant:
-        last = [st_ for st_ in steps if st_.axis == u["axis"] and st_.candidates]
-        rows = last[-1].candidates if last else []
+        last_steps = [st_ for st_ in steps if st_.axis == u["axis"] and st_.candidates]
+        rows = last_steps[-1].candidates if last_steps else []
         for row in rows:
-            c = lib_by_key.get(row["key"])
-            if getattr(c, "family", "") == "periodic" and row["p_adjusted"] < alpha and row.get("eta") \
-                    and row["eta"]["pitch"] >= 0.9 * c.p_max and not any(x["axis"] == u["axis"] for x in long_pitch):
-                long_pitch.append({"axis": u["axis"], "name": row["name"], "pitch_min": float(c.p_max),
+            lib_c = lib_by_key.get(row["key"])
+            if getattr(lib_c, "family", "") == "periodic" and row["p_adjusted"] < alpha and row.get("eta") \
+                    and row["eta"]["pitch"] >= 0.9 * _pitch_max_of(lib_c) \
+                    and not any(x["axis"] == u["axis"] for x in long_pitch):
+                long_pitch.append({"axis": u["axis"], "name": row["name"], "pitch_min": float(_pitch_max_of(lib_c)),
                                    "resolved": False, "found": False})
     for lp in long_pitch:
         ax_span = float(np.ptp(data_full.positions[:, lp["axis"]]))
@@ -704,6 +715,11 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
     return out
 
 
+def _pitch_max_of(cand: object) -> float:
+    """The longest pitch (m) that a periodic candidate (``family == "periodic"``) scans, its ``p_max``."""
+    return getattr(cand, "p_max")
+
+
 def _holds_ripple(r: dict, c: dict, x_range: Sequence[tuple[float, float]] | None = None) -> tuple[bool, float]:
     """Whether cogging ``c`` is ripple ``r`` acting on a static holding force (the tests of
     :func:`_merge_ripple_holding_force`; both dicts with ``parameters``, ``ci``, ``axis``), and
@@ -722,7 +738,8 @@ def _holds_ripple(r: dict, c: dict, x_range: Sequence[tuple[float, float]] | Non
         # large phase difference.  Over the visited positions the cogging force is the ripple's
         # held-force term when ≥ 90 % of its energy there is a multiple of the ripple's profile
         # sin(2πx/p_r + φ_r) (that multiple is −A_r·F_hold)
-        xs = np.linspace(*x_range[r["axis"]], 2001)
+        x_lo, x_hi = x_range[r["axis"]]
+        xs = np.linspace(float(x_lo), float(x_hi), 2001)
         fc = c["parameters"]["amplitude"] * np.sin(2 * np.pi * xs / pc + c["parameters"]["phase"])
         fr = np.sin(2 * np.pi * xs / pr + r["parameters"]["phase"])
         cr, cc, rr = float(fc @ fr), float(fc @ fc), float(fr @ fr)
