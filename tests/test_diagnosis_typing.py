@@ -13,8 +13,9 @@ import pytest
 
 from gpff_opt.diagnosis import synthetic as sy
 from gpff_opt.diagnosis.data import Batch, TrialData
+from gpff_opt.diagnosis.effects import Candidate
 from gpff_opt.diagnosis.theta import theta_analysis
-from gpff_opt.errors import InputError
+from gpff_opt.errors import InputError, InputTypeError
 from gpff_opt.plant.trial import TrialRecord
 
 
@@ -46,3 +47,14 @@ def test_batch_without_weights_or_phases_says_so():
     w, ph = np.array([1.0, 3.0]), np.zeros((4, 2, 1), np.int8)
     full = Batch(np.arange(2), z, z, z, np.zeros((2, 1)), ph, w)
     assert full.weights() is w and full.phase_labels() is ph
+
+
+def test_screen_scale_candidate_without_offset_says_so():
+    # a candidate screened with a freely scaled offset (screen_scale) that defines no offset():
+    # before, indexing the None raised "'NoneType' object is not subscriptable"
+    class NoOffset(Candidate):
+        name = "no_offset"
+        screen_scale = True
+
+    with pytest.raises(InputTypeError, match=r"NoOffset.screen: screen_scale is set, so offset\(\) must return"):
+        NoOffset(0).screen([], {})
