@@ -81,12 +81,16 @@ def test_delay_candidate_adds_to_the_axis_delay_next_to_static_forces(tmp_path, 
     st = ModelState(base, comps + [Component(ef.TimeDelayCandidate(0, ctx), np.array([math.log(extra)]))])
     got = st.simulate(data)
     ref = ModelState(ref_model, _static_forces(ef.library_context(_trials(ref_model)))).simulate(data)
-    for a, b in zip(got.e, ref.e):
+    for b in ref.e:
         assert np.max(np.abs(b)) > 1e-6                      # the trials move and rest off zero
+    _assert_same_trials(st, got, ref, data)
+
+
+def _assert_same_trials(st, got, ref, data):
+    """``got`` (the compiled model of ``st``) equals ``ref`` to 1e-9 in error and input, and so does
+    the same model built from the plant effect classes (TrialSimulator with InputDelay)."""
+    for a, b in zip(got.e + got.u, ref.e + ref.u):
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
-    for a, b in zip(got.u, ref.u):
-        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
-    # the same model built from the plant effect classes (TrialSimulator with InputDelay)
     slow = run_model(st.build(), data)
     for a, b in zip(got.e, slow.e):
         assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
@@ -113,15 +117,9 @@ def test_ripple_acts_on_the_force_after_the_candidate_delay(tmp_path, own, extra
     ref = ModelState(ref_model, _static_forces(ctx_ref) + _ripple(ctx_ref)).simulate(data)
     # the ripple matters: without it the trials differ by far more than the tolerance
     plain = ModelState(ref_model, _static_forces(ctx_ref)).simulate(data)
-    for a, b, c in zip(got.e, ref.e, plain.e):
+    for b, c in zip(ref.e, plain.e):
         assert np.max(np.abs(b - c)) > 1e-3 * np.max(np.abs(b))
-        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
-    for a, b in zip(got.u, ref.u):
-        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
-    # the plant effect classes (TrialSimulator with InputDelay and the ripple) agree
-    slow = run_model(st.build(), data)
-    for a, b in zip(got.e, slow.e):
-        assert np.max(np.abs(a - b)) <= 1e-9 * np.max(np.abs(b))
+    _assert_same_trials(st, got, ref, data)
 
 
 @pytest.mark.parametrize("spec_effects, seed", [(["cogging", "time_delay"], 9102)])
