@@ -26,20 +26,11 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import independent_family as fam  # noqa: E402
 
-from gpff_opt.diagnosis import diagnose  # noqa: E402
 
-
-def _plan_case(seed: int, tmp_path):
-    spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
-    c = fam.make_case({**spec, "signatures": False})
-    paths = fam.write_case(c, tmp_path)
-    return c["machine"], diagnose(paths["model"], paths["trials"])
-
-
-def test_sharp_coulomb_at_2_7_khz_with_a_pid_loop_is_named_coulomb(tmp_path):
+def test_sharp_coulomb_at_2_7_khz_with_a_pid_loop_is_named_coulomb(diagnosed_independent_case):
     # 600130: 2.7 kHz, PID, one-sample delay, F_c = 2.52 N with tanh(v/1.46e-4) (before: "unexplained",
     # Coulomb rejected as "the nonlinear fit does not improve on the current model")
-    mach, d = _plan_case(600130, tmp_path)
+    mach, d = diagnosed_independent_case(600130)
     true = mach.effects["coulomb_friction"]
     assert 1.0 / mach.Ts < 3000 and true["v_eps"] < 2e-4
     assert d.verdict == "explained", d.verdict_text
@@ -49,10 +40,10 @@ def test_sharp_coulomb_at_2_7_khz_with_a_pid_loop_is_named_coulomb(tmp_path):
     assert got["v_eps"] == pytest.approx(true["v_eps"], rel=0.05)
 
 
-def test_sharp_coulomb_beside_a_ripple_is_named_with_it(tmp_path):
+def test_sharp_coulomb_beside_a_ripple_is_named_with_it(diagnosed_independent_case):
     # 600201: force-constant ripple 3.2 % (pitch 79 mm) + Coulomb 1.69 N, tanh(v/1.21e-4)
     # (before: "unexplained", nothing named)
-    mach, d = _plan_case(600201, tmp_path)
+    mach, d = diagnosed_independent_case(600201)
     assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"], \
         (d.verdict_text, d.rejected)
     by = {e["name"]: e["parameters"] for e in d.effects}
@@ -62,9 +53,9 @@ def test_sharp_coulomb_beside_a_ripple_is_named_with_it(tmp_path):
     assert by["force_constant_ripple"]["amplitude"] == pytest.approx(rip["amplitude"], rel=0.02)
 
 
-def test_stribeck_single_is_named_stribeck_with_its_peak(tmp_path):
+def test_stribeck_single_is_named_stribeck_with_its_peak(diagnosed_independent_case):
     # 600139: Stribeck F_c = 0.94 N, F_s = 2.75 N, v_s = 2.5 mm/s (before: "unexplained")
-    mach, d = _plan_case(600139, tmp_path)
+    mach, d = diagnosed_independent_case(600139)
     assert [e["name"] for e in d.effects] == ["stribeck_friction"], (d.verdict_text, d.rejected)
     got, true = d.effects[0]["parameters"], mach.effects["stribeck_friction"]
     assert got["coulomb"] == pytest.approx(true["coulomb"], rel=0.02)

@@ -11,24 +11,7 @@ integral action holds: the ripple acts on it, reported as the ripple's ``holding
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-
-import independent_family as fam  # noqa: E402
-
-from gpff_opt.diagnosis import diagnose  # noqa: E402
-
-
-def _case(seed: int, tmp_path):
-    spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
-    c = fam.make_case({**spec, "signatures": False})
-    paths = fam.write_case(c, tmp_path)
-    return c["machine"], diagnose(paths["model"], paths["trials"])
 
 
 def _check_params(mach, d):
@@ -39,10 +22,10 @@ def _check_params(mach, d):
     assert by["force_constant_ripple"]["parameters"]["amplitude"] == pytest.approx(rip["amplitude"], rel=0.02)
 
 
-def test_no_third_effect_for_the_remainder_of_a_strong_pair(tmp_path):
+def test_no_third_effect_for_the_remainder_of_a_strong_pair(diagnosed_independent_case):
     # 600203: ripple 2.2 % and Coulomb 3.2 N at 330 / 400 σ, PI-lead, 0.55-sample delay, a 2.65 N
     # offset force held by the integrator; a cable slab took up 5e-6 of the gap (0.5 σ RMS)
-    mach, d = _case(600203, tmp_path)
+    mach, d = diagnosed_independent_case(600203)
     assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
     _check_params(mach, d)
     (rip,) = [e for e in d.effects if e["name"] == "force_constant_ripple"]
@@ -52,19 +35,19 @@ def test_no_third_effect_for_the_remainder_of_a_strong_pair(tmp_path):
     assert all(r["reason"] for r in d.rejected if r["name"] == "cable_slab")
 
 
-def test_small_true_effect_of_a_pair_stays(tmp_path):
+def test_small_true_effect_of_a_pair_stays(diagnosed_independent_case):
     # 600221: Coulomb friction at 48 σ and a ripple at 19 σ
-    mach, d = _case(600221, tmp_path)
+    mach, d = diagnosed_independent_case(600221)
     assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
     _check_params(mach, d)
 
 
-def test_ripple_on_the_held_offset_is_merged_where_the_machine_moved(tmp_path):
+def test_ripple_on_the_held_offset_is_merged_where_the_machine_moved(diagnosed_independent_case):
     # 600225: Coulomb 0.33 N + ripple 2.6 % (pitch 50.2 mm), PI-lead, a −0.102 N offset force held
     # by the integrator.  The ripple on that held force was fitted as a cogging term at 47.2 mm
     # (phase 0.9 rad away at x = 0, 0.1 rad at the middle of the positions) and named as a third
     # effect; the same machine without the offset force gives the pair alone
-    mach, d = _case(600225, tmp_path)
+    mach, d = diagnosed_independent_case(600225)
     assert sorted(e["name"] for e in d.effects) == ["coulomb_friction", "force_constant_ripple"]
     _check_params(mach, d)
     (rip,) = [e for e in d.effects if e["name"] == "force_constant_ripple"]
