@@ -424,12 +424,14 @@ def gauss_newton(state: ModelState, data: TrialData, noise: Sequence[AxisNoise],
     it = 0
     converged = False
     # a component that changes its own motion (sharp friction: near v = 0 a damping F_c/v_eps far
-    # above the controller's) makes the rigid-body Jacobian miss its feedback: it then predicts
-    # no decrease where the simulation has one (a Stribeck peak stopped 10 % off its velocity,
-    # 130 σ² above the machine's misfit).  Where the linearised steps stop, the fit goes on with
-    # the forward-difference Jacobian of the simulation until that one predicts no decrease
+    # above the controller's) makes the rigid-body Jacobian miss its feedback: it predicts no
+    # decrease where the simulation has one (a Stribeck peak stopped 10 % off its velocity, 130 σ²
+    # above the machine's misfit), and its undamped steps overshoot — the steps that deliver are
+    # damped ones along the valley of the Stribeck peak's level and smoothing velocity, 5–10 % of
+    # the misfit each (600142: after 30 of them 48 % above the misfit at the machine's own
+    # parameters).  Such a fit uses the forward-difference Jacobian of the simulation throughout
     exact_end = any(getattr(state.comps[k].cand, "changes_own_motion", False) for i in axes for k in free[i])
-    exact = False
+    exact = exact_end
     for it in range(1, max_iter + 1):
         filt = state.filters(noise)
         sigs = axis_signals(data, run)
@@ -902,8 +904,35 @@ class SelectionStep:
     aliased_with: list = field(default_factory=list)
 
 
-def _axis_design(state: ModelState, data: TrialData, run: ModelRun, noise: Sequence[AxisNoise], axis: int,
-                 exclude: Sequence[Component] = ()):
+def _held_at_bound(comps: Sequence[Component], X: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    """Which columns of the current model's Jacobian ``X`` (components ``comps`` in order) belong
+    to a parameter held at a bound of its component (:meth:`Candidate.clip`) that the residual
+    ``eps`` pushes against: bool, shape (n_params,).
+
+    At a fit whose parameter sits at its bound, the residual's gradient along that parameter is
+    not zero — it is the bound's multiplier.  Its column is no direction the model can move in, so
+    it is no part of the model's span for a screen: kept in the design it takes the share of the
+    remainder it is correlated with (600138: a Coulomb friction's smoothing velocity at its lower
+    bound claimed 92 % of a Stribeck peak's remainder, and the nested increment was not seen)."""
+    held = np.zeros(X.shape[1], bool)
+    if not X.shape[1]:
+        return held
+    g = X.T @ eps          # the direction each parameter alone would move in: sign(g)
+    off = 0
+    for c in comps:
+        for j in range(c.p.size):
+            if g[off + j] != 0.0:
+                q = np.array(c.p, float)
+                q[j] += math.copysign(1e-9 * max(1.0, abs(q[j])), g[off + j])
+                held[off + j] = bool(c.cand.clip(q)[j] == c.p[j])
+        off += c.p.size
+    return held
+
+
+def _axis_design_free(state: ModelState, data: TrialData, run: ModelRun, noise: Sequence[AxisNoise], axis: int,
+                      exclude: Sequence[Component] = ()):
+    """:func:`_axis_design` and the mask (n_params,) of the Jacobian columns kept in ``X`` (the
+    columns of parameters held at a bound, :func:`_held_at_bound`, are left out)."""
     filt = state.filters(noise)
     sigs = axis_signals(data, run)
     res = residuals(data, run)
@@ -913,12 +942,23 @@ def _axis_design(state: ModelState, data: TrialData, run: ModelRun, noise: Seque
     names = []
     for c in comps:
         names += [c.cand.key] * c.p.size
+    free = ~_held_at_bound(comps, X, eps)
+    X = X[:, free]
+    names = [nm for nm, f in zip(names, free) if f]
     if X.shape[1]:
         s = np.sqrt(np.sum(X * X, axis=0))
         Q, _ = linalg.qr(X / np.where(s > 0, s, 1.0), mode="economic")
     else:
         Q = np.zeros((X.shape[0], 0))
-    return filt, sigs, eps, X, Q, names
+    return filt, sigs, eps, X, Q, names, free
+
+
+def _axis_design(state: ModelState, data: TrialData, run: ModelRun, noise: Sequence[AxisNoise], axis: int,
+                 exclude: Sequence[Component] = ()):
+    """The screen's design of ``axis``: (filters, signals, whitened residual ε (n_flat,), the
+    current components' Jacobian X (n_flat, n_free) without the columns of parameters held at a
+    bound, its orthonormal basis Q, the component key of every column of X)."""
+    return _axis_design_free(state, data, run, noise, axis, exclude)[:6]
 
 
 def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, run: ModelRun,
@@ -1035,11 +1075,14 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             excl = () if getattr(c, "nested", False) else repl
             key = tuple(id(k) for k in excl)
             if key not in base_cache:
-                base_cache[key] = _axis_design(state, data, run, noise, axis, exclude=excl)
-            filt, sigs, eps, X, Q, names = base_cache[key]
+                base_cache[key] = _axis_design_free(state, data, run, noise, axis, exclude=excl)
+            filt, sigs, eps, X, Q, names, free = base_cache[key]
             if repl and hasattr(c, "set_from"):
                 c.set_from(repl[0].p)
             r = screen(c, data, sigs, filt, eps, X, Q, noise[axis], names)
+            if r.start_shifts is not None:
+                # the joint step in the order of every parameter (none for one held at its bound)
+                r.start_shifts = [_expand(sh, free) for sh in r.start_shifts]
             r.base_cv = cv_baseline(data, eps, X, s2)
             results.append(r)
         m_total = sum(c.multiplicity() for c in eligible)
@@ -1158,6 +1201,13 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             progress(f"axis {axis}: step {step}: {best.cand.key} (p_adj = {best.p_adj:.2g}, "
                      f"withheld SSE {best.base_cv:.4g} → {best.cv:.4g})" + (f", aliased with {[a.cand.key for a in aliases]}" if aliases else ""))
     return state, run, steps, span_aliases
+
+
+def _expand(shift: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """``shift`` of the kept columns (``free``) as a vector over every column (0 where not kept)."""
+    out = np.zeros(free.size)
+    out[free] = shift
+    return out
 
 
 def _shifted_start(trial: ModelState, state: ModelState, axis: int, cand: Candidate, shift: np.ndarray) -> ModelState:
