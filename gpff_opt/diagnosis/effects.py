@@ -483,7 +483,7 @@ class CoulombCandidate(Candidate):
     #: F_c/v_eps far above the controller's (the machine sticks), so neither the model's
     #: friction-free velocity nor the rigid-body loop describe its effect.  Screened with the
     #: measured motion (:func:`~gpff_opt.diagnosis.selection.measured_signals`); fitted with the
-    #: simulation's own Jacobian once the linearised one stops (:func:`~.selection.gauss_newton`)
+    #: simulation's own (forward-difference) Jacobian (:func:`~.selection.gauss_newton`)
     changes_own_motion = True
 
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
@@ -538,9 +538,10 @@ class StribeckCandidate(Candidate):
 
     Coulomb against Stribeck is a test of nested models: the candidate is screened by its
     *increment* over the fitted Coulomb friction, the column exp(−(v/v_s)²)·tanh(v/v_eps)
-    with the Coulomb level and v_eps in the current model's Jacobian, so its Wald test, share
-    and withheld score are those of the extra Stribeck term alone (Bonferroni over the v_s
-    grid, which starts at 1 mm/s).  Accepted only with a static friction above the Coulomb
+    with the Coulomb level and v_eps in the current model's Jacobian (v_eps not when the Coulomb
+    fit holds it at its bound: a sharper friction is the Coulomb model's stand-in for a peak it
+    cannot describe, 600138), so its Wald test, share and withheld score are those of the extra
+    Stribeck term alone (Bonferroni over the v_s grid, which starts at 1 mm/s).  Accepted only with a static friction above the Coulomb
     level (F_s > F_c)."""
 
     name = "stribeck_friction"

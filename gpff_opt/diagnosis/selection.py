@@ -38,8 +38,13 @@ exception to "regressors of the model's motion": it is screened with the *measur
 (:func:`measured_signals`; lagged one sample and passed through the strictly proper S·G_F, the
 column is uncorrelated with the whitened residual's innovation), its fit starts from the screen's
 joint step of every component of the axis (the recalibrated damping has taken up part of the
-friction), and a fit with it ends with the forward-difference Jacobian of the simulation (the
-rigid-body one misses the friction's own feedback and stops short).
+friction), and a fit with it uses the forward-difference Jacobian of the simulation throughout (the
+rigid-body one misses the friction's own feedback: it stops short, or crawls along the valley of a
+Stribeck peak's level and smoothing velocity).
+A parameter the fit holds at a bound of its component (a sharp friction's smoothing velocity at
+the data's resolution) is no direction the model can move in: its Jacobian column is left out of
+the screen's design (:func:`_held_at_bound`), so a nested increment is tested against what the
+model can still fit.
 The selection also stops at a *trace*: a remainder below 0.5 % of the gap it started from and
 below the noise energy (F < 2) is not attributed to further effects.
 """
