@@ -378,59 +378,148 @@ class _Periodic(Candidate):
         return {"pitch": (1.0 / (k + dk), 1.0 / max(k - dk, 1e-9))}
 
     def _amp_phase(self, p, cov):
+        """Amplitude A = |(b₁, b₂)|, phase φ = atan2(b₂, b₁) and pitch (p[n_lin] is its log),
+        each with its 95 % half-width (delta method with the full covariance ``cov``)."""
+        n = self.n_params
         b1, b2 = float(p[0]), float(p[1])
         A = math.hypot(b1, b2)
         phi = math.atan2(b2, b1)
-        gA = np.zeros(3)
-        gP = np.zeros(3)
-        gp = np.zeros(3)
+        gA = np.zeros(n)
+        gP = np.zeros(n)
+        gp = np.zeros(n)
         if A > 0:
             gA[:2] = [b1 / A, b2 / A]
             gP[:2] = [-b2 / A**2, b1 / A**2]
-        pitch = math.exp(p[2])
-        gp[2] = pitch
+        pitch = math.exp(p[self.n_lin])
+        gp[self.n_lin] = pitch
         return A, phi, pitch, _ci(A, gA, cov), _ci(phi, gP, cov), _ci(pitch, gp, cov)
 
 
 class ForceConstantRippleCandidate(_Periodic):
-    """Force-constant ripple k(x) = k0·(1 + A sin(2πx/pitch + φ)) (paper Section IV-C):
-    w = −(b_s sin θ + b_c cos θ)·u, θ = 2π x(k−1)/pitch."""
+    """Force-constant ripple k(x) = k0·(1 + A sin(2πx/pitch + φ)) (paper Section IV-C) on the
+    force the amplifier produces, including a static force f_h it holds that the model does not
+    know (an offset force, held by integral action or by a static error):
+
+        w = −(b_s sin θ + b_c cos θ)·(f_a + f_h),   θ = 2π x(k−1)/pitch,
+
+    with f_a the model's amplifier force (after its computational delay); p = (b_s, b_c, f_h,
+    log pitch).  The held part −(b_s sin θ + b_c cos θ)·f_h has the cogging form at the ripple's
+    pitch and phase: it is fitted with the ripple in the pitch scan and the nonlinear fit (left
+    out, it bends the ripple's pitch and phase: 2.4 % on independent machine 600110).
+
+    The screen is linear in four coefficients, columns [−sin θ·f_a, −cos θ·f_a, −sin θ, −cos θ]
+    with β = (b_s, b_c, h_s, h_c), h = f_h·b (f_h = h·b/|b|² starts the fit), and tests only the
+    f_a part (:attr:`n_tested`): the held columns are the cogging candidate's, so a machine with
+    cogging alone — A → 0 on an unbounded f_h — is left to the cogging candidate (its f_a part
+    is not significant, or the held force it needs exceeds every amplifier force in the data,
+    :meth:`plausible`).  ``holding_force`` = f_h (N, the force the amplifier holds, −F_offset).
+    """
 
     name = "force_constant_ripple"
     label = "force-constant ripple"
+    n_lin = 3
+    #: the screen's first two coefficients (the ripple on the amplifier force) are its test; the
+    #: held-force columns are fitted beside them, untested
+    n_tested = 2
+
+    def __init__(self, axis: int, ctx: LibraryContext) -> None:
+        super().__init__(axis, ctx)
+        #: largest |f_a| (N) of the signals the columns were built from: the scale of the
+        #: amplifier force a held force is compared with (see :meth:`plausible`)
+        self.fa_peak = 0.0
+
+    @property
+    def n_screen(self) -> int:
+        return 4
+
+    @property
+    def param_names(self) -> tuple:
+        return ("b_sin", "b_cos", "holding_force", "log_pitch")
+
+    def screen(self, sig, eta):
+        """The four linear columns (N, n_b, 4) of the screen (class docstring)."""
+        s = sig[self.axis]
+        self.fa_peak = max(self.fa_peak, float(np.max(np.abs(s.fa))) if s.fa.size else 0.0)
+        th = 2.0 * np.pi * s.xl / eta["pitch"]
+        sn, cs = np.sin(th), np.cos(th)
+        return np.stack([-sn * s.fa, -cs * s.fa, -sn, -cs], axis=2)
 
     def columns(self, sig, eta):
+        """∂w/∂(b_s, b_c) at f_h = 0 (N, n_b, 2): the ripple on the amplifier force alone."""
+        return self.screen(sig, eta)[:, :, :2]
+
+    def init_params(self, beta, eta):
+        beta = np.asarray(beta, float).ravel()
+        b = beta[:2]
+        bb = float(b @ b)
+        fh = float(beta[2:4] @ b) / bb if beta.size >= 4 and bb > 0 else 0.0
+        return np.array([b[0], b[1], fh, math.log(eta["pitch"])])
+
+    def force(self, sig, p):
         s = sig[self.axis]
-        th = 2.0 * np.pi * s.xl / eta["pitch"]
-        return np.stack([-np.sin(th) * s.fa, -np.cos(th) * s.fa], axis=2)
+        th = 2.0 * np.pi * s.xl / math.exp(min(max(float(p[3]), -60.0), 60.0))
+        return -(p[0] * np.sin(th) + p[1] * np.cos(th)) * (s.fa + p[2])
+
+    def jacobian(self, sig, p):
+        """∂w/∂p (N, n_b, 4), analytic: w = −A sin(θ + φ)·(f_a + f_h), θ = 2π x/e^{p₃}."""
+        s = sig[self.axis]
+        th = 2.0 * np.pi * s.xl / math.exp(min(max(float(p[3]), -60.0), 60.0))
+        sn, cs = np.sin(th), np.cos(th)
+        g = p[0] * sn + p[1] * cs
+        ft = s.fa + p[2]
+        # ∂θ/∂(log pitch) = −θ
+        dth = -(p[0] * cs - p[1] * sn) * ft * (-th)
+        return np.stack([-sn * ft, -cs * ft, -g, dth], axis=2)
 
     def apply(self, spec, p):
         A, phi = math.hypot(p[0], p[1]), math.atan2(p[1], p[0])
-        spec.effects.append(pe.ForceConstantRipple(min(A, 0.95), math.exp(p[2]), phi))
+        pitch = math.exp(p[3])
+        spec.effects.append(pe.ForceConstantRipple(min(A, 0.95), pitch, phi))
+        if p[2] != 0.0:
+            # the ripple on the held force: w = −(b_s sin θ + b_c cos θ)·f_h, a force on the machine
+            spec.effects.append(CoggingForce(-float(p[0] * p[2]), -float(p[1] * p[2]), pitch))
 
     def apply_sym(self, spec, th):
         import casadi as ca
 
         i = self.axis
-        w = 2.0 * np.pi / ca.exp(th[2])
+        w = 2.0 * np.pi / ca.exp(th[3])
 
         def terms(ctx):
-            x = ctx.x[i]
-            return EffectTerms(gain=th[0] * ctx.ops.sin(w * x) + th[1] * ctx.ops.cos(w * x))
+            x, o = ctx.x[i], ctx.ops
+            g = th[0] * o.sin(w * x) + th[1] * o.cos(w * x)
+            return EffectTerms(gain=g, force=-g * th[2])
 
         spec.effects.append(FunctionEffect(terms))
 
     def valid(self, p):
-        return bool(np.all(np.isfinite(p)) and math.hypot(p[0], p[1]) < 0.95)
+        return bool(np.all(np.isfinite(p)) and math.hypot(p[0], p[1]) < 0.95 and abs(p[3]) < 40.0)
 
     def plausible(self, p):
         A = math.hypot(p[0], p[1])
-        return (A < 0.5, "" if A < 0.5 else f"ripple amplitude {A:.2f} is not a ripple")
+        if not A < 0.5:
+            return False, f"ripple amplitude {A:.2f} is not a ripple"
+        fh = float(p[2])
+        if self.fa_peak > 0 and not abs(fh) <= self.fa_peak:
+            # A·f_h is then a cogging force carried by a vanishing ripple (a machine with cogging
+            # alone fits A → 0, f_h → ∞): a held force larger than every force the amplifier
+            # produces in the trials is not what the ripple acts on
+            return False, (f"a ripple of {A:.2g} on a held force of {fh:.3g} N (above the peak amplifier force "
+                           f"{self.fa_peak:.3g} N) is a position-periodic force, not a ripple")
+        return True, ""
+
+    def screen_plausible(self, beta: np.ndarray, eta: dict) -> bool:
+        """Whether the screen's coefficients describe a ripple (:meth:`plausible`); else the
+        screen does not count the candidate as significant, and the cogging form takes it."""
+        return self.plausible(self.init_params(beta, eta))[0]
 
     def physical(self, p, cov):
         A, phi, pitch, cA, cP, cp = self._amp_phase(p, cov)
-        return ({"amplitude": A, "pitch": pitch, "phase": phi}, {"amplitude": cA, "pitch": cp, "phase": cP},
-                {"amplitude": "relative", "pitch": "m", "phase": "rad"})
+        g = np.zeros(self.n_params)
+        g[2] = 1.0
+        return ({"amplitude": A, "pitch": pitch, "phase": phi, "holding_force": float(p[2])},
+                {"amplitude": cA, "pitch": cp, "phase": cP, "holding_force": _ci(float(p[2]), g, cov)},
+                {"amplitude": "relative", "pitch": "m", "phase": "rad", "holding_force": "N"})
 
 
 class CoggingCandidate(_Periodic):

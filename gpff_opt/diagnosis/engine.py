@@ -764,22 +764,33 @@ def _merge_ripple_holding_force(effects: list, x_range: Sequence[tuple[float, fl
     m): the positions visited; with it, a pair outside these tolerances is also merged when the
     two forces agree where the machine moved (independent machine 600225: 47.2 mm against a
     50.3 mm ripple, 0.1 rad apart at the middle of the positions, the amplitude ratio gave the
-    0.102 N offset force to 1.4 %)."""
+    0.102 N offset force to 1.4 %).
+
+    The ripple's own fit has a held force f_h (its ``holding_force``,
+    :class:`~gpff_opt.diagnosis.effects.ForceConstantRippleCandidate`); a merged cogging term adds
+    to it.  A ripple whose held force is significant (|f_h| above its 95 % half-width), or that
+    took up a cogging term, is labelled "force-constant ripple on a held force of X N"."""
     out = list(effects)
     for r in [e for e in effects if e["name"] == "force_constant_ripple"]:
+        # the ripple's own held-force part (its fit has one, see ForceConstantRippleCandidate)
+        fh, ci_fh = r["parameters"].get("holding_force"), r["ci"].get("holding_force")
+        held = fh is not None and ci_fh is not None and abs(fh) > ci_fh
         for c in [e for e in out if e["name"] == "cogging" and e["axis"] == r["axis"]]:
             same, f_hold = _holds_ripple(r, c, x_range)
             if same and r["parameters"]["amplitude"] > 0:
-                # the cogging term b·sin(θ + φ) = −A_r·F_hold·sin(θ + φ_r) (ripple w = −A sin·F_amp)
-                r["parameters"]["holding_force"] = float(f_hold)
+                # the cogging term b·sin(θ + φ) = −A_r·F_hold·sin(θ + φ_r) (ripple w = −A sin·F_amp),
+                # on top of the held force the ripple's own fit has
+                r["parameters"]["holding_force"] = float(f_hold) + float(fh or 0.0)
                 r["units"]["holding_force"] = "N"
                 r["ci"]["holding_force"] = None
                 r.setdefault("ci_joint", {})["holding_force"] = None
-                r["label"] = "force-constant ripple (also on a static holding force)"
                 r["merged"] = {"cogging": c["parameters"], "explained_fraction": c["explained_fraction"]}
                 if r["explained_fraction"] is not None and c["explained_fraction"] is not None:
                     r["explained_fraction"] = float(min(1.0, r["explained_fraction"] + c["explained_fraction"]))
                 out.remove(c)
+                held = True
+        if held:
+            r["label"] = f"force-constant ripple on a held force of {r['parameters']['holding_force']:.3g} N"
     return out
 
 
