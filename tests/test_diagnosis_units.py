@@ -143,7 +143,8 @@ def _all_components(data):
     return [
         Component(ef.Recalibration(0), np.array([0.05, 1.0]), "recalibration"),
         Component(ef.Recalibration(1), np.array([-0.02, -0.5]), "recalibration"),
-        Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.02, -0.01, math.log(0.03)])),
+        # ripple (b_s, b_c, held force f_h in N, log pitch): the held part simulated as well
+        Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.02, -0.01, 0.7, math.log(0.03)])),
         Component(ef.CoggingCandidate(0, ctx), np.array([0.2, 0.1, math.log(0.015)])),
         Component(ef.StribeckCandidate(0, ctx), np.array([0.3, 0.2, math.log(0.004), math.log(0.03)])),
         Component(ef.TimeDelayCandidate(0, ctx), np.array([math.log(1.7)])),
@@ -175,7 +176,8 @@ def test_compiled_simulator_matches_trial_simulator():
 
 
 @pytest.mark.parametrize("make", [
-    lambda ctx: (ef.ForceConstantRippleCandidate(0, ctx), np.array([0.004, 0.002, math.log(0.025)])),
+    lambda ctx: (ef.ForceConstantRippleCandidate(0, ctx), np.array([0.004, 0.002, 0.0, math.log(0.025)])),
+    lambda ctx: (ef.ForceConstantRippleCandidate(0, ctx), np.array([0.004, 0.002, 0.8, math.log(0.025)])),
     lambda ctx: (ef.CoggingCandidate(0, ctx), np.array([0.02, -0.01, math.log(0.018)])),
     lambda ctx: (ef.CoulombCandidate(0, ctx), np.array([0.03, math.log(0.005)])),
     lambda ctx: (ef.TimeDelayCandidate(0, ctx), np.array([math.log(0.3)])),
@@ -207,13 +209,13 @@ def test_regressors_predict_the_simulated_residual_to_first_order(small_data, no
 def test_delta_method_ci_of_the_ripple_amplitude():
     ctx = ef.LibraryContext(TS, 1, np.array([0.0]), np.array([0.2]), np.array([0.3]), np.array([0.02]))
     c = ef.ForceConstantRippleCandidate(0, ctx)
-    p = np.array([0.03, -0.04, math.log(0.025)])
-    cov = np.diag([1e-6, 4e-6, 1e-4])
+    p = np.array([0.03, -0.04, 0.0, math.log(0.025)])      # (b_s, b_c, held force, log pitch)
+    cov = np.diag([1e-6, 4e-6, 1e-2, 1e-4])
     params, ci, _ = c.physical(p, cov)
     # gradient by central differences of the amplitude
     h = 1e-7
     g = np.array([(math.hypot(p[0] + h, p[1]) - math.hypot(p[0] - h, p[1])) / (2 * h),
-                  (math.hypot(p[0], p[1] + h) - math.hypot(p[0], p[1] - h)) / (2 * h), 0.0])
+                  (math.hypot(p[0], p[1] + h) - math.hypot(p[0], p[1] - h)) / (2 * h), 0.0, 0.0])
     assert params["amplitude"] == pytest.approx(0.05)
     assert ci["amplitude"] == pytest.approx(1.959963984540054 * math.sqrt(g @ cov @ g), rel=1e-6)
     assert ci["pitch"] == pytest.approx(1.959963984540054 * 0.025 * 1e-2, rel=1e-9)
