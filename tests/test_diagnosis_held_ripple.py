@@ -63,48 +63,41 @@ def test_force_is_the_ripple_on_the_amplifier_and_the_held_force(A, pitch, phi, 
     assert units["holding_force"] == "N"
 
 
-def test_screen_columns_and_jacobian_are_finite_differences_of_the_model():
-    # the fit's Jacobian is ∂w/∂(b_s, b_c, f_h, log p) of the plain-numpy model; the screen's four
-    # columns span the model's derivatives: ∂w/∂f_h = cols[2:4]·b, ∂w/∂A and ∂w/∂φ are the f_a and
-    # held columns combined with (cos φ, sin φ) and f_h
+def test_columns_and_jacobian_are_finite_differences_of_the_model():
+    # the fit's Jacobian is ∂w/∂(b_s, b_c, f_h, log p) of the plain-numpy model; the screen's
+    # columns are ∂w/∂(b_s, b_c) at f_h = 0, where the fit starts
     s = _signals()
     cand = _ripple()
     A, pitch, phi, f_h = 0.03, 0.0231, 0.7, 1.3
     p = _p_of(A, pitch, phi, f_h)
-    cols = cand.screen([s], {"pitch": pitch})
-    assert cols.shape == s.shape + (4,)
     J = cand.jacobian([s], p)
     assert J.shape == s.shape + (4,)
     h = 1e-6
     fd = lambda f, x: (f(x + h) - f(x - h)) / (2 * h)  # noqa: E731
     bs, bc = p[0], p[1]
-    dbs = fd(lambda v: _w_ref(s, math.hypot(v, bc), pitch, math.atan2(bc, v), f_h), bs)
-    dbc = fd(lambda v: _w_ref(s, math.hypot(bs, v), pitch, math.atan2(v, bs), f_h), bc)
-    dA = fd(lambda a: _w_ref(s, a, pitch, phi, f_h), A)
-    dphi = fd(lambda q: _w_ref(s, A, pitch, q, f_h), phi)
+    w_of_b = lambda v, u, f: _w_ref(s, math.hypot(v, u), pitch, math.atan2(u, v), f)  # noqa: E731
+    dbs = fd(lambda v: w_of_b(v, bc, f_h), bs)
+    dbc = fd(lambda v: w_of_b(bs, v, f_h), bc)
     dfh = fd(lambda f: _w_ref(s, A, pitch, phi, f), f_h)
     dlogp = fd(lambda lp: _w_ref(s, A, math.exp(lp), phi, f_h), math.log(pitch))
     scale = float(np.max(np.abs(_w_ref(s, A, pitch, phi, f_h))))
     for j, ref in enumerate([dbs, dbc, dfh, dlogp]):
         np.testing.assert_allclose(J[:, :, j], ref, rtol=1e-6, atol=1e-7 * scale / A)
-    c, sn = math.cos(phi), math.sin(phi)
-    np.testing.assert_allclose(cols[:, :, 2:] @ np.array([A * c, A * sn]), dfh, atol=1e-7 * scale / A)
-    np.testing.assert_allclose(cols @ np.array([c, sn, f_h * c, f_h * sn]), dA, atol=1e-7 * scale / A)
-    np.testing.assert_allclose(cols @ np.array([-A * sn, A * c, -f_h * A * sn, f_h * A * c]), dphi, atol=1e-7 * scale)
-    # the screen's coefficients (b, f_h·b) start the fit at (b, f_h)
-    beta = np.array([A * c, A * sn, f_h * A * c, f_h * A * sn])
-    np.testing.assert_allclose(cand.init_params(beta, {"pitch": pitch}), p, rtol=1e-12)
+    cols = cand.screen([s], {"pitch": pitch})
+    assert cols.shape == s.shape + (2,)
+    np.testing.assert_allclose(cols[:, :, 0], fd(lambda v: w_of_b(v, bc, 0.0), bs), rtol=1e-6, atol=1e-7 * scale / A)
+    np.testing.assert_allclose(cols[:, :, 1], fd(lambda v: w_of_b(bs, v, 0.0), bc), rtol=1e-6, atol=1e-7 * scale / A)
+    np.testing.assert_allclose(cand.init_params(p[:2], {"pitch": pitch}), [bs, bc, 0.0, math.log(pitch)], rtol=1e-12)
 
 
 def test_a_vanishing_ripple_on_a_huge_held_force_is_not_a_ripple():
-    # a cogging force alone is the held columns with A → 0, f_h → ∞: not plausible as a ripple
+    # a cogging force alone is the held part with A → 0, f_h → ∞: not plausible as a ripple
     s = _signals()
     cand = _ripple()
     cand.screen([s], {"pitch": 0.02})
     peak = float(np.max(np.abs(s.fa)))
     assert cand.plausible(_p_of(0.02, 0.02, 0.3, 0.5 * peak))[0]
     assert not cand.plausible(_p_of(1e-5, 0.02, 0.3, 2.0 * peak))[0]
-    assert not cand.screen_plausible(np.array([1e-5, 0.0, 1.0, 0.0]), {"pitch": 0.02})
 
 
 def test_pitch_of_a_ripple_on_the_integrator_held_offset(diagnosed_independent_case):

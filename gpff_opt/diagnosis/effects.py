@@ -404,23 +404,18 @@ class ForceConstantRippleCandidate(_Periodic):
 
     with f_a the model's amplifier force (after its computational delay); p = (b_s, b_c, f_h,
     log pitch).  The held part −(b_s sin θ + b_c cos θ)·f_h has the cogging form at the ripple's
-    pitch and phase: it is fitted with the ripple in the pitch scan and the nonlinear fit (left
-    out, it bends the ripple's pitch and phase: 2.4 % on independent machine 600110).
+    pitch and phase; left out, it bends the ripple's pitch and phase (2.4 % on independent machine
+    600110, PI-lead holding a 0.54 N offset force).
 
-    The screen is linear in four coefficients, columns [−sin θ·f_a, −cos θ·f_a, −sin θ, −cos θ]
-    with β = (b_s, b_c, h_s, h_c), h = f_h·b (f_h = h·b/|b|² starts the fit), and tests only the
-    f_a part (:attr:`n_tested`): the held columns are the cogging candidate's, so a machine with
-    cogging alone — A → 0 on an unbounded f_h — is left to the cogging candidate (its f_a part
-    is not significant, or the held force it needs exceeds every amplifier force in the data,
-    :meth:`plausible`).  ``holding_force`` = f_h (N, the force the amplifier holds, −F_offset).
+    The screen is the ripple on the amplifier force alone (columns −sin θ·f_a, −cos θ·f_a, f_h = 0:
+    the cogging candidate keeps the cogging form, so a machine with cogging alone is named
+    cogging); the nonlinear fit starts there with f_h = 0 and fits f_h with the rest.
+    ``holding_force`` = f_h (N, the force the amplifier holds, −F_offset).
     """
 
     name = "force_constant_ripple"
     label = "force-constant ripple"
     n_lin = 3
-    #: the screen's first two coefficients (the ripple on the amplifier force) are its test; the
-    #: held-force columns are fitted beside them, untested
-    n_tested = 2
 
     def __init__(self, axis: int, ctx: LibraryContext) -> None:
         super().__init__(axis, ctx)
@@ -430,30 +425,23 @@ class ForceConstantRippleCandidate(_Periodic):
 
     @property
     def n_screen(self) -> int:
-        return 4
+        return 2
 
     @property
     def param_names(self) -> tuple:
         return ("b_sin", "b_cos", "holding_force", "log_pitch")
 
-    def screen(self, sig, eta):
-        """The four linear columns (N, n_b, 4) of the screen (class docstring)."""
+    def columns(self, sig, eta):
+        """∂w/∂(b_s, b_c) at f_h = 0 (N, n_b, 2): the ripple on the amplifier force alone."""
         s = sig[self.axis]
         self.fa_peak = max(self.fa_peak, float(np.max(np.abs(s.fa))) if s.fa.size else 0.0)
         th = 2.0 * np.pi * s.xl / eta["pitch"]
-        sn, cs = np.sin(th), np.cos(th)
-        return np.stack([-sn * s.fa, -cs * s.fa, -sn, -cs], axis=2)
-
-    def columns(self, sig, eta):
-        """∂w/∂(b_s, b_c) at f_h = 0 (N, n_b, 2): the ripple on the amplifier force alone."""
-        return self.screen(sig, eta)[:, :, :2]
+        return np.stack([-np.sin(th) * s.fa, -np.cos(th) * s.fa], axis=2)
 
     def init_params(self, beta, eta):
+        """The screen's (b_s, b_c) at pitch η, with no held force: (b_s, b_c, 0, log pitch)."""
         beta = np.asarray(beta, float).ravel()
-        b = beta[:2]
-        bb = float(b @ b)
-        fh = float(beta[2:4] @ b) / bb if beta.size >= 4 and bb > 0 else 0.0
-        return np.array([b[0], b[1], fh, math.log(eta["pitch"])])
+        return np.array([beta[0], beta[1], 0.0, math.log(eta["pitch"])])
 
     def force(self, sig, p):
         s = sig[self.axis]
@@ -507,11 +495,6 @@ class ForceConstantRippleCandidate(_Periodic):
             return False, (f"a ripple of {A:.2g} on a held force of {fh:.3g} N (above the peak amplifier force "
                            f"{self.fa_peak:.3g} N) is a position-periodic force, not a ripple")
         return True, ""
-
-    def screen_plausible(self, beta: np.ndarray, eta: dict) -> bool:
-        """Whether the screen's coefficients describe a ripple (:meth:`plausible`); else the
-        screen does not count the candidate as significant, and the cogging form takes it."""
-        return self.plausible(self.init_params(beta, eta))[0]
 
     def physical(self, p, cov):
         A, phi, pitch, cA, cP, cp = self._amp_phase(p, cov)

@@ -669,16 +669,11 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
         Z = _flat_columns(data, sigs, filt, axis, lambda sb: cand.screen(sb, eta))[fm]
         return Z
 
-    # the columns tested (the rest are nuisance columns fitted beside them, see below)
-    n_tested = getattr(cand, "n_tested", None)
-
     def dsse_of(Z):
         Zp = _project_out(Q, Z)
         nz = np.sqrt(np.einsum("ij,ij->j", Zp, Zp))
         n0 = np.sqrt(np.einsum("ij,ij->j", Z, Z))
-        # spanned when a tested column lies in the model's span (a nuisance column may: the
-        # ripple's held-force part at the pitch of an accepted cogging force)
-        if np.any((nz <= 1e-6 * np.maximum(n0, 1e-300))[:n_tested]):
+        if np.any(nz <= 1e-6 * np.maximum(n0, 1e-300)):
             return 0.0, Zp, True
         b, _ = _lstsq(Zp, eps_p)
         fit = Zp @ b
@@ -741,19 +736,11 @@ def screen(cand: Candidate, data: TrialData, sigs, filt: Filters, eps: np.ndarra
     shift = beta_all[:X.shape[1]]
     C = covariance(XZ, data.flat_trial[fm], noise.acov)
     Cz = C[X.shape[1]:, X.shape[1]:]
-    # a candidate with nuisance columns (the ripple's held-force part, the cogging form at its
-    # pitch) is tested on its leading ``n_tested`` coefficients only, the rest fitted beside them
-    kt = int(n_tested or k)
-    bt, Ct = beta[:kt], Cz[:kt, :kt]
     try:
-        wald = float(bt @ linalg.solve(Ct, bt, assume_a="pos"))
+        wald = float(beta @ linalg.solve(Cz, beta, assume_a="pos"))
     except (linalg.LinAlgError, ValueError):
-        wald = float(bt @ linalg.pinv(Ct) @ bt)
-    pval = float(stats.chi2.sf(wald, kt + getattr(cand, "n_screen_nl", len(cand.nl_keys))))
-    if hasattr(cand, "screen_plausible") and not cand.screen_plausible(beta, eta):
-        # the screened coefficients are not the effect (a ripple of ~0 on a huge held force is
-        # the cogging form): not significant
-        pval = 1.0
+        wald = float(beta @ linalg.pinv(Cz) @ beta)
+    pval = float(stats.chi2.sf(wald, k + getattr(cand, "n_screen_nl", len(cand.nl_keys))))
     # withheld score: fit on the other folds, squared error on the withheld fold
     cv = cv_baseline(data, eps, XZ, s2, fm)
     contribution = Zp @ _lstsq(Zp, eps_p)[0]
@@ -802,18 +789,12 @@ def _periodic_scan(cand, data: TrialData, columns, dsse_of, Q, eps_p, fm) -> lis
     peaks = sorted(peaks, key=lambda j: -vals[j])[:3]
     out = []
     dks = np.linspace(-dk_c, dk_c, 241)
-    n_col = local[0][1].size // n_g if local else 2
     for j in peaks:
         kap = grid[j]
         b, nrm = local[j][1], local[j][2]
-        # columns in (sin, cos) pairs (the ripple: on the amplifier force, then on the held
-        # force); every pair's amplitude rotates alike with the start position
-        E_rot = np.exp(-2j * np.pi * np.outer(dks, xbar))
-        P = np.zeros(dks.size)
-        for q in range(0, n_col - 1, 2):
-            a = b[q + 1::n_col] - 1j * b[q::n_col]
-            w = nrm[q::n_col] + nrm[q + 1::n_col]
-            P += np.abs(E_rot @ (w * a)) ** 2
+        a = b[1::2] - 1j * b[0::2]
+        w = nrm[0::2] + nrm[1::2]
+        P = np.abs(np.exp(-2j * np.pi * np.outer(dks, xbar)) @ (w * a)) ** 2
         pk = [m for m in range(1, dks.size - 1) if P[m] >= P[m - 1] and P[m] >= P[m + 1]]
         pk = sorted(pk, key=lambda m: -P[m])[:2] or [int(np.argmax(P))]
         for m in pk:
