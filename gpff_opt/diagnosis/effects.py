@@ -963,6 +963,14 @@ class FlexibleModeCandidate(Candidate):
             return False, f"damping ratio at the bound of its range ({z_lo:g}): not a resolved mode"
         return True, ""
 
+    def bound_reference(self, p):
+        """Where :meth:`plausible` rejects a damping ratio at its bound: the same mode with the
+        central damping ratio of the scan grid, to test whether the data prefer the bound at all
+        (the selection keeps the mode when they do not: its damping is then not resolved)."""
+        if not p[0] > 0 or math.exp(p[2]) > 1.05 * self.bounds()["zeta"][0]:
+            return None
+        return {"freq_hz": math.exp(p[1]), "zeta": float(np.exp(np.mean(np.log(self._z))))}
+
     def physical(self, p, cov):
         f, z = math.exp(p[1]), math.exp(p[2])
         return ({"m2": float(p[0]), "freq_hz": f, "zeta": z},

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from scipy import stats
 
 from ..errors import InputError, InputTypeError, UnstableClosedLoopError
 from .data import TrialData, as_trial_data
@@ -41,7 +42,7 @@ from .ladder import Ladder, withheld_ladder, withheld_residuals
 from .model import MachineModel, load_model
 from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
-from .selection import (Component, ModelState, SelectionStep, component_covariances,
+from .selection import (Component, ModelState, SelectionStep, _whitened_axis, component_covariances,
                         forward_select, gauss_newton, stability_test, TRACE_SHARE)
 
 logger = logging.getLogger(__name__)
@@ -345,6 +346,11 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         blocks = cache[key]
         return [gap_energy(data, blocks, nz)["excess"] for nz in noise]
 
+    def withheld_white(comps, axis):
+        """Whitened withheld SSE of ``axis`` (units of σ_w²) of the model ``comps``."""
+        withheld_gap(comps)
+        return _whitened_axis(data, cache[tuple(sorted(c.cand.key for c in comps))], noise[axis])[1]
+
     loo_share: dict = {}
     loo_energy: dict = {}
     ctx = library_context(data, noise=noise)
@@ -368,6 +374,12 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             for e in effects_now:
                 g_wo = withheld_gap([c for c in st.comps if c is not e])[e.axis]
                 share = (g_wo - g_full[e.axis]) / g_wo if g_wo > 0 else 0.0
+                if not g_wo > 0 and e.targeted:
+                    # an effect only the targeted test saw (selection.forward_select): without it
+                    # the withheld gap is at the noise floor in energy, so a share of it says
+                    # nothing; it must lower the whitened withheld SSE significantly (χ²₁ at alpha)
+                    d_w = withheld_white([c for c in st.comps if c is not e], e.axis) - withheld_white(st.comps, e.axis)
+                    share = 1.0 if d_w > stats.chi2.ppf(1.0 - alpha, 1) else 0.0
                 loo_share[e.cand.key] = share
                 loo_energy[e.cand.key] = g_wo - g_full[e.axis]
                 if share < min_withheld_share and (worst is None or share < worst_share):

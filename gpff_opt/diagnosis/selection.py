@@ -61,6 +61,7 @@ from .fastsim import CompiledSim
 from .model import FastLoop, MachineModel
 from .residual import (AxisNoise, AxisSignals, ModelRun, axis_signals, force_filter, gap_test, residuals,
                        run_model, sos_dc_gain, whiten)
+from .targeted import flip_basis, targeted_test
 
 __all__ = ["Component", "ModelState", "Filters", "gauss_newton", "component_covariances", "ScreenResult", "screen",
            "hac_gram", "forward_select", "SelectionStep", "TRACE_SHARE"]
@@ -81,6 +82,8 @@ class Component:
     cov: np.ndarray | None = None
     aliases: list = field(default_factory=list)
     step: int = 0
+    # accepted on the targeted test (targeted.py) with the remainder at the noise floor
+    targeted: bool = False
     # set by component_covariances (not carried by copy()): the correlation matrix of the fitted
     # parameters, shape (n_p, n_p), and the strongest correlation of each with another component
     corr: np.ndarray | None = field(default=None, repr=False)
@@ -92,7 +95,7 @@ class Component:
 
     def copy(self) -> "Component":
         return Component(self.cand, self.p.copy(), self.status, None if self.cov is None else self.cov.copy(),
-                         list(self.aliases), self.step)
+                         list(self.aliases), self.step, self.targeted)
 
 
 @dataclass
@@ -955,10 +958,46 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
     return None if best is None else (best, best_score, scores)
 
 
+def _linear_dsse(cand: Candidate, eta: dict, data: TrialData, design, s2: float) -> float:
+    """Linearised reduction of the whitened SSE (units of ``s2``) by ``cand``'s columns at ``eta``,
+    projected off the model's Jacobian (``design`` from :func:`_axis_design`)."""
+    filt, sigs, eps, X, Q, names = design
+    Z = _flat_columns(data, screen_signals(cand, data, sigs), filt, cand.axis, lambda sb: cand.screen(sb, eta))
+    Zp, ep = _project_out(Q, Z), _project_out(Q, eps)
+    b, _ = _lstsq(Zp, ep)
+    fit = Zp @ b
+    return float(2 * ep @ fit - fit @ fit) / s2
+
+
+def _targeted_pass(eligible: list, state: ModelState, data: TrialData, run: ModelRun, noise: Sequence[AxisNoise],
+                   axis: int, alpha: float, n_resamples: int, seed: int) -> tuple[dict, float, int]:
+    """Targeted randomization test (:mod:`~gpff_opt.diagnosis.targeted`) of every eligible
+    candidate that is neither nested nor spanned by the model.
+
+    Returns ({key: Bonferroni-adjusted p} of those that reject at ``alpha``, the smallest
+    unadjusted p, the number of candidates tested)."""
+    filt, sigs, eps, X, Q, names = _axis_design(state, data, run, noise, axis)
+    basis = flip_basis(data, eps, noise[axis], axis, n_resamples=n_resamples, seed=seed)
+    s2 = noise[axis].sigma_w2
+    out = []
+    for c in eligible:
+        if c.requires or c.replaces:
+            continue
+        sg = screen_signals(c, data, sigs)
+        r = targeted_test(c, lambda eta, c=c, sg=sg: _flat_columns(data, sg, filt, axis,
+                                                                 lambda sb: c.screen(sb, eta)), Q, eps, s2, basis)
+        if r is not None:
+            out.append(r)
+    m = len(out)
+    passed = {r.cand.key: min(1.0, r.p_value * m) for r in out if r.p_value * m < alpha}
+    return passed, min((r.p_value for r in out), default=1.0), m
+
+
 def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Sequence[AxisNoise],
                    library: Sequence[Candidate], axis: int, alpha: float = 0.01, max_effects: int = 4,
                    min_share: float = 0.02, progress=None, rejected: list | None = None,
-                   lookahead: bool = True, start_iter: int = 3, trace_share: float | None = None
+                   lookahead: bool = True, start_iter: int = 3, trace_share: float | None = None,
+                   n_resamples: int = 4000, seed: int = 0
                    ) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
     """Forward selection of effect groups on one axis (module docstring).
 
@@ -968,6 +1007,14 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
 
     An accepted candidate with several starts (other local maxima of its scan) is fitted
     ``start_iter`` Gauss–Newton iterations from each; only the best is iterated to convergence.
+
+    Where the omnibus gap test sees the remainder at the noise floor, the step goes on with the
+    candidates whose *targeted* test rejects (:mod:`~gpff_opt.diagnosis.targeted`: the largest
+    SSE reduction over the candidate's scan grid against ``n_resamples`` sign flips of the
+    trials' residuals, signs drawn with ``seed``; Bonferroni over the candidates tested at
+    ``alpha``): the omnibus test spreads a small structured remainder over every sample, the
+    candidate's matched filter does not.  The chosen one still has to improve the withheld
+    score and survive the nonlinear fit.
 
     Returns the new state and run, the steps taken and the list of candidates found to lie in
     the span of the model (aliased with it, e.g. amplifier gain with the recalibration).
@@ -1009,11 +1056,19 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         if not eligible or n_acc >= max_effects:
             break
         gt = gap_test(data, residuals(data, run), noise[axis])
+        targeted: dict = {}
         if gt.p_value is not None and gt.p_value >= alpha:
-            steps.append(SelectionStep(axis, step, None, [], 0.0, False,
-                                       f"the remaining gap is at the repeat-noise floor (F statistic {gt.ratio:.4g}, "
-                                       f"p = {gt.p_value:.3g})"))
-            break
+            # the omnibus test sees no gap; a candidate's own matched filter may still see it
+            # (targeted.py): the step goes on with the candidates whose targeted test rejects
+            targeted, t_min, m_t = _targeted_pass(eligible, state, data, run, noise, axis, alpha,
+                                                  n_resamples, seed)
+            if not targeted:
+                steps.append(SelectionStep(axis, step, None, [], 0.0, False,
+                                           f"the remaining gap is at the repeat-noise floor (F statistic {gt.ratio:.4g}, "
+                                           f"p = {gt.p_value:.3g}) and no candidate's targeted test rejects "
+                                           f"(smallest p = {t_min:.3g} before the correction for {m_t} candidates)"))
+                break
+            eligible = [c for c in eligible if c.key in targeted]
         excess_w = max(0.0, gt.T / s2 - gt.n1)
         if step == 1:
             excess_first = excess_w
@@ -1049,7 +1104,14 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 done.add(r.cand.key)
                 span_aliases.append({"name": r.cand.name, "key": r.cand.key, "axis": axis,
                                      "spanned_by": r.spanned_by})
-        sig = [r for r in results if not r.spanned and r.p_adj < alpha and r.dsse >= min_share * excess_w]
+        if targeted:
+            # significance is the targeted test's (its randomization p value, Bonferroni over the
+            # candidates tested); the share rule has no gap to be a share of
+            for r in results:
+                r.p_adj = targeted[r.cand.key]
+            sig = [r for r in results if not r.spanned]
+        else:
+            sig = [r for r in results if not r.spanned and r.p_adj < alpha and r.dsse >= min_share * excess_w]
         ok = [r for r in sig if r.cv < r.base_cv]
         table = [{"name": r.cand.name, "key": r.cand.key, "dsse": r.dsse, "wald": r.wald, "p_value": r.p_value,
                   "p_adjusted": r.p_adj, "cv": r.cv, "cv_base": r.base_cv, "eta": r.eta, "spanned": r.spanned}
@@ -1099,7 +1161,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         shifts = best.start_shifts if getattr(best.cand, "changes_own_motion", False) else None
         for si, (eta_s, beta_s) in enumerate(best.starts):
             comp = Component(best.cand, best.cand.clip(best.cand.init_params(beta_s, eta_s)), status,
-                             aliases=[a.cand for a in aliases], step=step)
+                             aliases=[a.cand for a in aliases], step=step, targeted=bool(targeted))
             trial_state = new.copy()
             trial_state.comps = [c.copy() for c in new_comps] + [comp]
             if shifts is not None and si < len(shifts):
@@ -1142,6 +1204,23 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             continue
         fitted_comp = next(c for c in cand_state.comps if c.cand is best.cand)
         ok_phys, why = best.cand.plausible(fitted_comp.p)
+        unresolved = ""
+        if not ok_phys and hasattr(best.cand, "bound_reference"):
+            # a parameter at the bound of its range is a sign of a different effect only if the
+            # data prefer the bound: where the linearised SSE reduction is the same with the
+            # parameter inside its range (a mode above the band the trials excite shows only
+            # its compliance; its damping is not resolved), the effect stands
+            ref = best.cand.bound_reference(fitted_comp.p)
+            if ref is not None:
+                repl_b = tuple(k for k in state.on_axis(axis) if k.cand.name in best.cand.replaces)
+                excl_b = () if getattr(best.cand, "nested", False) else repl_b
+                design = base_cache.get(tuple(id(k) for k in excl_b))
+                if design is not None:
+                    d_fit = _linear_dsse(best.cand, best.cand.eta(fitted_comp.p), data, design, s2)
+                    d_ref = _linear_dsse(best.cand, ref, data, design, s2)
+                    if d_fit - d_ref < stats.chi2.ppf(1.0 - alpha, 1):
+                        ok_phys, unresolved = True, why.split(":")[0] + f": not resolved by the data " \
+                            f"(the SSE reduction at {ref} is within {d_fit - d_ref:.2g} σ² of the fit's)"
         if not ok_phys:
             reject(why, f"not physical after the nonlinear fit: {why}", why,
                    parameters=best.cand.physical(fitted_comp.p, None)[0])
@@ -1152,7 +1231,8 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             done.add(a.cand.key)
         n_acc += 1
         steps.append(SelectionStep(axis, step, best.cand.key, table, cv0, True,
-                                   "significant, improves the withheld score" + (" (aliased)" if aliases else ""),
+                                   "significant, improves the withheld score" + (" (aliased)" if aliases else "")
+                                   + (f"; {unresolved}" if unresolved else ""),
                                    [a.cand.key for a in aliases]))
         if progress:
             progress(f"axis {axis}: step {step}: {best.cand.key} (p_adj = {best.p_adj:.2g}, "
