@@ -958,6 +958,13 @@ def _look_ahead(ok: list, eligible: list, state: ModelState, data: TrialData, ru
     return None if best is None else (best, best_score, scores)
 
 
+def _floor_p(gt, dsse: float, noise: AxisNoise) -> float:
+    """p value of the gap test (:func:`~gpff_opt.diagnosis.residual.gap_test` ``gt``) of the
+    remainder once a candidate's linearised fit removes ``dsse`` (units of σ_w²)."""
+    ratio = max(0.0, gt.T / noise.sigma_w2 - dsse) / max(1, gt.n1)
+    return float(stats.f.sf(ratio, max(1.0, gt.n1 * noise.rho), max(1.0, gt.n2 * noise.rho)))
+
+
 def _linear_dsse(cand: Candidate, eta: dict, data: TrialData, design, s2: float) -> float:
     """Linearised reduction of the whitened SSE (units of ``s2``) by ``cand``'s columns at ``eta``,
     projected off the model's Jacobian (``design`` from :func:`_axis_design`)."""
@@ -1057,6 +1064,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             break
         gt = gap_test(data, residuals(data, run), noise[axis])
         targeted: dict = {}
+        in_trace = False
         if gt.p_value is not None and gt.p_value >= alpha:
             # the omnibus test sees no gap; a candidate's own matched filter may still see it
             # (targeted.py): the step goes on with the candidates whose targeted test rejects
@@ -1075,12 +1083,19 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         elif excess_w < trace_share * excess_first and gt.ratio < 2.0:
             # what is left is a trace of the gap the selection started from (e.g. the small
             # mismatch of a sharp friction's discretisation): naming effects for it would
-            # attribute the model's own approximations to the machine
-            steps.append(SelectionStep(axis, step, None, [], 0.0, False,
-                                       f"the remaining gap is a trace ({100 * excess_w / excess_first:.2g} % of the "
-                                       f"gap the selection started from, below {100 * trace_share:.2g} %, and its F "
-                                       f"statistic {gt.ratio:.3g} < 2)"))
-            break
+            # attribute the model's own approximations to the machine — unless one candidate
+            # passes its targeted test and explains the whole trace (the remainder after it at
+            # the repeat-noise floor, checked after the screen below)
+            targeted, t_min, m_t = _targeted_pass(eligible, state, data, run, noise, axis, alpha,
+                                                  n_resamples, seed)
+            trace_msg = (f"the remaining gap is a trace ({100 * excess_w / excess_first:.2g} % of the "
+                         f"gap the selection started from, below {100 * trace_share:.2g} %, and its F "
+                         f"statistic {gt.ratio:.3g} < 2)")
+            if not targeted:
+                steps.append(SelectionStep(axis, step, None, [], 0.0, False, trace_msg))
+                break
+            eligible = [c for c in eligible if c.key in targeted]
+            in_trace = True
         results = []
         base_cache = {}
         for c in eligible:
@@ -1110,6 +1125,12 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             for r in results:
                 r.p_adj = targeted[r.cand.key]
             sig = [r for r in results if not r.spanned]
+            if in_trace:
+                sig = [r for r in sig if _floor_p(gt, r.dsse, noise[axis]) >= alpha]
+                if not sig:
+                    steps.append(SelectionStep(axis, step, None, [], 0.0, False, trace_msg + "; no candidate whose "
+                                               "targeted test rejects explains the whole trace"))
+                    break
         else:
             sig = [r for r in results if not r.spanned and r.p_adj < alpha and r.dsse >= min_share * excess_w]
         ok = [r for r in sig if r.cv < r.base_cv]
