@@ -16,6 +16,7 @@ Layout (PySINDy-like: a library of candidate terms and a selector):
 * :mod:`.residual` — residuals, the repeat-noise floor, the gap map and the gap test;
 * :mod:`.effects` — the candidate library (the simulator's effects are in :mod:`gpff_opt.plant.machine_effects`);
 * :mod:`.selection` — nonlinear fit, screening, forward selection, aliasing;
+* :mod:`.targeted` — the targeted randomization test of a candidate where the omnibus gap test sees the noise floor;
 * :mod:`.ladder` — the withheld ladder; :mod:`.theta` — θ(ρ) against the model;
 * :mod:`.engine` — :func:`diagnose`; :mod:`.report` — report.json/report.md/figures;
 * :mod:`.synthetic` — test machines and hidden-truth machines; :mod:`.cli` — ``gpff diagnose``.
