@@ -129,3 +129,38 @@ def test_flexible_mode_beside_a_large_coulomb_friction_is_named():
     found = next(e for e in d.to_dict()["effects"] if e["name"] == "flexible_mode")["parameters"]
     assert abs(found["freq_hz"] - true_mode["freq_hz"]) / true_mode["freq_hz"] < 0.05
     assert abs(found["m2"] - true_mode["m2"]) / true_mode["m2"] < 0.10
+
+
+def test_targeted_pass_at_the_noise_floor_only_before_a_first_effect(monkeypatch):
+    """After an accepted effect, a noise-floor stop is final (the targeted pass would cost one
+    more scan of the library in every explained diagnosis); with ``targeted_after_effects`` the
+    pass runs there too.  The ripple found, the verdict is the same either way."""
+    import gpff_opt.diagnosis.selection as sel
+    from gpff_opt.diagnosis import diagnose, synthetic as sy
+
+    rng = np.random.default_rng(7)
+    nom = sy.test_machine(1, Ts=sy.TS, bandwidths_hz=(100.0,))
+    conds = sy.design(nom, sy.jittered_positions(5, 1, rng), n_samples=2000)
+    truth = sy.build_truth(nom, [sy.TruthEffect("force_constant_ripple", 0,
+                                                {"amplitude": 0.03, "pitch": 0.025, "phase": 0.3})], [0.03], [-0.1])
+    recs = sy.measure(truth.model, conds, noise_std=2e-8, repeats=2, seed=7)
+    calls = []
+    real_pass = sel._targeted_pass
+
+    def counting(eligible, state, *a, **k):
+        calls.append(any(c.status == "accepted" for c in state.on_axis(a[3])))
+        return real_pass(eligible, state, *a, **k)
+
+    monkeypatch.setattr(sel, "_targeted_pass", counting)
+    d = diagnose(nom, recs)
+    assert [e["name"] for e in d.effects] == ["force_constant_ripple"]
+    assert d.steps[-1].reason.startswith("the remaining gap is at the repeat-noise floor")
+    assert not any(calls)                     # never run with the ripple already accepted
+
+    real_fs = sel.forward_select
+    import gpff_opt.diagnosis.engine as eng
+    monkeypatch.setattr(eng, "forward_select", lambda *a, **k: real_fs(*a, **{**k, "targeted_after_effects": True}))
+    calls.clear()
+    d2 = diagnose(nom, recs)
+    assert [e["name"] for e in d2.effects] == ["force_constant_ripple"]
+    assert any(calls)                         # now run after the ripple, at the noise floor

@@ -1049,7 +1049,7 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                    library: Sequence[Candidate], axis: int, alpha: float = 0.01, max_effects: int = 4,
                    min_share: float = 0.02, progress=None, rejected: list | None = None,
                    lookahead: bool = True, start_iter: int = 3, trace_share: float | None = None,
-                   n_resamples: int = 4000, seed: int = 0
+                   n_resamples: int = 4000, seed: int = 0, targeted_after_effects: bool = False
                    ) -> tuple[ModelState, ModelRun, list[SelectionStep], list[dict]]:
     """Forward selection of effect groups on one axis (module docstring).
 
@@ -1066,7 +1066,11 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
     trials' residuals, signs drawn with ``seed``; Bonferroni over the candidates tested at
     ``alpha``): the omnibus test spreads a small structured remainder over every sample, the
     candidate's matched filter does not.  The chosen one still has to improve the withheld
-    score and survive the nonlinear fit.
+    score and survive the nonlinear fit.  At the noise floor this targeted pass runs only while
+    no effect has been accepted on the axis, unless ``targeted_after_effects``: after a first
+    effect it costs one more full scan of the library in every explained diagnosis (40 trials ×
+    2000 samples: ≈ 2.1 s → 4.6 s median, side by side), while a trace stop (below) keeps its own
+    targeted check.
 
     Returns the new state and run, the steps taken and the list of candidates found to lie in
     the span of the model (aliased with it, e.g. amplifier gain with the recalibration).
@@ -1110,7 +1114,14 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         gt = gap_test(data, residuals(data, run), noise[axis])
         targeted: dict = {}
         in_trace = False
-        if gt.p_value is not None and gt.p_value >= alpha:
+        at_floor = gt.p_value is not None and gt.p_value >= alpha
+        found_on_axis = any(c.status == "accepted" for c in state.on_axis(axis))
+        if at_floor and found_on_axis and not targeted_after_effects:
+            steps.append(SelectionStep(axis, step, None, [], 0.0, False,
+                                       f"the remaining gap is at the repeat-noise floor (F statistic {gt.ratio:.4g}, "
+                                       f"p = {gt.p_value:.3g})"))
+            break
+        if at_floor:
             # the omnibus test sees no gap; a candidate's own matched filter may still see it
             # (targeted.py): the step goes on with the candidates whose targeted test rejects
             targeted, t_min, m_t = _targeted_pass(eligible, state, data, run, noise, axis, alpha,
