@@ -98,7 +98,7 @@ def _assert_same_trials(st, got, ref, data):
 
 def _ripple(ctx):
     """A 4 % force-constant ripple: a gain term, which scales the force the amplifier produces."""
-    return [Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.03, -0.025, math.log(0.021)]))]
+    return [Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.03, -0.025, 0.0, math.log(0.021)]))]
 
 
 @pytest.mark.parametrize("own, extra", [(0.0, 1.0), (1.0, 2.0)])

@@ -29,7 +29,7 @@ def _components(data, scale):
     return [
         Component(ef.Recalibration(0), np.array([0.05, 1.0]), "recalibration"),
         Component(ef.Recalibration(1), np.array([-0.02, -0.5]), "recalibration"),
-        Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.02 * scale, -0.01, math.log(0.03)])),
+        Component(ef.ForceConstantRippleCandidate(0, ctx), np.array([0.02 * scale, -0.01, 0.2, math.log(0.03)])),
         Component(ef.StribeckCandidate(0, ctx), np.array([0.3, 0.2 * scale, math.log(0.004), math.log(0.03)])),
         Component(ef.FlexibleModeCandidate(1, ctx), np.array([0.1 * scale, math.log(350.0), math.log(0.05)])),
         Component(ef.CrossAxisCouplingCandidate(0, 1), np.array([0.05])),
