@@ -1294,7 +1294,9 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             if ref is not None:
                 repl_b = tuple(k for k in state.on_axis(axis) if k.cand.name in best.cand.replaces)
                 excl_b = () if getattr(best.cand, "nested", False) else repl_b
-                design = base_cache.get(tuple(id(k) for k in excl_b))
+                cached = base_cache.get(tuple(id(k) for k in excl_b))
+                # (filters, signals, ε, X, Q, names) of the screen's design, without the free mask
+                design = None if cached is None else cached[:6]
                 if design is not None:
                     d_fit = _linear_dsse(best.cand, best.cand.eta(fitted_comp.p), data, design, s2)
                     d_ref = _linear_dsse(best.cand, ref, data, design, s2)
