@@ -31,13 +31,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 from scipy import linalg
 
 from .data import TrialData
 from .residual import AxisNoise, whiten
+
+if TYPE_CHECKING:                      # for the annotations only (effects imports the plant)
+    from .effects import Candidate
 
 __all__ = ["TargetedResult", "FlipBasis", "flip_basis", "targeted_test"]
 
@@ -58,7 +61,7 @@ class TargetedResult:
     n_resamples : int
     """
 
-    cand: object
+    cand: Candidate
     statistic: float
     eta: dict
     p_value: float
