@@ -34,3 +34,42 @@ def diagnosed_independent_case(tmp_path):
         return c["machine"], diagnose(paths["model"], paths["trials"])
 
     return run
+
+
+@pytest.fixture
+def recalibrated_independent_case(tmp_path):
+    """``run(seed) -> SimpleNamespace(case, data, noise, state, run)``: a case of the independent
+    family's full plan written to files in ``tmp_path`` and read back as a user's, its noise floor,
+    its condition means and the selection's starting point — the nominal model with mass and
+    damping recalibrated by Gauss–Newton — for tests of one selection step."""
+    import sys
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    import independent_family as fam
+
+    from gpff_opt.diagnosis import selection as sel
+    from gpff_opt.diagnosis.data import as_trial_data
+    from gpff_opt.diagnosis.effects import Recalibration
+    from gpff_opt.diagnosis.model import load_model
+    from gpff_opt.diagnosis.residual import estimate_noise
+
+    def run(seed: int):
+        spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
+        c = fam.make_case({**spec, "signatures": False})
+        paths = fam.write_case(c, tmp_path)
+        nominal = load_model(paths["model"])
+        full = as_trial_data(paths["trials"], nominal)
+        noise = estimate_noise(full, nominal)
+        data = full.condition_means()
+        st = sel.ModelState(nominal, [sel.Component(Recalibration(0, nominal.axes[0].damping), np.zeros(2),
+                                                    "recalibration")])
+        st, model_run, _ = sel.gauss_newton(st, data, noise)
+        return SimpleNamespace(case=c, data=data, noise=noise, state=st, run=model_run)
+
+    return run

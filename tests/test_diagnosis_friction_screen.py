@@ -16,15 +16,8 @@ own parameters.
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-
-import independent_family as fam  # noqa: E402
 
 
 def test_sharp_coulomb_at_2_7_khz_with_a_pid_loop_is_named_coulomb(diagnosed_independent_case):
@@ -63,7 +56,7 @@ def test_stribeck_single_is_named_stribeck_with_its_peak(diagnosed_independent_c
     assert got["v_stribeck"] == pytest.approx(true["v_stribeck"], rel=0.05)
 
 
-def test_the_cause_a_sticking_machine_is_described_by_its_measured_motion(tmp_path):
+def test_the_cause_a_sticking_machine_is_described_by_its_measured_motion(recalibrated_independent_case):
     """600130, the first step of the selection: the Coulomb column of the recalibrated model's
     friction-free velocity explains under half of the gap; the same column of the measured
     velocity (y = r − e_measured, checked against numpy) explains ≥ 99.9 % of it, at a v_ε within
@@ -71,21 +64,11 @@ def test_the_cause_a_sticking_machine_is_described_by_its_measured_motion(tmp_pa
     import numpy as np
 
     from gpff_opt.diagnosis import selection as sel
-    from gpff_opt.diagnosis.data import as_trial_data
-    from gpff_opt.diagnosis.effects import CoulombCandidate, Recalibration, library_context
-    from gpff_opt.diagnosis.model import load_model
-    from gpff_opt.diagnosis.residual import estimate_noise, gap_test, residuals
+    from gpff_opt.diagnosis.effects import CoulombCandidate, library_context
+    from gpff_opt.diagnosis.residual import gap_test, residuals
 
-    spec = next(c for c in fam.plan(False, 1) if c["seed"] == 600130)
-    c = fam.make_case({**spec, "signatures": False})
-    paths = fam.write_case(c, tmp_path)
-    nominal = load_model(paths["model"])
-    full = as_trial_data(paths["trials"], nominal)
-    noise = estimate_noise(full, nominal)
-    data = full.condition_means()
-    st = sel.ModelState(nominal, [sel.Component(Recalibration(0, nominal.axes[0].damping), np.zeros(2),
-                                                "recalibration")])
-    st, run, _ = sel.gauss_newton(st, data, noise)
+    case = recalibrated_independent_case(600130)
+    c, data, noise, st, run = case.case, case.data, case.noise, case.state, case.run
     filt, sigs, eps, X, Q, names = sel._axis_design(st, data, run, noise, 0)
     ms = sel.measured_signals(data, sigs)
     b = data.batches[0]

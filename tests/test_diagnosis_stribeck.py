@@ -26,16 +26,9 @@ the definition of a held parameter (:meth:`Candidate.clip`) and the simulator's 
 from __future__ import annotations
 
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
-
-import independent_family as fam  # noqa: E402
 
 
 def _assert_stribeck(d, true: dict) -> None:
@@ -84,27 +77,17 @@ def test_held_at_bound_marks_only_a_parameter_the_residual_pushes_out_of_its_bou
         assert not sel._held_at_bound([rec, inside], X, eps).any()
 
 
-def test_the_cause_on_600138_the_held_smoothing_velocity_hid_the_stribeck_increment(tmp_path):
+def test_the_cause_on_600138_the_held_smoothing_velocity_hid_the_stribeck_increment(recalibrated_independent_case):
     """600138 after the first step (the Coulomb friction, as the selection fits it): its smoothing
     velocity is at its lower bound; with that column in the design the nested Stribeck increment at
     the machine's v_s explains under 2 % of the remainder, without it over 75 %."""
     from gpff_opt.diagnosis import selection as sel
-    from gpff_opt.diagnosis.data import as_trial_data
-    from gpff_opt.diagnosis.effects import Recalibration, default_library, library_context
-    from gpff_opt.diagnosis.model import load_model
-    from gpff_opt.diagnosis.residual import estimate_noise, gap_test, residuals
+    from gpff_opt.diagnosis.effects import default_library, library_context
+    from gpff_opt.diagnosis.residual import gap_test, residuals
 
-    spec = next(c for c in fam.plan(False, 1) if c["seed"] == 600138)
-    c = fam.make_case({**spec, "signatures": False})
-    paths = fam.write_case(c, tmp_path)
+    case = recalibrated_independent_case(600138)
+    c, data, noise, st, run = case.case, case.data, case.noise, case.state, case.run
     true = c["machine"].effects["stribeck_friction"]
-    nominal = load_model(paths["model"])
-    full = as_trial_data(paths["trials"], nominal)
-    noise = estimate_noise(full, nominal)
-    data = full.condition_means()
-    st = sel.ModelState(nominal, [sel.Component(Recalibration(0, nominal.axes[0].damping), np.zeros(2),
-                                                "recalibration")])
-    st, run, _ = sel.gauss_newton(st, data, noise)
     lib = default_library(data, library_context(data, noise=noise))
     st, run, steps, _ = sel.forward_select(st, run, data, noise, lib, 0, max_effects=1)
     coul = next(k for k in st.comps if k.cand.name == "coulomb_friction")
