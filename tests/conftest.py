@@ -12,11 +12,10 @@ def one_blas_thread():
         yield
 
 
-@pytest.fixture
-def diagnosed_independent_case(tmp_path):
-    """``run(seed) -> (machine, diagnosis)``: a case of the independent benchmark family's full plan
+def _write_independent_case(seed: int, folder):
+    """(case, paths): the case ``seed`` of the independent benchmark family's full plan
     (``benchmarks/independent_family.py``, no library code), written to a model and a trials file
-    in ``tmp_path`` and diagnosed from those files, as a user runs it."""
+    in ``folder``."""
     import sys
     from pathlib import Path
 
@@ -25,12 +24,20 @@ def diagnosed_independent_case(tmp_path):
         sys.path.insert(0, bench)
     import independent_family as fam
 
+    spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
+    case = fam.make_case({**spec, "signatures": False})
+    return case, fam.write_case(case, folder)
+
+
+@pytest.fixture
+def diagnosed_independent_case(tmp_path):
+    """``run(seed) -> (machine, diagnosis)``: a case of the independent benchmark family's full plan
+    (``benchmarks/independent_family.py``, no library code), written to a model and a trials file
+    in ``tmp_path`` and diagnosed from those files, as a user runs it."""
     from gpff_opt.diagnosis import diagnose
 
     def run(seed: int):
-        spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
-        c = fam.make_case({**spec, "signatures": False})
-        paths = fam.write_case(c, tmp_path)
+        c, paths = _write_independent_case(seed, tmp_path)
         return c["machine"], diagnose(paths["model"], paths["trials"])
 
     return run
@@ -42,16 +49,9 @@ def recalibrated_independent_case(tmp_path):
     family's full plan written to files in ``tmp_path`` and read back as a user's, its noise floor,
     its condition means and the selection's starting point — the nominal model with mass and
     damping recalibrated by Gauss–Newton — for tests of one selection step."""
-    import sys
-    from pathlib import Path
     from types import SimpleNamespace
 
     import numpy as np
-
-    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
-    if bench not in sys.path:
-        sys.path.insert(0, bench)
-    import independent_family as fam
 
     from gpff_opt.diagnosis import selection as sel
     from gpff_opt.diagnosis.data import as_trial_data
@@ -60,9 +60,7 @@ def recalibrated_independent_case(tmp_path):
     from gpff_opt.diagnosis.residual import estimate_noise
 
     def run(seed: int):
-        spec = next(c for c in fam.plan(False, 1) if c["seed"] == seed)
-        c = fam.make_case({**spec, "signatures": False})
-        paths = fam.write_case(c, tmp_path)
+        c, paths = _write_independent_case(seed, tmp_path)
         nominal = load_model(paths["model"])
         full = as_trial_data(paths["trials"], nominal)
         noise = estimate_noise(full, nominal)
