@@ -409,7 +409,13 @@ class ForceConstantRippleCandidate(_Periodic):
 
     The screen is the ripple on the amplifier force alone (columns −sin θ·f_a, −cos θ·f_a, f_h = 0:
     the cogging candidate keeps the cogging form, so a machine with cogging alone is named
-    cogging); the nonlinear fit starts there with f_h = 0 and fits f_h with the rest.
+    cogging); the nonlinear fit starts there with f_h = 0.
+
+    f_h is a nested parameter (:attr:`fit_held_force`): the selection fits the ripple with f_h
+    pinned at 0 (the three-parameter ripple on the amplifier force) and keeps f_h free only where
+    freeing it lowers the whitened SSE significantly (:func:`~gpff_opt.diagnosis.selection.held_force_test`).
+    A free f_h on a machine that holds no force is one more direction of the fit that takes up
+    what else is missing (a small delay beside the ripple: independent machine 600231).
     ``holding_force`` = f_h (N, the force the amplifier holds, −F_offset).
     """
 
@@ -422,10 +428,20 @@ class ForceConstantRippleCandidate(_Periodic):
         #: largest |f_a| (N) of the signals the columns were built from: the scale of the
         #: amplifier force a held force is compared with (see :meth:`plausible`)
         self.fa_peak = 0.0
+        #: whether f_h (p[2]) is a free parameter; pinned (False), the fit keeps f_h = 0 exactly
+        #: (:meth:`clip`, a zero Jacobian column, and :meth:`force` ignores p[2])
+        self.fit_held_force = True
 
     @property
     def n_screen(self) -> int:
         return 2
+
+    def clip(self, p):
+        """p with the pitch clipped into :meth:`bounds`, and f_h = 0 while it is pinned."""
+        q = super().clip(p)
+        if not self.fit_held_force:
+            q[2] = 0.0
+        return q
 
     @property
     def param_names(self) -> tuple:
@@ -446,7 +462,8 @@ class ForceConstantRippleCandidate(_Periodic):
     def force(self, sig, p):
         s = sig[self.axis]
         th = 2.0 * np.pi * s.xl / math.exp(min(max(float(p[3]), -60.0), 60.0))
-        return -(p[0] * np.sin(th) + p[1] * np.cos(th)) * (s.fa + p[2])
+        fh = float(p[2]) if self.fit_held_force else 0.0
+        return -(p[0] * np.sin(th) + p[1] * np.cos(th)) * (s.fa + fh)
 
     def jacobian(self, sig, p):
         """∂w/∂p (N, n_b, 4), analytic: w = −A sin(θ + φ)·(f_a + f_h), θ = 2π x/e^{p₃}."""
@@ -454,10 +471,11 @@ class ForceConstantRippleCandidate(_Periodic):
         th = 2.0 * np.pi * s.xl / math.exp(min(max(float(p[3]), -60.0), 60.0))
         sn, cs = np.sin(th), np.cos(th)
         g = p[0] * sn + p[1] * cs
-        ft = s.fa + p[2]
+        ft = s.fa + (float(p[2]) if self.fit_held_force else 0.0)
         # ∂θ/∂(log pitch) = −θ
         dth = -(p[0] * cs - p[1] * sn) * ft * (-th)
-        return np.stack([-sn * ft, -cs * ft, -g, dth], axis=2)
+        # f_h pinned: no direction of the fit (its column is zero)
+        return np.stack([-sn * ft, -cs * ft, -g if self.fit_held_force else np.zeros_like(g), dth], axis=2)
 
     def apply(self, spec, p):
         A, phi = math.hypot(p[0], p[1]), math.atan2(p[1], p[0])

@@ -43,7 +43,8 @@ from .model import MachineModel, load_model
 from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
 from .selection import (Component, ModelState, SelectionStep, _whitened_axis, component_covariances,
-                        forward_select, gauss_newton, stability_test, TRACE_SHARE)
+                        forward_select, gauss_newton, held_force_test, stability_test,
+                        TRACE_SHARE)
 
 logger = logging.getLogger(__name__)
 
@@ -481,6 +482,33 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         component_covariances(st, data, noise, run)
         res = residuals(data, run)
         final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
+    # -- the held force f_h of a ripple is a nested parameter: selected with f_h = 0, it is freed
+    #    only where that lowers the whitened SSE of the final model significantly.  Tested while an
+    #    effect is still missing, a free f_h takes up part of it (600231: a 0.49-sample delay
+    #    beside the ripple; f_h = −0.09 N on a machine without an offset force, the ripple then
+    #    unstable across speeds and the delay never selected)
+    freed = False
+    for e in [c for c in st.comps if c.status != "recalibration" and hasattr(c.cand, "fit_held_force")]:
+        held, rec = held_force_test(st, data, noise, e, alpha)
+        e_free = None if held is None else next(c for c in held[0].comps if c.cand is e.cand)
+        if e_free is not None and e.cand.plausible(e_free.p)[0]:
+            st, run, _ = held
+            freed = True
+            say(f"axis {e.axis}: {e.cand.key}: held force {rec['holding_force']:.3g} N (whitened SSE "
+                f"−{rec['dsse']:.4g} σ², statistic {rec['statistic']:.3g} > {rec['threshold']:.3g})")
+        else:
+            e.cand.fit_held_force = False
+            say(f"axis {e.axis}: {e.cand.key}: held force pinned at 0 (free: {rec['holding_force']:.3g} N, "
+                f"whitened SSE −{rec['dsse']:.4g} σ², statistic {rec['statistic']:.3g} ≤ {rec['threshold']:.3g})")
+    if freed:
+        # the withheld fits with f_h free; an effect named beside the pinned ripple as a
+        # compromise for its held force (a cogging term bent off the ripple's pitch, 600110)
+        # must shrink the withheld gap of the model with it, like every effect
+        cache.clear()
+        component_covariances(st, data, noise, run)
+        res = residuals(data, run)
+        final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
+        withheld_rounds()
     # -- the ladder: nominal → recalibrated → + each effect, the most important first
     recal = [c for c in st.comps if c.status == "recalibration"]
     effects_order = sorted([c for c in st.comps if c.status != "recalibration"],

@@ -1239,6 +1239,10 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
         # damping has taken up part of the friction; adding the friction on top of it starts
         # the fit across a ridge of the misfit from the machine's parameters)
         shifts = best.start_shifts if getattr(best.cand, "changes_own_motion", False) else None
+        if hasattr(best.cand, "fit_held_force"):
+            # the held force is a nested parameter: selected with f_h pinned at 0, tested on the
+            # final model (held_force_test, from the engine)
+            best.cand.fit_held_force = False
         for si, (eta_s, beta_s) in enumerate(best.starts):
             comp = Component(best.cand, best.cand.clip(best.cand.init_params(beta_s, eta_s)), status,
                              aliases=[a.cand for a in aliases], step=step, targeted=bool(targeted))
@@ -1318,6 +1322,48 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             progress(f"axis {axis}: step {step}: {best.cand.key} (p_adj = {best.p_adj:.2g}, "
                      f"withheld SSE {best.base_cv:.4g} → {best.cv:.4g})" + (f", aliased with {[a.cand.key for a in aliases]}" if aliases else ""))
     return state, run, steps, span_aliases
+
+
+def held_force_test(state: ModelState, data: TrialData, noise: Sequence[AxisNoise], comp: Component,
+                    alpha: float) -> tuple[tuple[ModelState, ModelRun, FitInfo] | None, dict]:
+    """Nested test of the held force f_h of a ripple ``comp`` fitted with f_h pinned at 0.
+
+    Refits the axis of ``comp`` with f_h free (from the pinned fit) and keeps it free only if the
+    whitened SSE drops significantly: a likelihood-ratio (F) test of one parameter,
+    ΔSSE·ρ / max(1, SSE_free/n) > χ²₁(1 − ``alpha``), with ΔSSE in units of the repeat-noise
+    floor σ_w², ρ the effective-sample factor of the whitened noise (its leftover correlation,
+    as in the gap test), and the remaining misfit per sample, where above the floor, as the
+    variance of what is left (as the stability test inflates by the gap ratio).
+
+    Returns ((state, run, info) of the free fit when f_h is significant, else None: the
+    candidate is left with f_h pinned, ``comp.cand.fit_held_force`` False; record), ``record``
+    with the SSE reduction, the statistic, its threshold and the free fit's f_h (N).
+    """
+    cand = comp.cand
+    axis = comp.axis
+    fm = data.flat_mask(np.ones(data.n_trials, bool))
+    n_res = max(1, int(np.count_nonzero(fm)))
+    run_pin = state.simulate(data)
+    sse_pin = _whitened_sse(data, run_pin, noise[axis])
+    cand.fit_held_force = True
+    try:
+        st_f, run_f, info_f = gauss_newton(state, data, noise, axes=[axis])
+    except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
+        cand.fit_held_force = False
+        return None, {"dsse": math.nan, "statistic": math.nan, "threshold": math.nan, "inflate": math.nan,
+                      "holding_force": math.nan}
+    sse_free = _whitened_sse(data, run_f, noise[axis])
+    dsse = sse_pin - sse_free
+    infl = max(1.0, sse_free / n_res)
+    stat = dsse * noise[axis].rho / infl
+    thr = float(stats.chi2.ppf(1.0 - alpha, 1))
+    fh = float(next(c for c in st_f.comps if c.cand is cand).p[2])
+    rec = {"dsse": float(dsse), "statistic": float(stat), "threshold": thr, "inflate": float(infl),
+           "holding_force": fh}
+    if not stat > thr:
+        cand.fit_held_force = False
+        return None, rec
+    return (st_f, run_f, info_f), rec
 
 
 def _expand(shift: np.ndarray, free: np.ndarray) -> np.ndarray:
