@@ -483,32 +483,49 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
         res = residuals(data, run)
         final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
     # -- the held force f_h of a ripple is a nested parameter: selected with f_h = 0, it is freed
-    #    only where that lowers the whitened SSE of the final model significantly.  Tested while an
-    #    effect is still missing, a free f_h takes up part of it (600231: a 0.49-sample delay
-    #    beside the ripple; f_h = −0.09 N on a machine without an offset force, the ripple then
-    #    unstable across speeds and the delay never selected)
-    freed = False
-    for e in [c for c in st.comps if c.status != "recalibration" and hasattr(c.cand, "fit_held_force")]:
-        held, rec = held_force_test(st, data, noise, e, alpha)
-        e_free = None if held is None else next(c for c in held[0].comps if c.cand is e.cand)
-        if e_free is not None and e.cand.plausible(e_free.p)[0]:
-            st, run, _ = held
-            freed = True
-            say(f"axis {e.axis}: {e.cand.key}: held force {rec['holding_force']:.3g} N (whitened SSE "
-                f"−{rec['dsse']:.4g} σ², statistic {rec['statistic']:.3g} > {rec['threshold']:.3g})")
-        else:
-            e.cand.fit_held_force = False
-            say(f"axis {e.axis}: {e.cand.key}: held force pinned at 0 (free: {rec['holding_force']:.3g} N, "
-                f"whitened SSE −{rec['dsse']:.4g} σ², statistic {rec['statistic']:.3g} ≤ {rec['threshold']:.3g})")
-    if freed:
-        # the withheld fits with f_h free; an effect named beside the pinned ripple as a
+    #    only where that lowers the whitened SSE of the final model significantly.  Free during the
+    #    selection, it is one more direction for what is still missing (600231, ripple and a
+    #    0.49-sample delay: f_h free from the first step made the ripple unstable across speeds
+    #    and the delay was never selected; pinned, the stability check finds the delay)
+    #    The test is of the final model: if a freed f_h makes the withheld check drop an effect,
+    #    it is tested again (pinned, refitted, then freed) on the model without it.
+    for _ in range(2):
+        freed = changed = False
+        for cand in [c.cand for c in st.comps if c.status != "recalibration" and hasattr(c.cand, "fit_held_force")]:
+            if cand.fit_held_force:
+                # freed in the round before: the pinned fit of the model as it is now
+                cand.fit_held_force = False
+                st = st.copy()
+                e = next(c for c in st.comps if c.cand is cand)
+                e.p = cand.clip(e.p)
+                st, run, _ = gauss_newton(st, data, noise, axes=[e.axis])
+                changed = True
+            e = next(c for c in st.comps if c.cand is cand)
+            held, rec = held_force_test(st, data, noise, e, alpha)
+            e_free = None if held is None else next(c for c in held[0].comps if c.cand is cand)
+            if e_free is not None and cand.plausible(e_free.p)[0]:
+                st, run, _ = held
+                freed = changed = True
+                say(f"axis {e.axis}: {cand.key}: held force {rec['holding_force']:.3g} N (whitened SSE "
+                    f"−{rec['dsse']:.4g} σ², statistic {rec['statistic']:.3g} > {rec['threshold']:.3g})")
+            else:
+                cand.fit_held_force = False
+                say(f"axis {e.axis}: {cand.key}: held force pinned at 0 (free: {rec['holding_force']:.3g} N, "
+                    f"whitened SSE −{rec['dsse']:.4g} σ², statistic {rec['statistic']:.3g} ≤ {rec['threshold']:.3g})")
+        # the withheld fits with f_h as now; an effect named beside the pinned ripple as a
         # compromise for its held force (a cogging term bent off the ripple's pitch, 600110)
         # must shrink the withheld gap of the model with it, like every effect
-        cache.clear()
-        component_covariances(st, data, noise, run)
-        res = residuals(data, run)
-        final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
+        if changed:
+            cache.clear()
+            component_covariances(st, data, noise, run)
+            res = residuals(data, run)
+            final_test = [gap_test(data, res, nz, n_params=sum(c.p.size for c in st.on_axis(nz.axis))) for nz in noise]
+        if not freed:
+            break
+        n_before = len(st.comps)
         withheld_rounds()
+        if len(st.comps) == n_before:
+            break
     # -- the ladder: nominal → recalibrated → + each effect, the most important first
     recal = [c for c in st.comps if c.status == "recalibration"]
     effects_order = sorted([c for c in st.comps if c.status != "recalibration"],
