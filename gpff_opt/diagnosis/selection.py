@@ -1427,6 +1427,9 @@ def stability_test(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
             cols = slice(off, off + c.p.size)
         off += c.p.size
     Je = X[:, cols]
+    # a parameter pinned by its candidate (a ripple's held force f_h = 0) has a zero column: no
+    # direction of the fit, so none that can differ between groups (not counted in the dof)
+    Je = Je[:, np.any(Je != 0.0, axis=0)]
     fg = groups[data.flat_trial]
     extra = [Je * (fg == g)[:, None] for g in sorted(set(groups.tolist()))[1:]]
     XA = np.concatenate([X] + extra, axis=1)
