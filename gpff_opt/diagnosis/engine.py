@@ -43,7 +43,8 @@ from .model import MachineModel, load_model
 from .repeatability import repeatability_test
 from .residual import estimate_noise, gap_energy, gap_map, gap_test, residuals, run_model
 from .selection import (Component, ModelState, SelectionStep, _whitened_axis, component_covariances,
-                        forward_select, gauss_newton, held_force_test, stability_test,
+                        forward_select, gauss_newton, held_force_replaces, held_force_test,
+                        stability_test,
                         TRACE_SHARE)
 
 logger = logging.getLogger(__name__)
@@ -501,6 +502,23 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
                 st, run, _ = gauss_newton(st, data, noise, axes=[e.axis])
                 changed = True
             e = next(c for c in st.comps if c.cand is cand)
+            # a cogging term beside the pinned ripple may be its held part (held_force_replaces)
+            for cog in [c for c in st.comps if c.axis == e.axis and c.cand.name == "cogging"]:
+                rep, rec = held_force_replaces(st, data, noise, e, cog, alpha)
+                e_rep = None if rep is None else next(c for c in rep[0].comps if c.cand is cand)
+                if e_rep is not None and cand.plausible(e_rep.p)[0]:
+                    say(f"axis {e.axis}: {cog.cand.key} is the held force of {cand.key}: {rec['holding_force']:.3g} N "
+                        f"in its place (whitened SSE {rec['dsse']:+.4g} σ², statistic {rec['statistic']:.3g} ≤ "
+                        f"{rec['threshold']:.3g})")
+                    rejected.append({"name": cog.cand.name, "key": cog.cand.key, "axis": cog.axis, **_physical(cog),
+                                     "reason": f"it is the held force of the {cand.label} ({rec['holding_force']:.3g} N "
+                                               "explains it as well)"})
+                    st, run, _ = rep
+                    freed = changed = True
+                    break
+                cand.fit_held_force = False
+            if cand.fit_held_force:
+                continue
             held, rec = held_force_test(st, data, noise, e, alpha)
             e_free = None if held is None else next(c for c in held[0].comps if c.cand is cand)
             if e_free is not None and cand.plausible(e_free.p)[0]:

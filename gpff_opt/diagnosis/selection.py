@@ -1021,6 +1021,23 @@ def _linear_dsse(cand: Candidate, eta: dict, data: TrialData, design, s2: float)
     return float(2 * ep @ fit - fit @ fit) / s2
 
 
+#: in a trace (see :func:`forward_select`), a second kind of candidate that removes at least this
+#: share of what the best removes makes the trace unattributable
+TRACE_RIVAL_SHARE = 0.5
+
+
+def _trace_rivals(sig: list) -> list:
+    """Screen results (each a different candidate) that explain a trace about equally: the best
+    by δSSE and every candidate of another kind within :data:`TRACE_RIVAL_SHARE` of it, or an
+    empty list when the best stands alone."""
+    if len(sig) < 2:
+        return []
+    ranked = sorted(sig, key=lambda r: -r.dsse)
+    top = ranked[0]
+    rivals = [r for r in ranked[1:] if r.cand.name != top.cand.name and r.dsse >= TRACE_RIVAL_SHARE * top.dsse]
+    return [top] + rivals if rivals else []
+
+
 def _targeted_pass(eligible: list, state: ModelState, data: TrialData, run: ModelRun, noise: Sequence[AxisNoise],
                    axis: int, alpha: float, n_resamples: int, seed: int) -> tuple[dict, float, int]:
     """Targeted randomization test (:mod:`~gpff_opt.diagnosis.targeted`) of every eligible
@@ -1189,6 +1206,17 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
                 if not sig:
                     steps.append(SelectionStep(axis, step, None, [], 0.0, False, trace_msg + "; no candidate whose "
                                                "targeted test rejects explains the whole trace"))
+                    break
+                rivals = _trace_rivals(sig)
+                if rivals:
+                    # the trace is structure of no one effect's form: several kinds take up about
+                    # as much of it (independent machine 600125, Coulomb friction alone: after it
+                    # a ripple, a cogging force and a cable slab each remove 2,054–2,081 σ_w² of
+                    # a trace of about 2,900 — the discretisation of sharp friction, not a ripple)
+                    steps.append(SelectionStep(axis, step, None, [], 0.0, False, trace_msg + "; it is explained "
+                                               "about equally by " + ", ".join(f"{r.cand.key} (δSSE {r.dsse:.4g} σ²)"
+                                                                             for r in rivals)
+                                               + ": not the signature of one effect"))
                     break
         else:
             sig = [r for r in results if not r.spanned and r.p_adj < alpha and r.dsse >= min_share * excess_w]
@@ -1363,6 +1391,50 @@ def held_force_test(state: ModelState, data: TrialData, noise: Sequence[AxisNois
     rec = {"dsse": float(dsse), "statistic": float(stat), "threshold": thr, "inflate": float(infl),
            "holding_force": fh}
     if not stat > thr:
+        cand.fit_held_force = False
+        return None, rec
+    return (st_f, run_f, info_f), rec
+
+
+def held_force_replaces(state: ModelState, data: TrialData, noise: Sequence[AxisNoise], comp: Component,
+                        cog: Component, alpha: float) -> tuple[tuple[ModelState, ModelRun, FitInfo] | None, dict]:
+    """Whether the ripple ``comp`` (f_h pinned at 0) with its held force f_h free explains what a
+    cogging term ``cog`` on its axis explains.
+
+    The held part of the ripple, −(b_s sin θ + b_c cos θ)·f_h, is a cogging force of the ripple's
+    pitch and phase: the model with f_h free and without ``cog`` is nested in the model with the
+    pinned ripple and ``cog`` (the cogging's pitch and phase at the ripple's).  Selected with f_h
+    pinned, a cogging term takes the held part up, bent off the ripple's pitch by what else it
+    absorbs (independent machine 600221, PI-lead holding a 0.91 N offset force: a cogging term at
+    28 mm beside a 25.3 mm ripple); freeing f_h with that term still in leaves it to wander.  The
+    test: ``cog`` is the held force when dropping it for f_h raises the whitened SSE by no more
+    than χ²(1 − ``alpha``) of the n_cog − 1 parameters saved, ΔSSE·ρ / max(1, SSE/n) as in
+    :func:`held_force_test`.
+
+    Returns ((state, run, info) of the model without ``cog`` and f_h free, when it is, else None:
+    f_h is left pinned; record), ``record`` with the SSE change, the statistic, its threshold and
+    the free fit's f_h (N).
+    """
+    cand = comp.cand
+    axis = comp.axis
+    fm = data.flat_mask(np.ones(data.n_trials, bool))
+    n_res = max(1, int(np.count_nonzero(fm)))
+    sse_with = _whitened_sse(data, state.simulate(data), noise[axis])
+    reduced = ModelState(state.base, [c for c in state.comps if c.cand is not cog.cand])
+    cand.fit_held_force = True
+    nan_rec = {"dsse": math.nan, "statistic": math.nan, "threshold": math.nan, "holding_force": math.nan}
+    try:
+        st_f, run_f, info_f = gauss_newton(reduced, data, noise, axes=[axis])
+    except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
+        cand.fit_held_force = False
+        return None, nan_rec
+    sse_free = _whitened_sse(data, run_f, noise[axis])
+    dsse = sse_free - sse_with
+    stat = dsse * noise[axis].rho / max(1.0, sse_with / n_res)
+    thr = float(stats.chi2.ppf(1.0 - alpha, max(1, cog.p.size - 1)))
+    fh = float(next(c for c in st_f.comps if c.cand is cand).p[2])
+    rec = {"dsse": float(dsse), "statistic": float(stat), "threshold": thr, "holding_force": fh}
+    if not stat <= thr:
         cand.fit_held_force = False
         return None, rec
     return (st_f, run_f, info_f), rec
