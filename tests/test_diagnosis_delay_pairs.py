@@ -143,41 +143,8 @@ def test_delay_pair_on_a_pd_stage_with_its_own_delay_is_diagnosed(tmp_path, spec
     assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=5e-2)
 
 
-@pytest.mark.xfail(strict=True, reason="known regression of session 7: with the ripple's held force f_h free "
-                   "from the first step (600110's pitch fix) 600231's ripple fails the speed-group test and "
-                   "nothing is named; branch s7-heldtest (f_h tested on the final model) fixes it but loses 600221")
-def test_small_delay_beside_a_large_ripple_is_not_a_trace(tmp_path):
-    """Independent machine (PI-lead, 14 kHz, an offset force held by the integrator): a 2.7 %
-    force-constant ripple and a 0.49-sample extra delay whose trace is 0.09 % of the gap the
-    selection starts from.  The delay explains nearly all of that remainder, so it is named
-    (before: the selection stopped at the "trace", and the speed-group test then rejected the
-    ripple, biased by the missing delay: "unexplained", nothing named).  The only other term
-    allowed is the ripple acting on the held offset force: a cogging term with the ripple's pitch
-    whose amplitude over the ripple's is the offset force."""
-    c = fam.make_case({"family": "independent", "kind": "pair", "effects": ["force_constant_ripple", "time_delay"],
-                       "n_axes": 1, "seed": 600231, "quick": False, "signatures": False})
-    mach = c["machine"]
-    paths = fam.write_case(c, tmp_path)
-    d = diagnose(paths["model"], paths["trials"])
-    assert d.verdict == "explained"
-    found = {e["name"]: e for e in d.effects}
-    assert {"force_constant_ripple", "time_delay"} <= set(found) <= {"force_constant_ripple", "time_delay", "cogging"}
-    rip, true_rip = found["force_constant_ripple"]["parameters"], mach.effects["force_constant_ripple"]
-    assert rip["pitch"] == pytest.approx(true_rip["pitch"], rel=1e-2)
-    # The selection stops at the delay's trace; the speed-group test then finds the ripple
-    # unstable, and the selection goes on past the trace for one effect (the delay); the cogging
-    # named before as a compromise is then a trace and dropped (engine, session 6).  Measured:
-    # amplitude 2.53 % for 2.70 %, delay 0.450 for 0.489 samples — a bias of 6–8 % that stays
-    # with the ripple on the delayed force (the composition fixed in session 6), so it is not that;
-    # the ripple's held-offset-force term, dropped as a trace, is the likely rest.  Held to the
-    # issue's benchmark targets for parameters (10 %), the pitch to 1 %.
-    assert rip["amplitude"] == pytest.approx(true_rip["amplitude"], rel=0.1)
-    extra = mach.delay - mach.delay_nom
-    assert found["time_delay"]["parameters"]["delay_samples"] == pytest.approx(extra, rel=0.1)
-    if "cogging" in found:
-        cog = found["cogging"]["parameters"]
-        assert cog["pitch"] == pytest.approx(rip["pitch"], rel=1e-2)
-        assert cog["amplitude"] / rip["amplitude"] == pytest.approx(abs(mach.offset_force), rel=0.1)
+# 600231 (a 0.49-sample delay beside a large ripple on a held offset force, whose trace the
+# delay explains): tests/test_diagnosis_held_test.py::test_ripple_beside_a_delay_on_a_held_offset
 
 
 def test_two_input_delays_on_one_axis_are_a_named_error():

@@ -164,3 +164,40 @@ def test_targeted_pass_at_the_noise_floor_only_before_a_first_effect(monkeypatch
     d2 = diagnose(nom, recs)
     assert [e["name"] for e in d2.effects] == ["force_constant_ripple"]
     assert any(calls)                         # now run after the ripple, at the noise floor
+
+
+def test_trace_rivals_are_other_kinds_within_half_of_the_best():
+    from types import SimpleNamespace
+
+    import gpff_opt.diagnosis.selection as sel
+
+    def r(name, dsse):
+        return SimpleNamespace(cand=SimpleNamespace(name=name, key=f"{name}[0]"), dsse=dsse)
+
+    rip, cog, cab = r("force_constant_ripple", 2054.0), r("cogging", 2067.0), r("cable_slab", 2081.0)
+    # 600125's trace (after its Coulomb friction): three kinds remove about the same
+    assert [x.cand.name for x in sel._trace_rivals([rip, cog, cab])] == ["cable_slab", "cogging",
+                                                                          "force_constant_ripple"]
+    # one that stands alone (a second kind below half of it) is not rivalled
+    mode = r("flexible_mode", 5900.0)
+    assert sel._trace_rivals([mode, r("cogging", 0.49 * 5900.0)]) == []
+    assert [x.cand.name for x in sel._trace_rivals([mode, r("cogging", 0.51 * 5900.0)])] == ["flexible_mode",
+                                                                                             "cogging"]
+    assert sel._trace_rivals([mode]) == []
+
+
+def test_a_trace_every_kind_takes_up_alike_is_not_named(diagnosed_independent_case):
+    # 600125: sharp Coulomb friction alone (PI-lead, 1.28-sample delay).  After it the remainder
+    # is a trace (2e-6 of the gap) of the friction's discretisation; a ripple, a cogging force and
+    # a cable slab each pass their targeted tests and remove 2,054–2,081 σ_w² of it.  Named before:
+    # the ripple (amplitude 1e-4, explained share 0); now the trace is left unattributed
+    mach, d = diagnosed_independent_case(600125)
+    assert [e["name"] for e in d.effects] == ["coulomb_friction"]
+    p = d.effects[0]["parameters"]
+    true = mach.effects["coulomb_friction"]
+    assert p["level"] == pytest.approx(true["level"], rel=0.05)
+    assert p["v_eps"] == pytest.approx(true["v_eps"], rel=0.05)
+    last = d.steps[-1].reason
+    assert "explained about equally by" in last
+    for kind in ("cable_slab", "cogging", "force_constant_ripple"):
+        assert kind in last
