@@ -505,8 +505,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             # a cogging term beside the pinned ripple may be its held part (held_force_replaces)
             for cog in [c for c in st.comps if c.axis == e.axis and c.cand.name == "cogging"]:
                 rep, rec = held_force_replaces(st, data, noise, e, cog, alpha)
-                e_rep = None if rep is None else next(c for c in rep[0].comps if c.cand is cand)
-                if e_rep is not None and cand.plausible(e_rep.p)[0]:
+                if rep is not None and cand.plausible(next(c for c in rep[0].comps if c.cand is cand).p)[0]:
                     say(f"axis {e.axis}: {cog.cand.key} is the held force of {cand.key}: {rec['holding_force']:.3g} N "
                         f"in its place (whitened SSE {rec['dsse']:+.4g} σ², statistic {rec['statistic']:.3g} ≤ "
                         f"{rec['threshold']:.3g})")
@@ -520,8 +519,7 @@ def _diagnose(nominal, data_full, library, alpha, max_effects, do_ladder, theta_
             if cand.fit_held_force:
                 continue
             held, rec = held_force_test(st, data, noise, e, alpha)
-            e_free = None if held is None else next(c for c in held[0].comps if c.cand is cand)
-            if e_free is not None and cand.plausible(e_free.p)[0]:
+            if held is not None and cand.plausible(next(c for c in held[0].comps if c.cand is cand).p)[0]:
                 st, run, _ = held
                 freed = changed = True
                 say(f"axis {e.axis}: {cand.key}: held force {rec['holding_force']:.3g} N (whitened SSE "

@@ -58,10 +58,10 @@ from typing import Sequence
 import numpy as np
 from scipy import linalg, optimize, signal, stats
 
-from ..errors import InputError, UnstableClosedLoopError
+from ..errors import InputError, InputTypeError, UnstableClosedLoopError
 from ..plant.simulator import AxisPlant
 from .data import TrialData
-from .effects import AxisSpec, Candidate
+from .effects import AxisSpec, Candidate, ForceConstantRippleCandidate
 from .fastsim import CompiledSim
 from .model import FastLoop, MachineModel
 from .residual import (AxisNoise, AxisSignals, ModelRun, axis_signals, force_filter, gap_test, residuals,
@@ -1370,6 +1370,8 @@ def held_force_test(state: ModelState, data: TrialData, noise: Sequence[AxisNois
     with the SSE reduction, the statistic, its threshold and the free fit's f_h (N).
     """
     cand = comp.cand
+    if not isinstance(cand, ForceConstantRippleCandidate):
+        raise InputTypeError(f"comp: expected a force-constant ripple component, got {cand.key}")
     axis = comp.axis
     fm = data.flat_mask(np.ones(data.n_trials, bool))
     n_res = max(1, int(np.count_nonzero(fm)))
@@ -1416,6 +1418,8 @@ def held_force_replaces(state: ModelState, data: TrialData, noise: Sequence[Axis
     the free fit's f_h (N).
     """
     cand = comp.cand
+    if not isinstance(cand, ForceConstantRippleCandidate):
+        raise InputTypeError(f"comp: expected a force-constant ripple component, got {cand.key}")
     axis = comp.axis
     fm = data.flat_mask(np.ones(data.n_trials, bool))
     n_res = max(1, int(np.count_nonzero(fm)))
