@@ -46,7 +46,10 @@ the data's resolution) is no direction the model can move in: its Jacobian colum
 the screen's design (:func:`_held_at_bound`), so a nested increment is tested against what the
 model can still fit.
 The selection also stops at a *trace*: a remainder below 0.5 % of the gap it started from and
-below the noise energy (F < 2) is not attributed to further effects.
+below the noise energy (F < 2) is not attributed to further effects — unless one candidate passes
+its targeted test and explains the whole trace, and no candidate of another kind removes half as
+much of it (:func:`_trace_rivals`: a trace that a ripple, a cogging force and a cable slab take up
+alike is the model's own approximation, such as a sharp friction's discretisation).
 """
 
 from __future__ import annotations
