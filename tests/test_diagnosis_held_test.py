@@ -197,3 +197,12 @@ def test_held_force_pinned_at_zero_without_an_offset(diagnosed_independent_case)
     assert rip["parameters"]["pitch"] == pytest.approx(true["pitch"], rel=0.01)
     assert rip["parameters"]["holding_force"] == 0.0
     assert "held force" not in rip["label"]
+    # not fitted: no interval, and no row in the correlation matrix (which has a unit diagonal)
+    assert rip["ci"]["holding_force"] is None and rip["ci_joint"]["holding_force"] is None
+    assert rip["correlation"]["parameters"] == ["b_sin", "b_cos", "log_pitch"]
+    corr = np.array(rip["correlation"]["matrix"])
+    assert corr.shape == (3, 3)
+    np.testing.assert_allclose(np.diag(corr), 1.0, atol=1e-12)
+    # the joint interval over the 3 fitted parameters: × √χ²₃(0.95)/1.96
+    f3 = math.sqrt(stats.chi2.ppf(0.95, 3)) / stats.norm.ppf(0.975)
+    assert rip["ci_joint"]["pitch"] == pytest.approx(rip["ci"]["pitch"] * f3, rel=1e-9)

@@ -519,7 +519,9 @@ class ForceConstantRippleCandidate(_Periodic):
         g = np.zeros(self.n_params)
         g[2] = 1.0
         return ({"amplitude": A, "pitch": pitch, "phase": phi, "holding_force": float(p[2])},
-                {"amplitude": cA, "pitch": cp, "phase": cP, "holding_force": _ci(float(p[2]), g, cov)},
+                # pinned at 0, f_h is not fitted: no interval
+                {"amplitude": cA, "pitch": cp, "phase": cP,
+                 "holding_force": _ci(float(p[2]), g, cov) if self.fit_held_force else None},
                 {"amplitude": "relative", "pitch": "m", "phase": "rad", "holding_force": "N"})
 
 

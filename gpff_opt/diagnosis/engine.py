@@ -187,13 +187,15 @@ def _physical(c: Component) -> dict:
     from scipy import stats
 
     params, ci, units = c.cand.physical(c.p, c.cov)
-    k = max(1, c.p.size)
+    # the joint interval is over the fitted parameters (a pinned one has none)
+    k = max(1, len(c.corr_params) if c.corr_params is not None else c.p.size)
     f = float(np.sqrt(stats.chi2.ppf(0.95, k)) / 1.959963984540054)
     out = {"parameters": params, "ci": ci, "ci_joint": {key: (None if v is None else v * f) for key, v in ci.items()},
            "units": units}
     corr = getattr(c, "corr", None)
     if corr is not None:
-        out["correlation"] = {"parameters": list(c.cand.param_names), "matrix": np.round(corr, 4).tolist(),
+        out["correlation"] = {"parameters": list(c.corr_params if c.corr_params is not None else c.cand.param_names),
+                              "matrix": np.round(corr, 4).tolist(),
                               "strongest_with_other_components": getattr(c, "corr_other", [])}
     return out
 

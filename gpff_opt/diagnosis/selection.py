@@ -93,9 +93,11 @@ class Component:
     # accepted on the targeted test (targeted.py) with the remainder at the noise floor
     targeted: bool = False
     # set by component_covariances (not carried by copy()): the correlation matrix of the fitted
-    # parameters, shape (n_p, n_p), and the strongest correlation of each with another component
+    # parameters, shape (n_fitted, n_fitted), and the strongest correlation of each with another component
     corr: np.ndarray | None = field(default=None, repr=False)
     corr_other: list[dict] | None = field(default=None, repr=False)
+    #: names of the parameters ``corr`` is over (those with a direction in the fit)
+    corr_params: list[str] | None = field(default=None, repr=False)
 
     @property
     def axis(self) -> int:
@@ -599,13 +601,17 @@ def component_covariances(state: ModelState, data: TrialData, noise: Sequence[Ax
             n = c.p.size
             c.cov = C[off:off + n, off:off + n]
             # correlations of the fitted parameters: within the component, and the strongest one
-            # with a parameter of another component on this axis (e.g. the recalibration)
-            c.corr = np.nan_to_num(R[off:off + n, off:off + n])
+            # with a parameter of another component on this axis (e.g. the recalibration).  A
+            # parameter with no direction in the fit (zero variance: a ripple's held force pinned
+            # at 0) has no correlation and is left out, its name with it
+            fitted = np.diag(C)[off:off + n] > 0.0
+            c.corr_params = [nm for nm, f in zip(c.cand.param_names, fitted) if f]
+            c.corr = np.nan_to_num(R[off:off + n, off:off + n][np.ix_(fitted, fitted)])
             others = [k for k in range(len(names)) if names[k][0] is not c]
             corr_other: list[dict] = []
             c.corr_other = corr_other
             for j in range(n):
-                if others:
+                if others and fitted[j]:
                     k = max(others, key=lambda k: abs(np.nan_to_num(R[off + j, k])))
                     oc, oj = names[k]
                     corr_other.append({"parameter": c.cand.param_names[j], "with": oc.cand.key,
