@@ -1363,6 +1363,29 @@ def forward_select(state: ModelState, run: ModelRun, data: TrialData, noise: Seq
     return state, run, steps, span_aliases
 
 
+def _free_held_force(reference: ModelState, start: ModelState, data: TrialData, noise: Sequence[AxisNoise],
+                     comp: Component) -> tuple[tuple[ModelState, ModelRun, FitInfo] | None, float, float, float, int]:
+    """Refit the axis of the ripple ``comp`` from ``start`` with its held force f_h free.
+
+    Returns (the free fit, or None where it fails; the whitened SSE of ``reference`` and of the
+    free fit, σ_w²; the free fit's f_h, N; the number of residual samples).  The candidate is
+    left with f_h free (``fit_held_force`` True) only if the fit succeeded: the caller decides."""
+    cand = comp.cand
+    if not isinstance(cand, ForceConstantRippleCandidate):
+        raise InputTypeError(f"comp: expected a force-constant ripple component, got {cand.key}")
+    axis = comp.axis
+    n_res = max(1, int(np.count_nonzero(data.flat_mask(np.ones(data.n_trials, bool)))))
+    sse_ref = _whitened_sse(data, reference.simulate(data), noise[axis])
+    cand.fit_held_force = True
+    try:
+        fit = gauss_newton(start, data, noise, axes=[axis])
+    except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
+        cand.fit_held_force = False
+        return None, sse_ref, math.nan, math.nan, n_res
+    fh = float(next(c for c in fit[0].comps if c.cand is cand).p[2])
+    return fit, sse_ref, _whitened_sse(data, fit[1], noise[axis]), fh, n_res
+
+
 def held_force_test(state: ModelState, data: TrialData, noise: Sequence[AxisNoise], comp: Component,
                     alpha: float) -> tuple[tuple[ModelState, ModelRun, FitInfo] | None, dict]:
     """Nested test of the held force f_h of a ripple ``comp`` fitted with f_h pinned at 0.
@@ -1378,33 +1401,17 @@ def held_force_test(state: ModelState, data: TrialData, noise: Sequence[AxisNois
     candidate is left with f_h pinned, ``comp.cand.fit_held_force`` False; record), ``record``
     with the SSE reduction, the statistic, its threshold and the free fit's f_h (N).
     """
-    cand = comp.cand
-    if not isinstance(cand, ForceConstantRippleCandidate):
-        raise InputTypeError(f"comp: expected a force-constant ripple component, got {cand.key}")
-    axis = comp.axis
-    fm = data.flat_mask(np.ones(data.n_trials, bool))
-    n_res = max(1, int(np.count_nonzero(fm)))
-    run_pin = state.simulate(data)
-    sse_pin = _whitened_sse(data, run_pin, noise[axis])
-    cand.fit_held_force = True
-    try:
-        st_f, run_f, info_f = gauss_newton(state, data, noise, axes=[axis])
-    except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
-        cand.fit_held_force = False
-        return None, {"dsse": math.nan, "statistic": math.nan, "threshold": math.nan, "inflate": math.nan,
-                      "holding_force": math.nan}
-    sse_free = _whitened_sse(data, run_f, noise[axis])
+    fit, sse_pin, sse_free, fh, n_res = _free_held_force(state, state, data, noise, comp)
     dsse = sse_pin - sse_free
     infl = max(1.0, sse_free / n_res)
-    stat = dsse * noise[axis].rho / infl
+    stat = dsse * noise[comp.axis].rho / infl
     thr = float(stats.chi2.ppf(1.0 - alpha, 1))
-    fh = float(next(c for c in st_f.comps if c.cand is cand).p[2])
     rec = {"dsse": float(dsse), "statistic": float(stat), "threshold": thr, "inflate": float(infl),
            "holding_force": fh}
-    if not stat > thr:
-        cand.fit_held_force = False
+    if fit is None or not stat > thr:
+        comp.cand.fit_held_force = False       # type: ignore[attr-defined]
         return None, rec
-    return (st_f, run_f, info_f), rec
+    return fit, rec
 
 
 def held_force_replaces(state: ModelState, data: TrialData, noise: Sequence[AxisNoise], comp: Component,
@@ -1426,31 +1433,16 @@ def held_force_replaces(state: ModelState, data: TrialData, noise: Sequence[Axis
     f_h is left pinned; record), ``record`` with the SSE change, the statistic, its threshold and
     the free fit's f_h (N).
     """
-    cand = comp.cand
-    if not isinstance(cand, ForceConstantRippleCandidate):
-        raise InputTypeError(f"comp: expected a force-constant ripple component, got {cand.key}")
-    axis = comp.axis
-    fm = data.flat_mask(np.ones(data.n_trials, bool))
-    n_res = max(1, int(np.count_nonzero(fm)))
-    sse_with = _whitened_sse(data, state.simulate(data), noise[axis])
     reduced = ModelState(state.base, [c for c in state.comps if c.cand is not cog.cand])
-    cand.fit_held_force = True
-    nan_rec = {"dsse": math.nan, "statistic": math.nan, "threshold": math.nan, "holding_force": math.nan}
-    try:
-        st_f, run_f, info_f = gauss_newton(reduced, data, noise, axes=[axis])
-    except (InputError, UnstableClosedLoopError, OverflowError, FloatingPointError):
-        cand.fit_held_force = False
-        return None, nan_rec
-    sse_free = _whitened_sse(data, run_f, noise[axis])
+    fit, sse_with, sse_free, fh, n_res = _free_held_force(state, reduced, data, noise, comp)
     dsse = sse_free - sse_with
-    stat = dsse * noise[axis].rho / max(1.0, sse_with / n_res)
+    stat = dsse * noise[comp.axis].rho / max(1.0, sse_with / n_res)
     thr = float(stats.chi2.ppf(1.0 - alpha, max(1, cog.p.size - 1)))
-    fh = float(next(c for c in st_f.comps if c.cand is cand).p[2])
     rec = {"dsse": float(dsse), "statistic": float(stat), "threshold": thr, "holding_force": fh}
-    if not stat <= thr:
-        cand.fit_held_force = False
+    if fit is None or not stat <= thr:
+        comp.cand.fit_held_force = False       # type: ignore[attr-defined]
         return None, rec
-    return (st_f, run_f, info_f), rec
+    return fit, rec
 
 
 def _expand(shift: np.ndarray, free: np.ndarray) -> np.ndarray:
