@@ -44,6 +44,28 @@ def diagnosed_independent_case(tmp_path):
 
 
 @pytest.fixture
+def diagnosed_own_case():
+    """``run(seed) -> (truth, diagnosis)``: a case of the library's own benchmark family
+    (``benchmarks/diagnosis.py`` plan, seed 1), measured on its true machine and diagnosed."""
+    import sys
+    from pathlib import Path
+
+    from gpff_opt.diagnosis import diagnose
+
+    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    import diagnosis as bd
+
+    def run(seed: int):
+        case = next(c for c in bd.plan(False, 1) if c["seed"] == seed)
+        nom, truth, recs, _ = bd._measure(case)
+        return truth, diagnose(nom, recs)
+
+    return run
+
+
+@pytest.fixture
 def recalibrated_independent_case(tmp_path):
     """``run(seed) -> SimpleNamespace(case, data, noise, state, run)``: a case of the independent
     family's full plan written to files in ``tmp_path`` and read back as a user's, its noise floor,

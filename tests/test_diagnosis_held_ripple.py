@@ -139,3 +139,33 @@ def test_cogging_with_a_held_offset_is_still_cogging(diagnosed_independent_case)
     true = mach.effects["cogging"]
     assert cg["parameters"]["pitch"] == pytest.approx(true["pitch"], rel=0.01)
     assert cg["parameters"]["amplitude"] == pytest.approx(true["amplitude"], rel=0.05)
+
+
+def test_pinned_held_force_is_the_three_parameter_ripple():
+    cand = _ripple()
+    cand.fit_held_force = False
+    s = _signals()
+    A, pitch, phi = 0.025, 0.027, -0.8
+    # f_h pinned (the selection's ripple before held_force_test): a held force in p is no part of
+    # the model: clip sets it to 0, force and Jacobian ignore it
+    p = np.array([A * math.cos(phi), A * math.sin(phi), 0.7, math.log(pitch)])
+    assert cand.clip(p)[2] == 0.0
+    np.testing.assert_array_equal(cand.clip(p)[[0, 1, 3]], p[[0, 1, 3]])
+    w = cand.force([s], p)
+    np.testing.assert_allclose(w, _w_ref(s, A, pitch, phi, 0.0), rtol=1e-12, atol=1e-12)
+    J = cand.jacobian([s], p)
+    assert J.shape == s.shape + (4,)
+    assert np.all(J[:, :, 2] == 0.0)
+    h = 1e-6
+    fd = lambda f, x: (f(x + h) - f(x - h)) / (2 * h)  # noqa: E731
+    bs, bc = p[0], p[1]
+    w_of_b = lambda v, u: _w_ref(s, math.hypot(v, u), pitch, math.atan2(u, v), 0.0)  # noqa: E731
+    scale = float(np.max(np.abs(w)))
+    refs = [fd(lambda v: w_of_b(v, bc), bs), fd(lambda v: w_of_b(bs, v), bc), None,
+            fd(lambda lp: _w_ref(s, A, math.exp(lp), phi, 0.0), math.log(pitch))]
+    for j in (0, 1, 3):
+        np.testing.assert_allclose(J[:, :, j], refs[j], rtol=1e-6, atol=1e-7 * scale / A)
+    # freed, the same p has the held force (the four-parameter model)
+    cand.fit_held_force = True
+    assert cand.clip(p)[2] == 0.7
+    assert not np.allclose(cand.force([s], p), w)

@@ -105,24 +105,12 @@ def test_small_flexible_mode_of_the_independent_family_is_named(diagnosed_indepe
     assert abs(p["m2"] - m2) / m2 < 0.05
 
 
-def test_flexible_mode_beside_a_large_coulomb_friction_is_named():
+def test_flexible_mode_beside_a_large_coulomb_friction_is_named(diagnosed_own_case):
     # own-family pair 100233: after Coulomb friction the remainder is 0.02 % of the gap (a
     # "trace", which stopped the selection before), yet the mode's matched filter sees it at
     # δSSE ≈ 5,900 σ_w² and it explains the whole trace: both effects named, the mode's frequency within 5 % and
     # its modal mass within 10 % (found 0.215 kg for 0.203 kg)
-    import sys
-    from pathlib import Path
-
-    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
-    if bench not in sys.path:
-        sys.path.insert(0, bench)
-    import diagnosis as bd
-
-    from gpff_opt.diagnosis import diagnose
-
-    case = next(c for c in bd.plan(False, 1) if c["seed"] == 100233)
-    nom, truth, recs, _ = bd._measure(case)
-    d = diagnose(nom, recs)
+    truth, d = diagnosed_own_case(100233)
     named = sorted(e["name"] for e in d.to_dict()["effects"])
     assert named == ["coulomb_friction", "flexible_mode"]
     true_mode = next(e for e in truth.to_dict()["effects"] if e["name"] == "flexible_mode")["parameters"]
